@@ -1,0 +1,20 @@
+"""splines: interpolation and splines on SO(3) and SE(3) for JAX.
+
+Conventions (as in `lie`): Hamilton unit quaternions stored scalar first (wxyz), w ≥ 0 on
+output; rotation vectors ω (‖ω‖ = angle); angular velocities and accelerations are in the
+BODY frame (Ṙ = R[ω]×); every spline is a JAX pytree, evaluated at times of any shape.
+"""
+
+from .interpolate import bezier, se3_decoupled, se3_geodesic, slerp
+from .park_ravani import ParkRavani
+from .shoemake import BezierSpline, Squad
+
+__all__ = [
+    "BezierSpline",
+    "ParkRavani",
+    "Squad",
+    "bezier",
+    "se3_decoupled",
+    "se3_geodesic",
+    "slerp",
+]

@@ -1,0 +1,226 @@
+"""Shared helpers for the splines: input checks, segment lookup, pytree registration and the
+rotation-vector kinematics (right Jacobian, its inverse and the Park–Ravani quadratic term).
+
+Conventions (as in `lie`): Hamilton unit quaternions stored scalar first (wxyz) with w ≥ 0 on
+output; rotation vectors ω with ‖ω‖ = angle; angular velocities and accelerations are in the
+BODY frame, Ṙ = R [ω]×.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import lie
+from lie import _numerics as nm
+
+Array = jax.Array
+
+
+# ---------------------------------------------------------------------------------------
+# Input checks.
+
+
+def is_concrete(x) -> bool:
+    """True when `x` holds concrete values (not a tracer under jit/vmap/grad)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_rotations(rotations, name: str = "rotations") -> lie.SO3:
+    """Checks that `rotations` is an `SO3` of batch shape (N,) with N ≥ 2."""
+    if not isinstance(rotations, lie.SO3):
+        raise ValueError(f"`{name}` must be a lie.SO3, got {type(rotations).__name__}")
+    if len(rotations.batch_shape) != 1:
+        raise ValueError(
+            f"`{name}` must have batch shape (N,) (keys on the only batch axis), got batch "
+            f"shape {rotations.batch_shape}"
+        )
+    if rotations.batch_shape[0] < 2:
+        raise ValueError(f"need at least two keys, got {rotations.batch_shape[0]} in `{name}`")
+    return rotations
+
+
+def check_times(times, n_keys: int, dtype) -> Array:
+    """Checks key times: shape (n_keys,), strictly increasing (when concrete).
+
+    Arguments:
+        times: key times, shape (N,).
+        n_keys: the number of key rotations N.
+        dtype: the float dtype of the result.
+
+    Returns:
+        `times` as an array of `dtype`, shape (N,).
+
+    Raises:
+        ValueError: fewer than two keys, mismatched lengths, or (for concrete values) times
+            that are not strictly increasing or not finite.
+    """
+    concrete = is_concrete(times)
+    times = jnp.asarray(times, dtype=dtype)
+    if times.ndim != 1:
+        raise ValueError(f"`times` must be one-dimensional, got shape {tuple(times.shape)}")
+    if times.shape[0] < 2:
+        raise ValueError(f"need at least two keys, got {times.shape[0]} times")
+    if times.shape[0] != n_keys:
+        raise ValueError(
+            f"mismatched lengths: {times.shape[0]} times but {n_keys} key rotations"
+        )
+    if concrete and is_concrete(times):
+        t = np.asarray(times)
+        if not np.all(np.isfinite(t)):
+            raise ValueError("`times` must be finite")
+        if np.any(np.diff(t) <= 0):
+            k = int(np.argmax(np.diff(t) <= 0))
+            raise ValueError(
+                f"`times` must be strictly increasing: times[{k}] = {t[k]} and "
+                f"times[{k + 1}] = {t[k + 1]}"
+            )
+    return times
+
+
+def as_time(t, dtype) -> Array:
+    """Evaluation times as an array of the spline's dtype (any shape)."""
+    return jnp.asarray(t, dtype=dtype)
+
+
+def locate(knots: Array, t: Array) -> Array:
+    """Index i of the segment [knots[i], knots[i+1]) holding t, clipped to the end segments.
+
+    Times before the first knot map to segment 0 and times after the last to the last
+    segment, so evaluation outside the range extrapolates the end segments.
+
+    Arguments:
+        knots: strictly increasing, shape (N,), N ≥ 2.
+        t: any shape.
+
+    Returns:
+        Integer indices in [0, N − 2], shape of `t`.
+    """
+    i = jnp.searchsorted(knots, t, side="right") - 1
+    return jnp.clip(i, 0, knots.shape[0] - 2)
+
+
+# ---------------------------------------------------------------------------------------
+# Pytree registration without equinox: `leaves` are array fields (or pytrees), `static` are
+# hashable Python values kept in the treedef.
+
+
+def register_spline(leaves: tuple[str, ...], static: tuple[str, ...] = ()):
+    """Class decorator registering a spline class as a JAX pytree."""
+
+    def wrap(cls):
+        def flatten(obj):
+            return tuple(getattr(obj, k) for k in leaves), tuple(getattr(obj, k) for k in static)
+
+        def unflatten(aux, children):
+            obj = object.__new__(cls)
+            for k, v in zip(leaves, children, strict=True):
+                object.__setattr__(obj, k, v)
+            for k, v in zip(static, aux, strict=True):
+                object.__setattr__(obj, k, v)
+            return obj
+
+        jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+        cls._leaves = leaves
+        cls._static = static
+        return cls
+
+    return wrap
+
+
+class FrozenSpline:
+    """Mixin: attribute assignment is only allowed inside the constructor."""
+
+    __slots__ = ()
+
+    def _set(self, **kwargs):
+        for k, v in kwargs.items():
+            object.__setattr__(self, k, v)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"{type(self).__name__} is immutable")
+
+
+# ---------------------------------------------------------------------------------------
+# Rotation-vector kinematics. For R(s) = R₀ exp([p(s)]×) the body angular velocity is
+# ω = J_r(p) ṗ and the acceleration ω̇ = J_r(p) p̈ + C(p, ṗ) (Park & Ravani 1997, eqs. for
+# A(p) and C; also scipy's RotationSpline, after McEnnan). Coefficients of θ² come from
+# lie._numerics (series below θ² = 1, double-where, NaN-free gradients).
+
+
+def _dot(a: Array, b: Array) -> Array:
+    return jnp.sum(a * b, axis=-1)
+
+
+def jr_apply(p: Array, v: Array) -> Array:
+    """J_r(p) v = v − (1−cos θ)/θ² p×v + (θ−sin θ)/θ³ p×(p×v); p, v shape (*, 3)."""
+    theta2 = _dot(p, p)
+    pxv = jnp.cross(p, v)
+    f1 = nm.coeff_one_minus_cos(theta2)[..., None]
+    f2 = nm.coeff_t_minus_sin(theta2)[..., None]
+    return v - f1 * pxv + f2 * jnp.cross(p, pxv)
+
+
+def jr_inv_apply(p: Array, v: Array) -> Array:
+    """J_r(p)⁻¹ v = v + ½ p×v + (1 − (θ/2)cot(θ/2))/θ² p×(p×v); p, v shape (*, 3)."""
+    theta2 = _dot(p, p)
+    pxv = jnp.cross(p, v)
+    h = nm.coeff_left_jacobian_inverse(theta2)[..., None]
+    return v + 0.5 * pxv + h * jnp.cross(p, pxv)
+
+
+def pr_quadratic(p: Array, pd: Array) -> Array:
+    """The Park–Ravani term C(p, ṗ) = (d/ds J_r(p)) ṗ; p, pd shape (*, 3) → (*, 3).
+
+    C = −(pᵀṗ) g₁ p×ṗ + (pᵀṗ) g₂ p×(p×ṗ) + (θ−sin θ)/θ³ ṗ×(p×ṗ) with
+    g₁ = (2cos θ + θ sin θ − 2)/θ⁴, g₂ = (3 sin θ − θ cos θ − 2θ)/θ⁵ (DESIGN.md §4).
+    """
+    theta2 = _dot(p, p)
+    dp = _dot(p, pd)[..., None]
+    pxd = jnp.cross(p, pd)
+    g1 = nm.coeff_pr_alpha1(theta2)[..., None]
+    g2 = nm.coeff_pr_alpha2(theta2)[..., None]
+    f2 = nm.coeff_t_minus_sin(theta2)[..., None]
+    return -dp * g1 * pxd + dp * g2 * jnp.cross(p, pxd) + f2 * jnp.cross(pd, pxd)
+
+
+def rotate(q: Array, v: Array) -> Array:
+    """Rotates v by the unit quaternion q (wxyz): q v q*; q (*, 4), v (*, 3)."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    uv = jnp.cross(u, v)
+    return v + 2.0 * (w * uv + jnp.cross(u, uv))
+
+
+def rotate_inv(q: Array, v: Array) -> Array:
+    """Rotates v by the inverse of q: Rᵀ v; q (*, 4), v (*, 3)."""
+    w = q[..., :1]
+    u = -q[..., 1:]
+    uv = jnp.cross(u, v)
+    return v + 2.0 * (w * uv + jnp.cross(u, uv))
+
+
+def so3(wxyz: Array) -> lie.SO3:
+    """Wraps an array as an SO3 without copying."""
+    return lie.SO3(wxyz)
+
+
+def exp_q(omega: Array) -> Array:
+    """Quaternion (wxyz) of exp([ω]×); ω (*, 3) → (*, 4)."""
+    return lie.SO3.exp(omega).wxyz
+
+
+def log_q(q: Array) -> Array:
+    """Rotation vector of the unit quaternion q (angle in [0, π]); (*, 4) → (*, 3)."""
+    return lie.SO3(q).log()
+
+
+def mul_q(p: Array, q: Array) -> Array:
+    """Quaternion product p ⊗ q with w ≥ 0 (same batch shapes or broadcastable)."""
+    return (lie.SO3(p) @ lie.SO3(q)).wxyz
+
+
+def conj_q(q: Array) -> Array:
+    """Conjugate (inverse) of a unit quaternion."""
+    return lie.SO3(q).inverse().wxyz
