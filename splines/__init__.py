@@ -5,12 +5,14 @@ output; rotation vectors ω (‖ω‖ = angle); angular velocities and accelerat
 BODY frame (Ṙ = R[ω]×); every spline is a JAX pytree, evaluated at times of any shape.
 """
 
+from .bspline import CumulativeBSpline
 from .interpolate import bezier, se3_decoupled, se3_geodesic, slerp
 from .park_ravani import ParkRavani
 from .shoemake import BezierSpline, Squad
 
 __all__ = [
     "BezierSpline",
+    "CumulativeBSpline",
     "ParkRavani",
     "Squad",
     "bezier",

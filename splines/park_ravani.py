@@ -114,7 +114,8 @@ def _global_system(r: Array, h: Array, clamped: Array | None):
     inv = 1.0 / h
     zero = jnp.zeros((1,), dtype)
     # Interior row k: (2/h_{k−1}) J_r(r_{k−1}) ω_{k−1} + 4(1/h_{k−1} + 1/h_k) ω_k
-    #   + (2/h_k) J_r(r_k)⁻¹ ω_{k+1} = 6 r_{k−1}/h_{k−1}² + 6 r_k/h_k² − C(r_{k−1}, d_{k−1})/h_{k−1}².
+    #   + (2/h_k) J_r(r_k)⁻¹ ω_{k+1}
+    #   = 6 r_{k−1}/h_{k−1}² + 6 r_k/h_k² − C(r_{k−1}, d_{k−1})/h_{k−1}².
     # Natural ends: 2 b_0 = 0 and J_r u + C = 0 on the last segment (same scaling).
     diag = jnp.concatenate([4.0 * inv[:1], 4.0 * (inv[:-1] + inv[1:]), 4.0 * inv[-1:]])
     lower = jnp.concatenate([zero, 2.0 * inv])
