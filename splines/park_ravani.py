@@ -22,12 +22,15 @@ Two ways to choose the coefficients:
   3(N) nonlinear equations with a block-tridiagonal Jacobian whose linear part is the
   scalar tridiagonal matrix M of the Euclidean cubic spline (diagonally dominant). Writing
   them as M ω = g(ω) (the rotation-dependent terms moved to the right, as scipy's
-  RotationSpline does after McEnnan), the spline solves F(ω) = ω − M⁻¹ g(ω) = 0 with
-  `optimistix.root_find` and Newton's method, whose linear step is GMRES (lineax) on the
-  well-conditioned, matrix-free operator I − M⁻¹ ∂g (each product is one tridiagonal solve,
-  `jax.lax.linalg.tridiagonal_solve`). Gradients with respect to the key rotations and times
-  come from the implicit function theorem (`optimistix.ImplicitAdjoint`, GMRES again), so
-  the cost is O(N) per iteration and the result stays bounded on long sequences.
+  RotationSpline does after McEnnan), the knot velocities are the fixed point of
+  ω ← M⁻¹ g(ω), found with `optimistix.fixed_point` (`FixedPointIteration`); each step is
+  one O(N) tridiagonal solve (`jax.lax.linalg.tridiagonal_solve`) of the well-conditioned
+  matrix M. It converges linearly (about 14 steps to 1e-11 for 0.3 rad between keys, ~60
+  for steps near π). Any optimistix root finder can be passed instead (`solver=`), e.g.
+  Newton with matrix-free GMRES on F(ω) = ω − M⁻¹ g(ω). Gradients with respect to the key
+  rotations and times come from the implicit function theorem (`optimistix.ImplicitAdjoint`
+  with GMRES on I − ∂(M⁻¹g), which is close to the identity). The result stays bounded on
+  long sequences.
 """
 
 from __future__ import annotations
@@ -108,7 +111,7 @@ def _hermite(r: Array, h: Array, w: Array):
 
 
 def _global_system(r: Array, h: Array, clamped: Array | None):
-    """The tridiagonal matrix M (dl, d, du) and the map g with M ω = g(ω) for C² knots."""
+    """Arguments of `_g`: the tridiagonal M (dl, d, du) of M ω = g(ω) and constant parts."""
     dtype = r.dtype
     hc = h[:, None]
     inv = 1.0 / h
@@ -127,44 +130,55 @@ def _global_system(r: Array, h: Array, clamped: Array | None):
         upper = jnp.concatenate([zero, upper[1:-1], zero])
     base = 6.0 * r / (hc * hc)
     base = jnp.concatenate([base[:1] * 0.0, base]) + jnp.concatenate([base, base[:1] * 0.0])
-
-    def g(w):
-        _, _, _, d = _hermite(r, hc, w)
-        below = 2.0 * inv[:, None] * (jr_apply(r, w[:-1]) - w[:-1])  # acts on row k = 1..n
-        above = 2.0 * inv[:, None] * (jr_inv_apply(r, w[1:]) - w[1:])  # rows k = 0..n−1
-        quad = pr_quadratic(r, d) / (hc * hc)  # rows k = 1..n
-        z = jnp.zeros((1, 3), dtype)
-        out = (
-            base
-            - jnp.concatenate([z, below + quad], axis=0)
-            - jnp.concatenate([above, z], axis=0)
-        )
-        if clamped is not None:
-            out = jnp.concatenate([clamped[:1], out[1:-1], clamped[1:]], axis=0)
-        return out
-
-    return (lower, diag, upper), g
+    return (r, h, lower, diag, upper, base, clamped)
 
 
-def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, max_steps: int):
-    (dl, d, du), g = _global_system(r, h, clamped)
+# Module-level maps (not closures), so optimistix's compiled solves are reused between
+# splines with the same number of keys and dtype.
 
-    def solve_m(b):
-        return jax.lax.linalg.tridiagonal_solve(dl, d, du, b)
 
-    def residual(w, _):
-        return w - solve_m(g(w))
+def _g(w: Array, args) -> Array:
+    """Right-hand side g(ω) of M ω = g(ω); w (N + 1, 3)."""
+    r, h, _, _, _, base, clamped = args
+    hc = h[:, None]
+    _, _, _, d = _hermite(r, hc, w)
+    below = 2.0 / hc * (jr_apply(r, w[:-1]) - w[:-1])  # rows k = 1 … N
+    above = 2.0 / hc * (jr_inv_apply(r, w[1:]) - w[1:])  # rows k = 0 … N − 1
+    quad = pr_quadratic(r, d) / (hc * hc)  # rows k = 1 … N
+    z = jnp.zeros((1, 3), w.dtype)
+    out = base - jnp.concatenate([z, below + quad], axis=0) - jnp.concatenate([above, z], axis=0)
+    if clamped is not None:
+        out = jnp.concatenate([clamped[:1], out[1:-1], clamped[1:]], axis=0)
+    return out
 
-    w0 = solve_m(g(jnp.zeros((r.shape[0] + 1, 3), r.dtype)))
-    gmres = lx.GMRES(rtol=0.1 * tol, atol=0.1 * tol, restart=30, stagnation_iters=30)
-    solver = optx.Newton(rtol=tol, atol=tol, linear_solver=gmres)
-    sol = optx.root_find(
-        residual,
-        solver,
-        w0,
-        max_steps=max_steps,
-        adjoint=optx.ImplicitAdjoint(linear_solver=gmres),
-    )
+
+def _solve_m(b: Array, args) -> Array:
+    _, _, dl, d, du, _, _ = args
+    return jax.lax.linalg.tridiagonal_solve(dl, d, du, b)
+
+
+def _picard(w: Array, args) -> Array:
+    """One McEnnan / scipy RotationSpline step ω ← M⁻¹ g(ω)."""
+    return _solve_m(_g(w, args), args)
+
+
+def _residual(w: Array, args) -> Array:
+    return w - _picard(w, args)
+
+
+def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, max_steps: int,
+                       solver):
+    args = _global_system(r, h, clamped)
+    w0 = _picard(jnp.zeros((r.shape[0] + 1, 3), r.dtype), args)
+    # Backward pass: implicit function theorem; the operator I − ∂(M⁻¹g) is close to the
+    # identity, so matrix-free GMRES converges in a few iterations.
+    gmres = lx.GMRES(rtol=0.1 * tol, atol=0.1 * tol, restart=20, stagnation_iters=20)
+    adjoint = optx.ImplicitAdjoint(linear_solver=gmres)
+    if solver is None:
+        fp = optx.FixedPointIteration(rtol=tol, atol=tol)
+        sol = optx.fixed_point(_picard, fp, w0, args, max_steps=max_steps, adjoint=adjoint)
+    else:
+        sol = optx.root_find(_residual, solver, w0, args, max_steps=max_steps, adjoint=adjoint)
     return sol.value
 
 
@@ -179,7 +193,8 @@ class ParkRavani(FrozenSpline):
 
     - ``"global"`` (default): C² at every interior key, natural (zero angular acceleration)
       or clamped (given angular velocities) ends; bounded on long sequences. Solved with
-      optimistix Newton + GMRES on a tridiagonally preconditioned system, O(N) per step.
+      an optimistix fixed-point iteration whose step is one tridiagonal solve (McEnnan's
+      scheme, as in scipy), O(N) per step.
       With ``end_velocities=(r_0/h_0, r_{N−1}/h_{N−1})`` it is the spline scipy's
       `RotationSpline` computes.
     - ``"recursive"``: the published forward recursion via `jax.lax.scan` from a given
@@ -197,9 +212,14 @@ class ParkRavani(FrozenSpline):
             body angular velocities, each shape (3,), for clamped ends.
         initial_velocity: recursive only; body ω at times[0], shape (3,) (default 0).
         initial_acceleration: recursive only; body ω̇ at times[0], shape (3,) (default 0).
-        tol: global only; Newton tolerance on the knot velocities (default 1e-11 in
-            float64, 1e-5 in float32).
-        max_steps: global only; maximum Newton steps (default 32).
+        tol: global only; tolerance on the knot velocities (default 1e-11 in float64,
+            1e-5 in float32).
+        max_steps: global only; maximum iterations (default 256). Not converging raises
+            an error (an `EqxRuntimeError` under jit).
+        solver: global only; None (default) for the fixed-point iteration
+            ω ← M⁻¹ g(ω) (`optimistix.FixedPointIteration`), or any optimistix root finder
+            (e.g. ``optx.Newton(rtol, atol, linear_solver=lineax.GMRES(...))``), applied to
+            F(ω) = ω − M⁻¹ g(ω).
 
     Attributes:
         a, b, c: cubic coefficients per segment, shape (N − 1, 3) (in units of τ).
@@ -218,7 +238,8 @@ class ParkRavani(FrozenSpline):
         initial_velocity=None,
         initial_acceleration=None,
         tol: float | None = None,
-        max_steps: int = 32,
+        max_steps: int = 256,
+        solver=None,
     ):
         if method not in _METHODS:
             raise ValueError(f"`method` must be one of {_METHODS}, got {method!r}")
@@ -252,7 +273,7 @@ class ParkRavani(FrozenSpline):
                      _vec(end_velocities[1], "end_velocities[1]", dtype)]
                 )
             tol = _tol(dtype) if tol is None else float(tol)
-            knots = _global_velocities(r, h, clamped, tol, int(max_steps))
+            knots = _global_velocities(r, h, clamped, tol, int(max_steps), solver)
             a, b, c, _ = _hermite(r, h[:, None], knots)
         self._set(times=times, keys=rotations, a=a, b=b, c=c, knot_velocities=knots,
                   method=method)
