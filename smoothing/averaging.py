@@ -1,0 +1,508 @@
+"""Averages of sets of rotations (and rigid motions).
+
+Conventions: Hamilton quaternions, scalar first (``wxyz``), w ≥ 0 on output; rotation
+vectors ω with ‖ω‖ = angle; right perturbation R·exp(δ). Every average reduces over the
+**last batch axis**: an `SO3` of batch shape (*b, N) gives an `SO3` of batch shape (*b,).
+An `SE3` input is averaged by averaging its rotations with the chosen method and its
+translations by the weighted arithmetic mean Σ w_k t_k / Σ w_k.
+
+Weights have the batch shape (*b, N) (or broadcast to it), are non-negative and do not all
+vanish. Bad weights raise ``ValueError`` when they are concrete; under ``jit`` the average of
+a bad set is NaN in every component (and its gradient is 0, not NaN).
+
+Distances (DESIGN.md §5): geodesic θ(R, R_k) = ‖log(RᵀR_k)‖, chordal ‖R − R_k‖_F =
+2√2 sin(θ/2), quaternion min‖q ∓ q_k‖ = 2 sin(θ/4). The geodesic (Karcher, ML under
+isotropic noise) mean minimises Σ w_k θ(R, R_k)². It is unique when the data lie inside a
+geodesic ball of radius π/2 (Manton 2004; Hartley et al. 2013, Thm. 4); the quaternion and
+chordal means are closed-form second-order approximations of it (Gramkow 2001).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from . import _quat as Q
+from ._input import build_group, nan_where, prepare_weights, split_group
+
+__all__ = [
+    "chordal_mean",
+    "geodesic_mean",
+    "manton_mean",
+    "quaternion_mean",
+    "robust_mean",
+]
+
+_POWER_ITERATIONS = 16
+
+
+# ---------------------------------------------------------------------------------------
+# Array kernels: q (*b, N, 4) unit quaternions, w (*b, N) valid weights -> (*b, 4).
+
+
+def _dot(a, b):
+    return jnp.sum(a * b, axis=-1)
+
+
+def markley_matrix(q, w):
+    """S = Σ_k w_k q_k q_kᵀ (*b, 4, 4) of q (*b, N, 4), w (*b, N): one matrix product."""
+    return jnp.matmul(jnp.swapaxes(w[..., None] * q, -1, -2), q)
+
+
+def dominant_quaternion(s, v, iterations):
+    """Power iteration v ← S v / ‖S v‖ for the top eigenvector of S (*, 4, 4) from v (*, 4)."""
+    for _ in range(iterations):
+        v = Q.normalize(jnp.matmul(s, v[..., None])[..., 0])
+    return v
+
+
+def aligned_sum(q, w, ref):
+    """Σ_k w_k s_k q_k with s_k = sign(q_k·ref) ∈ {±1}; q (*b, N, 4), w (*b, N), ref (*b, 4)."""
+    sign = jnp.where(_dot(q, ref[..., None, :]) < 0, -1.0, 1.0).astype(q.dtype)
+    return jnp.matmul((w * sign)[..., None, :], q)[..., 0, :]
+
+
+def quaternion_mean_wxyz(q, w):
+    """Sign-aligned weighted quaternion sum, normalised; (*b, N, 4), (*b, N) -> (*b, 4).
+
+    The reference hemisphere is the dominant eigenvector of Markley's matrix
+    S = Σ w_k q_k q_kᵀ (sign invariant), found by power iteration on the 4×4 matrix,
+    started at the column of S with the largest diagonal entry. Aligning to one sample
+    instead fails at large spread.
+    """
+    s = markley_matrix(q, w)
+    start = jnp.argmax(jnp.diagonal(s, axis1=-2, axis2=-1), axis=-1)
+    v = jnp.take_along_axis(s, start[..., None, None], axis=-1)[..., 0]
+    v = dominant_quaternion(s, v, _POWER_ITERATIONS)
+    return Q.canonical(Q.normalize(aligned_sum(q, w, v)))
+
+
+def matrix_sum_from_markley(s):
+    """Σ w_k R(q_k) (*, 3, 3) from S = Σ w_k q_k q_kᵀ (*, 4, 4) (R is quadratic in q).
+
+    Uses w² + x² + y² + z² = 1 on the diagonal, e.g. R00 = w² + x² − y² − z².
+    """
+    ww, wx, wy, wz = s[..., 0, 0], s[..., 0, 1], s[..., 0, 2], s[..., 0, 3]
+    xx, xy, xz = s[..., 1, 1], s[..., 1, 2], s[..., 1, 3]
+    yy, yz, zz = s[..., 2, 2], s[..., 2, 3], s[..., 3, 3]
+    rows = [
+        [ww + xx - yy - zz, 2 * (xy - wz), 2 * (xz + wy)],
+        [2 * (xy + wz), ww - xx + yy - zz, 2 * (yz - wx)],
+        [2 * (xz - wy), 2 * (yz + wx), ww - xx - yy + zz],
+    ]
+    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def project_to_rotation(m):
+    """Nearest rotation in Frobenius norm to M (*, 3, 3): U diag(1, 1, det(UVᵀ)) Vᵀ.
+
+    The sign fix goes on the smallest singular pair (DESIGN.md §5; flipping an arbitrary
+    column of UVᵀ is a known bug). Returns the unit quaternion (*, 4), w ≥ 0.
+    """
+    u, _, vt = jnp.linalg.svd(m, full_matrices=False)
+    d = jnp.linalg.det(u @ vt)
+    fix = jnp.stack([jnp.ones_like(d), jnp.ones_like(d), d], axis=-1)
+    return Q.from_matrix((u * fix[..., None, :]) @ vt)
+
+
+def chordal_mean_wxyz(q, w):
+    """Chordal L2 mean: project Σ w_k R_k onto SO(3); (*b, N, 4), (*b, N) -> (*b, 4)."""
+    return project_to_rotation(matrix_sum_from_markley(markley_matrix(q, w)))
+
+
+def _init_wxyz(init, q, w, name="init"):
+    if init is None or (isinstance(init, str) and init == "quaternion"):
+        return quaternion_mean_wxyz(q, w)
+    if isinstance(init, str) and init == "chordal":
+        return chordal_mean_wxyz(q, w)
+    if isinstance(init, str):
+        raise ValueError(f"`{name}` must be 'quaternion', 'chordal' or an SO3, got {init!r}")
+    q0, _, _ = split_group(init, name)
+    if tuple(q0.shape[:-1]) != tuple(q.shape[:-2]):
+        raise ValueError(
+            f"`{name}` has batch shape {tuple(q0.shape[:-1])}, expected {tuple(q.shape[:-2])}"
+        )
+    return Q.normalize(q0.astype(q.dtype))
+
+
+def _relative_logs(q0, delta, q):
+    """ω_k = log((R₀ exp δ)ᵀ R_k): q0 (4,), delta (3,), q (N, 4) -> (N, 3)."""
+    centre = Q.qmul(q0, Q.qexp(delta))
+    return Q.qlog(Q.qmul(Q.qconj(centre)[None, :], q))
+
+
+def _reduced_step_impl(delta, q0, q, w):
+    """The negated Gauss-Newton step, in chart coordinates, of the N-residual problem.
+
+    Residuals r_k(δ) = √w_k ω_k(δ), ω_k = log(exp(−δ) A_k), A_k = R₀ᵀR_k. Their Jacobian is
+    −√w_k J_l⁻¹(ω_k) J_r(δ) (left perturbation of log: log(exp(ε)exp(ω)) ≈ ω + J_l⁻¹(ω)ε,
+    Barfoot 2017 §7.1.5; exp(δ + dδ) ≈ exp(δ) exp(J_r(δ)dδ)). With J_l⁻ᵀ = J_r⁻¹ and
+    J_r⁻¹(ω)ω = ω the normal equations collapse to 3×3:
+        JᵀJ = J_r(δ)ᵀ H J_r(δ),  H = Σ w_k J_r⁻¹(ω_k) J_l⁻¹(ω_k),  Jᵀr = −J_r(δ)ᵀ Σ w_k ω_k,
+    and J_r⁻¹J_l⁻¹ = (I + cK²)² − K²/4 = I + β(ωωᵀ − θ²I) with K = [ω]×, K⁴ = −θ²K²,
+    c = (1 − (θ/2)cot(θ/2))/θ², β = 2c − c²θ² − 1/4. The Gauss-Newton step is
+    J_r(δ)⁻¹ H⁻¹ Σ w_k ω_k; this returns its negative, ρ(δ), a 3-vector.
+    """
+    centre = Q.qmul(q0, Q.qexp(delta))
+    a = Q.canonical(Q.qmul(Q.qconj(centre)[None, :], q))  # (N, 4), w ≥ 0
+    aw, av = a[:, 0], a[:, 1:]
+    n2 = _dot(av, av)
+    small = n2 < Q.small_threshold(a.dtype) * aw * aw
+    scale = Q.log_scale(aw, n2)  # ω = s·v with s = θ/‖v‖ (DESIGN.md §2)
+    om = scale[:, None] * av
+    theta2 = scale * scale * n2
+    # c = (1 − (θ/2)cot(θ/2))/θ², and (θ/2)cot(θ/2) = s·w/2 because tan(θ/2) = ‖v‖/w;
+    # series 1/12 + θ²/720 + θ⁴/30240 (DESIGN.md §2).
+    t2_safe = jnp.where(small, jnp.ones_like(theta2), theta2)
+    c_exact = (1.0 - 0.5 * scale * aw) / t2_safe
+    c_series = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
+    c = jnp.where(small, c_series, c_exact)
+    beta = 2.0 * c - c * c * theta2 - 0.25
+    eye = jnp.eye(3, dtype=om.dtype)
+    wb_om = (w * beta)[:, None] * om
+    h = jnp.sum(w * (1.0 - beta * theta2)) * eye + wb_om.T @ om
+    g = w @ om
+    body_step = jnp.linalg.solve(h, g)
+    return -(Q.left_jacobian_inverse(-delta) @ body_step)  # J_r⁻¹(δ) = J_l⁻¹(−δ)
+
+
+@jax.custom_jvp
+def _reduced_residual(delta, q0, q, w):
+    return _reduced_step_impl(delta, q0, q, w)
+
+
+@_reduced_residual.defjvp
+def _reduced_residual_jvp(primals, tangents):
+    # Declared Jacobian dρ/dδ := I, so that optimistix's Gauss-Newton step −J⁻¹ρ is exactly
+    # the Gauss-Newton step of the N-residual problem. Only the derivative in δ is
+    # declared: optimistix differentiates this function only at first order in δ (the
+    # solver's linearisation and the implicit adjoint's rewrite ∇_δ ½‖ρ‖² = ρ); the implicit
+    # adjoint then differentiates ρ itself (this rule's primal), whose zero set is the
+    # stationarity condition Σ w_k ω_k = 0, exactly.
+    out = _reduced_step_impl(*primals)
+    return out, tangents[0]
+
+
+def _full_residual(delta, args):
+    q0, q, w = args
+    # Double-where: √w has an infinite derivative at w = 0.
+    pos = w > 0
+    sw = jnp.where(pos, jnp.sqrt(jnp.where(pos, w, jnp.ones_like(w))), jnp.zeros_like(w))
+    return sw[:, None] * _relative_logs(q0, delta, q)
+
+
+def _default_tolerances(dtype, rtol, atol):
+    # Gauss-Newton converges linearly at a rate ~ E[θ²]/10 here, and optimistix stops once
+    # the last step is below tolerance, so the final error is ~100× below it.
+    tol = 1e-8 if jnp.finfo(dtype).bits >= 64 else 1e-5
+    return (tol if rtol is None else rtol), (tol if atol is None else atol)
+
+
+def _flatten_sets(q, w, q0):
+    """(B, N, 4), (B, N), (B, 4) views of (*b, N, 4), (*b, N), (*b, 4)."""
+    n = q.shape[-2]
+    return q.reshape(-1, n, 4), w.reshape(-1, n), q0.reshape(-1, 4)
+
+
+def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
+    """One set: q0 (4,), q (N, 4), w (N,) -> (mean (4,), info dict)."""
+    if reduced:
+
+        def fn(delta, args):
+            return _reduced_residual(delta, *args)
+
+    else:
+        fn = _full_residual
+    sol = optx.least_squares(
+        fn,
+        solver,
+        jnp.zeros((3,), q.dtype),
+        args=(q0, q, w),
+        max_steps=max_steps,
+        adjoint=adjoint,
+        throw=throw,
+    )
+    mean = Q.canonical(Q.qmul(q0, Q.qexp(sol.value)))
+    om = Q.qlog(Q.qmul(Q.qconj(mean)[None, :], q))
+    info = {
+        "num_steps": sol.stats["num_steps"],
+        "converged": sol.result == optx.RESULTS.successful,
+        "cost": jnp.sum(w * _dot(om, om)),
+    }
+    return mean, info
+
+
+def _finish(q_mean, bad, t, w, is_se3, batch):
+    q_mean = nan_where(bad, q_mean.reshape((*batch, 4)))
+    t_mean = None
+    if is_se3:
+        t_mean = jnp.sum(w[..., None] * t, axis=-2) / jnp.sum(w, axis=-1)[..., None]
+        t_mean = nan_where(bad, t_mean)
+    return build_group(q_mean, t_mean, is_se3)
+
+
+def _prepare(R, weights):
+    q, t, is_se3 = split_group(R)
+    batch_shape = tuple(q.shape[:-1])
+    w, bad = prepare_weights(weights, batch_shape, q.dtype)
+    return Q.normalize(q), t, is_se3, w, bad
+
+
+# ---------------------------------------------------------------------------------------
+# Public API.
+
+
+def quaternion_mean(R, weights=None):
+    """Quaternion (sign-aligned barycentre) mean: align signs, weighted sum, normalise.
+
+    The signs are aligned to a robust reference, the dominant eigenvector of Markley's
+    matrix Σ w_k q_k q_kᵀ found by three power iterations (sign invariant, so q and −q give
+    the same answer); aligning to the first element instead gives errors of tens of degrees
+    at large spread. The result minimises Σ w_k ‖q ∓ q_k‖² (quaternion distance 2 sin(θ/4)).
+
+    Arguments:
+        R: an `SO3` of batch shape (*b, N), or an `SE3` (translations averaged by the
+            weighted mean).
+        weights: non-negative weights of shape (*b, N) (or broadcastable), default uniform.
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b,).
+    """
+    q, t, is_se3, w, bad = _prepare(R, weights)
+    return _finish(quaternion_mean_wxyz(q, w), bad, t, w, is_se3, q.shape[:-2])
+
+
+def chordal_mean(R, weights=None):
+    """Chordal L2 mean: the rotation nearest (Frobenius) to M = Σ w_k R_k.
+
+    With M = UΣVᵀ, the mean is U diag(1, 1, det(UVᵀ)) Vᵀ (Hartley et al. 2013, §5.2). It
+    minimises Σ w_k ‖R − R_k‖²_F and equals Markley's eigenvector method (the top
+    eigenvector of Σ w_k q_k q_kᵀ, Markley et al. 2007), which is what scipy's
+    ``Rotation.mean`` computes.
+
+    Arguments:
+        R: an `SO3` of batch shape (*b, N), or an `SE3`.
+        weights: non-negative weights of shape (*b, N), default uniform.
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b,).
+    """
+    q, t, is_se3, w, bad = _prepare(R, weights)
+    return _finish(chordal_mean_wxyz(q, w), bad, t, w, is_se3, q.shape[:-2])
+
+
+def geodesic_mean(
+    R,
+    weights=None,
+    *,
+    solver: Any = None,
+    init: Any = None,
+    max_steps: int = 16,
+    rtol: float | None = None,
+    atol: float | None = None,
+    adjoint: Any = None,
+    throw: bool = False,
+    return_info: bool = False,
+):
+    """Geodesic (Karcher / maximum-likelihood) mean: argmin_R Σ w_k θ(R, R_k)².
+
+    Solved with ``optimistix.least_squares`` over a tangent step δ around R₀ = `init`, with
+    residuals r_k(δ) = √w_k · log((R₀ exp δ)ᵀ R_k). The mean is unique (and the solve
+    converges from the default start) when the data lie inside a geodesic ball of radius
+    π/2; for wider sets it is a local minimiser near `init`.
+
+    With a Gauss-Newton solver (the default ``optimistix.GaussNewton``) the solver is
+    given an equivalent 3-residual problem: ρ(δ) = −J_r(δ)⁻¹ H⁻¹ Σ w_k ω_k with declared
+    Jacobian I, whose Gauss-Newton iterates are exactly those of the N residuals (the
+    residual Jacobian has analytic −√w_k J_l⁻¹(ω_k) J_r(δ) blocks, so the normal equations
+    are 3×3; see ``_reduced_step_impl``). Any other optimistix least-squares solver or
+    minimiser (e.g. ``LevenbergMarquardt``, ``BFGS``) gets the N residuals r_k.
+
+    Gradients (w.r.t. the rotations and the weights) use implicit differentiation
+    (``optimistix.ImplicitAdjoint``) of the stationarity condition Σ w_k ω_k = 0.
+
+    Arguments:
+        R: an `SO3` of batch shape (*b, N), or an `SE3`.
+        weights: non-negative weights of shape (*b, N), default uniform.
+        solver: an optimistix least-squares solver or minimiser; default
+            ``optimistix.GaussNewton(rtol, atol)``.
+        init: the start R₀: ``"quaternion"`` (default), ``"chordal"``, or an `SO3` of batch
+            shape (*b,). It is held fixed under differentiation (the mean does not depend
+            on it).
+        max_steps: the solver's step limit.
+        rtol, atol: tolerances of the default solver (default 1e-8 in float64, 1e-5 in
+            float32; the error at termination is far below: see the module notes).
+        adjoint: optimistix adjoint, default ``optimistix.ImplicitAdjoint()``.
+        throw: passed to optimistix: raise if the solve fails (e.g. runs out of steps).
+            Default False: check ``info["converged"]`` instead.
+        return_info: also return a dict of arrays of shape (*b,): ``num_steps`` (the
+            optimistix step count, which includes the final step that detects
+            convergence), ``converged`` (bool) and ``cost`` (Σ w_k θ_k² at the result).
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
+    """
+    q, t, is_se3, w, bad = _prepare(R, weights)
+    rtol, atol = _default_tolerances(q.dtype, rtol, atol)
+    if solver is None:
+        solver = optx.GaussNewton(rtol=rtol, atol=atol)
+    if adjoint is None:
+        adjoint = optx.ImplicitAdjoint()
+    reduced = isinstance(solver, optx.GaussNewton)
+    q0 = jax.lax.stop_gradient(_init_wxyz(init, q, w))
+    batch = q.shape[:-2]
+    qf, wf, q0f = _flatten_sets(q, w, q0)
+    mean, info = jax.vmap(
+        lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
+    )(q0f, qf, wf)
+    out = _finish(mean, bad, t, w, is_se3, batch)
+    if return_info:
+        info = {k: v.reshape(batch) for k, v in info.items()}
+        info["cost"] = jnp.where(bad, jnp.nan, info["cost"])
+        return out, info
+    return out
+
+
+def manton_mean(
+    R,
+    weights=None,
+    *,
+    init: Any = None,
+    max_steps: int = 100,
+    tol: float | None = None,
+    return_info: bool = False,
+):
+    """Geodesic mean by Manton's fixed point R ← R exp(Σ w_k log(RᵀR_k) / Σ w_k).
+
+    The classic baseline for `geodesic_mean` (Manton 2004): it converges to the unique mean
+    when the data lie inside a geodesic ball of radius π/2, linearly, at a rate that
+    grows with the spread. A ``lax.while_loop``: it supports ``jit`` and ``vmap`` and
+    forward-mode differentiation, but not ``jax.grad`` (use `geodesic_mean` for that).
+
+    Arguments:
+        R: an `SO3` of batch shape (*b, N), or an `SE3`.
+        weights: non-negative weights of shape (*b, N), default uniform.
+        init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
+        max_steps: the iteration limit.
+        tol: stop when every set's step angle is below this (default 1e-12 in float64,
+            1e-6 in float32).
+        return_info: also return a dict with ``num_steps`` of shape () (iterations run,
+            shared by the batch) and ``converged`` of shape (*b,).
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
+    """
+    q, t, is_se3, w, bad = _prepare(R, weights)
+    if tol is None:
+        tol = 1e-12 if jnp.finfo(q.dtype).bits >= 64 else 1e-6
+    q0 = _init_wxyz(init, q, w)
+    wn = w / jnp.sum(w, axis=-1, keepdims=True)
+
+    def step(qm):
+        om = Q.qlog(Q.qmul(Q.qconj(qm)[..., None, :], q))
+        delta = jnp.sum(wn[..., None] * om, axis=-2)
+        return Q.normalize(Q.qmul(qm, Q.qexp(delta))), jnp.linalg.norm(delta, axis=-1)
+
+    def cond(state):
+        i, _, size = state
+        return (i < max_steps) & jnp.any(size >= tol)
+
+    def body(state):
+        i, qm, _ = state
+        qm, size = step(qm)
+        return i + 1, qm, jnp.where(bad, 0.0, size)
+
+    init_size = jnp.full(q.shape[:-2], jnp.inf, q.dtype)
+    n, qm, size = jax.lax.while_loop(cond, body, (jnp.asarray(0), q0, init_size))
+    out = _finish(Q.canonical(qm), bad, t, w, is_se3, q.shape[:-2])
+    if return_info:
+        return out, {"num_steps": n, "converged": size < tol}
+    return out
+
+
+def _robust_fixed_point(delta, args):
+    """One IRLS / Weiszfeld step in chart coordinates around R₀ (one set)."""
+    q0, q, w, loss, threshold, eps = args
+    om = _relative_logs(q0, delta, q)
+    theta2 = _dot(om, om)
+    # Double-where: θ = ‖ω‖ has an infinite derivative at 0.
+    pos = theta2 > eps * eps
+    theta = jnp.where(pos, jnp.sqrt(jnp.where(pos, theta2, jnp.ones_like(theta2))), eps)
+    # IRLS weights ψ(θ)/θ (Hartley et al. 2013, §6): Huber min(1, c/θ), L1 1/θ (Weiszfeld).
+    huber = jnp.minimum(1.0, threshold / theta)
+    l1 = 1.0 / theta
+    u = w * jnp.where(loss == 0, huber, l1)
+    body_step = jnp.sum(u[:, None] * om, axis=0) / jnp.sum(u)
+    return delta + Q.left_jacobian_inverse(-delta) @ body_step  # J_r⁻¹(δ) = J_l⁻¹(−δ)
+
+
+def robust_mean(
+    R,
+    weights=None,
+    *,
+    loss: str = "huber",
+    threshold: float = 0.1,
+    init: Any = None,
+    max_steps: int = 100,
+    rtol: float | None = None,
+    atol: float | None = None,
+    throw: bool = False,
+    return_info: bool = False,
+):
+    """Robust rotation average: argmin_R Σ w_k ρ(θ(R, R_k)) by IRLS on geodesic distance.
+
+    ``loss="huber"``: ρ(θ) = θ²/2 for θ ≤ c, c(θ − c/2) beyond (c = `threshold`, radians).
+    ``loss="l1"``: ρ(θ) = θ, the geodesic median, by the Weiszfeld algorithm on SO(3)
+    (Hartley et al. 2013, Alg. 3). Each iteration takes a weighted Manton step with the
+    IRLS weights w_k ψ(θ_k)/θ_k. The iteration is an ``optimistix.fixed_point`` in a chart
+    around `init`, so gradients come from implicit differentiation (``ImplicitAdjoint``).
+    The translations of an `SE3` input are averaged with the given (not the IRLS) weights.
+    Distances below a small ε (1e-6 float64, 1e-3 float32) are clamped to ε in the IRLS
+    weights, so a mean that lands on a data point stays finite.
+
+    Arguments:
+        R: an `SO3` of batch shape (*b, N), or an `SE3`.
+        weights: non-negative weights of shape (*b, N), default uniform.
+        loss: ``"huber"`` or ``"l1"``.
+        threshold: the Huber threshold c in radians (ignored for ``"l1"``).
+        init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
+        max_steps: the iteration limit.
+        rtol, atol: fixed-point tolerances (default 1e-8 float64, 1e-5 float32).
+        throw: raise if the iteration does not converge (default False).
+        return_info: also return a dict with ``num_steps`` and ``converged``, each (*b,).
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
+    """
+    if loss not in ("huber", "l1"):
+        raise ValueError(f"`loss` must be 'huber' or 'l1', got {loss!r}")
+    q, t, is_se3, w, bad = _prepare(R, weights)
+    rtol, atol = _default_tolerances(q.dtype, rtol, atol)
+    eps = 1e-6 if jnp.finfo(q.dtype).bits >= 64 else 1e-3
+    q0 = jax.lax.stop_gradient(_init_wxyz(init, q, w))
+    batch = q.shape[:-2]
+    qf, wf, q0f = _flatten_sets(q, w, q0)
+    loss_code = jnp.asarray(0 if loss == "huber" else 1)
+    thr = jnp.asarray(threshold, q.dtype)
+    solver = optx.FixedPointIteration(rtol=rtol, atol=atol)
+
+    def one(a, b, c):
+        sol = optx.fixed_point(
+            _robust_fixed_point,
+            solver,
+            jnp.zeros((3,), q.dtype),
+            args=(a, b, c, loss_code, thr, eps),
+            max_steps=max_steps,
+            throw=throw,
+        )
+        mean = Q.canonical(Q.qmul(a, Q.qexp(sol.value)))
+        return mean, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
+
+    mean, steps, ok = jax.vmap(one)(q0f, qf, wf)
+    out = _finish(mean, bad, t, w, is_se3, batch)
+    if return_info:
+        return out, {"num_steps": steps.reshape(batch), "converged": ok.reshape(batch)}
+    return out

@@ -1,0 +1,208 @@
+"""Temporal smoothing of rotation (and rigid-motion) trajectories.
+
+A trajectory has time on its **last batch axis**: an `SO3` of batch shape (*b, T). Each
+output sample t is a weighted average of the samples t + j, j = −h..h, with the kernel's
+weights (K = 2h + 1 taps, K odd), computed as
+
+- ``"quaternion"``: the sign-aligned kernel-weighted sum of quaternions, normalised (the
+  lecture's recipe: a temporal convolution followed by normalisation);
+- ``"chordal"``: the kernel-weighted sum of rotation matrices, projected onto SO(3) (SVD);
+- ``"geodesic"``: the weighted geodesic (ML) mean of each window (`geodesic_mean`);
+- ``"robust"``: the weighted robust mean of each window (`robust_mean`).
+
+The quaternion and chordal methods are written as sums of K shifted slices of the (padded)
+sequence, so memory stays O(T) (no (T, K, 4) copy of the windows); the geodesic and robust
+methods gather the (T, K) windows and solve all of them at once (vectorised).
+
+Edge modes (what the window sees beyond the ends of the sequence):
+
+- ``"nearest"``: the sequence is extended by repeating its first and last samples.
+- ``"shrink"``: the window shrinks symmetrically near the ends: at distance d from the
+  nearest end only the taps |j| ≤ d are used (renormalised), so the end samples are kept
+  unchanged and the window stays centred (no lag at the ends).
+- ``"truncate"``: taps that fall outside the sequence are dropped and the remaining
+  weights renormalised (a one-sided window near the ends).
+- ``"wrap"``: periodic extension (for closed trajectories).
+
+The translations of an `SE3` trajectory are smoothed by the same normalised weights.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _quat as Q
+from ._input import build_group, is_concrete, nan_where, split_group
+from .averaging import geodesic_mean, project_to_rotation, robust_mean
+
+__all__ = ["smooth"]
+
+_METHODS = ("quaternion", "chordal", "geodesic", "robust")
+_MODES = ("nearest", "shrink", "truncate", "wrap")
+_POWER_ITERATIONS = 2
+
+
+def _check_kernel(kernel, dtype):
+    k = jnp.asarray(kernel)
+    if k.ndim != 1:
+        raise ValueError(f"`kernel` must be 1-D, got shape {tuple(k.shape)}")
+    if k.shape[0] % 2 == 0:
+        raise ValueError(f"`kernel` must have an odd number of taps, got {k.shape[0]}")
+    if k.dtype.kind not in "biuf":
+        raise ValueError(f"`kernel` must be real, got dtype {k.dtype}")
+    k = k.astype(dtype)
+    if is_concrete(kernel):
+        kn = np.asarray(k)
+        if not np.all(np.isfinite(kn)) or np.any(kn < 0) or not kn.sum() > 0:
+            raise ValueError("`kernel` must be finite, non-negative and not sum to zero")
+    bad = jnp.any(k < 0) | jnp.any(~jnp.isfinite(k)) | ~(jnp.sum(k) > 0)
+    return jnp.where(bad, jnp.ones_like(k), k), bad
+
+
+def _valid_masks(mode: str, t_len: int, k_len: int):
+    """valid[i, t] (K, T) numpy bool: may tap i (offset i − h) be used at time t."""
+    h = k_len // 2
+    t = np.arange(t_len)[None, :]
+    o = np.arange(k_len)[:, None] - h
+    if mode == "truncate":
+        return (t + o >= 0) & (t + o <= t_len - 1)
+    if mode == "shrink":
+        return np.abs(o) <= np.minimum(t, t_len - 1 - t)
+    return np.ones((k_len, t_len), bool)
+
+
+def _tap_weights(k, mode: str, t_len: int):
+    """Per-tap weights u[i] (K, T), normalised so that Σ_i u[i, t] = 1."""
+    valid = _valid_masks(mode, t_len, k.shape[0])
+    u = jnp.where(jnp.asarray(valid), k[:, None], jnp.zeros_like(k)[:, None])
+    return u / jnp.sum(u, axis=0, keepdims=True)
+
+
+def _pad_time(x, h: int, mode: str, time_axis: int):
+    """Extend x along `time_axis` by h samples on each side (edge or periodic)."""
+    if h == 0:
+        return x
+    width = [(0, 0)] * x.ndim
+    width[time_axis] = (h, h)
+    return jnp.pad(x, width, mode="wrap" if mode == "wrap" else "edge")
+
+
+def _time_column(u_i, ndim: int, trailing: int):
+    """(T,) weights shaped (1, .., 1, T, 1 × trailing) for explicit broadcasting."""
+    return u_i.reshape((1,) * (ndim - 1 - trailing) + (u_i.shape[0],) + (1,) * trailing)
+
+
+def _shifted_sum(xp, u, t_len: int, trailing: int, factor=None):
+    """Σ_i u[i, t] · f_i(t) · xp[..., t + i, ...] as K static shifted slices (O(T) memory).
+
+    xp: the padded sequence with time on axis −1 − trailing; factor(slice) (optional)
+    returns an extra per-sample weight of shape (*b, T).
+    """
+    ax = xp.ndim - 1 - trailing
+    acc = None
+    for i in range(u.shape[0]):
+        sl = [slice(None)] * xp.ndim
+        sl[ax] = slice(i, i + t_len)
+        xi = xp[tuple(sl)]
+        wi = _time_column(u[i], xp.ndim, trailing)
+        if factor is not None:
+            wi = wi * factor(xi).reshape(xi.shape[: ax + 1] + (1,) * trailing)
+        term = wi * xi
+        acc = term if acc is None else acc + term
+    return acc
+
+
+def _smooth_quaternion(q, u, mode):
+    """Sign-aligned convolution of q (*b, T, 4), normalised; reference per window by
+    power iteration v ← Σ_i u_i q_{t+i} (q_{t+i}·v) from the centre sample."""
+    t_len, h = q.shape[-2], u.shape[0] // 2
+    qp = _pad_time(q, h, mode, q.ndim - 2)
+    v = q
+    for _ in range(_POWER_ITERATIONS):
+        ref = v
+        v = Q.normalize(_shifted_sum(qp, u, t_len, 1, lambda xi, r=ref: jnp.sum(xi * r, -1)))
+
+    def sign(xi):
+        return jnp.where(jnp.sum(xi * v, axis=-1) < 0, -1.0, 1.0).astype(q.dtype)
+
+    return Q.canonical(Q.normalize(_shifted_sum(qp, u, t_len, 1, sign)))
+
+
+def _smooth_chordal(q, u, mode):
+    """Convolution of the rotation matrices of q (*b, T, 4), projected onto SO(3)."""
+    t_len, h = q.shape[-2], u.shape[0] // 2
+    rp = _pad_time(Q.as_matrix(q), h, mode, q.ndim - 2)
+    return project_to_rotation(_shifted_sum(rp, u, t_len, 2))
+
+
+def _window_indices(mode: str, t_len: int, k_len: int):
+    """idx[t, i] (T, K) numpy int: the sample that tap i of window t reads."""
+    h = k_len // 2
+    idx = np.arange(t_len)[:, None] + np.arange(k_len)[None, :] - h
+    if mode == "wrap":
+        return np.mod(idx, t_len)
+    return np.clip(idx, 0, t_len - 1)
+
+
+def smooth(trajectory, kernel, *, method: str = "quaternion", mode: str = "nearest", **kwargs):
+    """Smooth a rotation or rigid-motion trajectory with a temporal kernel.
+
+    See the module notes for the methods and edge modes. Works under ``jit`` (the
+    kernel length, `method` and `mode` are static) and ``vmap``, and is differentiable
+    in the trajectory and in the kernel values.
+
+    Arguments:
+        trajectory: an `SO3` of batch shape (*b, T) (time on the last batch axis), or an
+            `SE3` (translations smoothed with the same weights).
+        kernel: non-negative weights of shape (K,), K odd, e.g. ``binomial_kernel(5)``
+            = [1, 4, 6, 4, 1]/16. It is normalised to sum 1 (per window, after the edge
+            mode drops taps).
+        method: ``"quaternion"`` (default), ``"chordal"``, ``"geodesic"`` or ``"robust"``.
+        mode: ``"nearest"`` (default), ``"shrink"``, ``"truncate"`` or ``"wrap"``.
+        **kwargs: passed on to `geodesic_mean` / `robust_mean` (e.g. ``loss``,
+            ``max_steps``); not accepted by the quaternion and chordal methods.
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b, T). A kernel with negative or non-finite
+        taps, or summing to zero, raises ``ValueError`` when concrete and gives NaN under
+        ``jit``.
+
+    Raises:
+        ValueError: for an unknown method or mode, a kernel of even length or not 1-D, a
+            trajectory without a time axis or of length 0, or a bad concrete kernel.
+    """
+    if method not in _METHODS:
+        raise ValueError(f"`method` must be one of {_METHODS}, got {method!r}")
+    if mode not in _MODES:
+        raise ValueError(f"`mode` must be one of {_MODES}, got {mode!r}")
+    if kwargs and method in ("quaternion", "chordal"):
+        raise ValueError(f"method {method!r} takes no extra arguments, got {sorted(kwargs)}")
+    q, t, is_se3 = split_group(trajectory, "trajectory")
+    batch = tuple(q.shape[:-1])
+    if len(batch) == 0:
+        raise ValueError("`trajectory` needs a time axis (its last batch axis); got batch ()")
+    t_len = batch[-1]
+    if t_len == 0:
+        raise ValueError("cannot smooth an empty trajectory (T = 0)")
+    k, bad = _check_kernel(kernel, q.dtype)
+    q = Q.normalize(q)
+    u = _tap_weights(k, mode, t_len)  # (K, T)
+
+    if method == "quaternion":
+        q_out = _smooth_quaternion(q, u, mode)
+    elif method == "chordal":
+        q_out = _smooth_chordal(q, u, mode)
+    else:
+        idx = _window_indices(mode, t_len, k.shape[0])
+        windows = build_group(q[..., idx, :], None, False)  # (*b, T, K)
+        mean = geodesic_mean if method == "geodesic" else robust_mean
+        q_out = mean(windows, weights=u.T, **kwargs).wxyz
+
+    t_out = None
+    if is_se3:
+        h = k.shape[0] // 2
+        tp = _pad_time(t, h, mode, t.ndim - 2)
+        t_out = nan_where(jnp.broadcast_to(bad, batch), _shifted_sum(tp, u, t_len, 1))
+    q_out = nan_where(jnp.broadcast_to(bad, batch), q_out)
+    return build_group(q_out, t_out, is_se3)
