@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from decimal import Decimal, getcontext
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 Array = jax.Array
+getcontext().prec = 60
 
 
 # ---------------------------------------------------------------------------------------
@@ -223,3 +225,94 @@ def coeff_left_jacobian_inverse(theta2: Array) -> Array:
         c,
         lambda t, t2: (1.0 - 0.5 * t * jnp.cos(0.5 * t) / jnp.sin(0.5 * t)) / t2,
     )
+
+
+# ---------------------------------------------------------------------------------------
+# Vectorisable sin/cos and atan2.
+#
+# XLA's CPU backend evaluates sin, cos and atan2 element by element through libm (about
+# 10 ns each here), which made them the whole cost of exp and log. These versions are plain
+# multiply-adds that XLA vectorises: a Cody–Waite range reduction and Taylor polynomials,
+# whose truncation error is below the dtype's rounding (the number of terms depends on the
+# dtype). The argument reduction is exact for |x| < 2¹³ (float32) and 2²⁷ (float64);
+# rotation angles are far inside that.
+
+_PI_2 = Decimal("1.57079632679489661923132169163975144209858469968755291048747")
+
+
+def _cody_waite(bits: int, parts: int, dtype) -> tuple[float, ...]:
+    """π/2 as a sum of floats, each but the last with at most `bits` significant bits."""
+    out, rest = [], _PI_2
+    for i in range(parts):
+        x = float(rest)
+        if i < parts - 1:
+            m, e = math.frexp(x)
+            x = math.ldexp(math.floor(m * 2**bits) / 2**bits, e)
+        x = float(np.asarray(x, dtype))
+        out.append(x)
+        rest -= Decimal(x)
+    return tuple(out)
+
+
+_REDUCTION = {4: _cody_waite(11, 3, np.float32), 8: _cody_waite(26, 3, np.float64)}
+# Taylor terms kept: |r| ≤ π/4 gives a truncation error below 2e-9 (float32) / 5e-17.
+_SIN_TERMS = {4: 5, 8: 8}
+_SIN_COEFFS = {k: [(-1) ** j / _f(2 * j + 1) for j in range(n)] for k, n in _SIN_TERMS.items()}
+_COS_COEFFS = {k: [(-1) ** j / _f(2 * j) for j in range(n + 1)] for k, n in _SIN_TERMS.items()}
+# atan(z)/z = Σ (−z²)ᵏ/(2k+1) for |z| ≤ tan(π/8) ≈ 0.414: terms until 0.414^(2k+1) < ε.
+_ATAN_TERMS = {4: 10, 8: 21}
+_ATAN_COEFFS = {k: [(-1) ** j / (2 * j + 1) for j in range(n)] for k, n in _ATAN_TERMS.items()}
+_TAN_PI_8 = math.sqrt(2.0) - 1.0
+
+
+def _size(x: Array) -> int:
+    return 8 if jnp.dtype(x.dtype).itemsize > 4 else 4
+
+
+def sincos(x: Array) -> tuple[Array, Array]:
+    """(sin x, cos x) by multiply-adds only; accurate to a few ulp for |x| < 2¹³/2²⁷.
+
+    Arguments:
+        x: any shape, floating.
+
+    Returns:
+        (sin x, cos x), each of the shape of x. Differentiable (the derivative is that of
+        the polynomials, accurate to the same order).
+    """
+    size = _size(x)
+    c1, c2, c3 = _REDUCTION[size]
+    k = jnp.round(x * (1.0 / float(_PI_2)))
+    r = ((x - k * c1) - k * c2) - k * c3  # r ∈ [−π/4, π/4]
+    r2 = r * r
+    s = r * horner(r2, _SIN_COEFFS[size])
+    c = horner(r2, _COS_COEFFS[size])
+    q = k - 4.0 * jnp.floor(0.25 * k)  # quadrant 0..3
+    swap = (q == 1.0) | (q == 3.0)
+    sin_x = jnp.where(swap, c, s)
+    cos_x = jnp.where(swap, s, c)
+    sin_x = jnp.where(q >= 2.0, -sin_x, sin_x)
+    cos_x = jnp.where((q == 1.0) | (q == 2.0), -cos_x, cos_x)
+    return sin_x, cos_x
+
+
+def atan_over_z(z2: Array) -> Array:
+    """atan(z)/z as a polynomial in z², for z² ≤ tan²(π/8) (smooth, NaN-free at 0)."""
+    return horner(z2, _ATAN_COEFFS[_size(z2)])
+
+
+def atan2_first_quadrant(y: Array, x: Array) -> Array:
+    """atan2(y, x) for y ≥ 0, x ≥ 0 (not both 0), by multiply-adds, one division.
+
+    Reduces to |z| ≤ tan(π/8) with atan(z) = π/2 − atan(1/z) and
+    atan(z) = π/4 + atan((z − 1)/(z + 1)), then `atan_over_z`.
+    """
+    big = y > x
+    num = jnp.where(big, x, y)
+    den = jnp.where(big, y, x)  # z = num/den ∈ [0, 1]
+    shift = num > _TAN_PI_8 * den
+    # (z − 1)/(z + 1) = (num − den)/(num + den): one division either way.
+    top = jnp.where(shift, num - den, num)
+    bottom = jnp.where(shift, num + den, den)
+    z = top / bottom
+    a = z * atan_over_z(z * z) + jnp.where(shift, 0.25 * math.pi, 0.0)
+    return jnp.where(big, 0.5 * math.pi - a, a)

@@ -37,10 +37,10 @@ def _exp_wxyz(omega: Array) -> Array:
     small = theta2 < nm.small_angle_threshold(omega.dtype)
     # Double where: the closed form never sees θ = 0, so its gradient cannot be NaN there.
     theta = jnp.sqrt(jnp.where(small, jnp.ones_like(theta2), theta2))
-    half = 0.5 * theta
+    sin_half, cos_half = nm.sincos(0.5 * theta)
     # Series: sin(θ/2)/θ ≈ ½ − θ²/48 + θ⁴/3840, cos(θ/2) ≈ 1 − θ²/8 + θ⁴/384.
-    s = jnp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, jnp.sin(half) / theta)
-    c = jnp.where(small, 1.0 - theta2 / 8.0 + theta2 * theta2 / 384.0, jnp.cos(half))
+    s = jnp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, sin_half / theta)
+    c = jnp.where(small, 1.0 - theta2 / 8.0 + theta2 * theta2 / 384.0, cos_half)
     # Canonical sign (w ≥ 0): for 2π < θ < 4π (mod 4π) the half angle has cos < 0.
     s = jnp.where(c < 0, -s, s)
     c = jnp.abs(c)
@@ -54,14 +54,16 @@ def _log_wxyz(q: Array) -> Array:
     w = jnp.abs(w)
     v = jnp.where(flip[..., None], -v, v)
     n2 = jnp.sum(v * v, axis=-1)
-    small = n2 < nm.small_angle_threshold(q.dtype)
-    # Double where: atan2(n, w)/n never sees n = 0, the series never sees w = 0 (θ = π).
-    n = jnp.sqrt(jnp.where(small, jnp.ones_like(n2), n2))
-    ws = jnp.where(small, w, jnp.ones_like(w))
-    # θ/n = 2 atan2(n, w)/n; series 2/w (1 − n²/(3w²) + n⁴/(5w⁴)) from atan's series.
-    r2 = n2 / (ws * ws)
-    series = 2.0 / ws * (1.0 - r2 / 3.0 + r2 * r2 / 5.0)
-    factor = jnp.where(small, series, 2.0 * jnp.arctan2(n, w) / n)
+    # ω = (θ/n) v with θ = 2 atan2(n, w), n = ‖v‖. For θ < π/4 (n < tan(π/8) w) write
+    # θ/n = (2/w) · atan(z)/z with z = n/w: a polynomial in z², smooth at n = 0, with no
+    # division by n. Elsewhere n ≥ sin(π/8)‖q‖ and the division is safe.
+    near = n2 < (nm._TAN_PI_8**2) * (w * w)
+    # Double where: each branch only sees arguments from its own region.
+    ws = jnp.where(near, w, jnp.ones_like(w))
+    n = jnp.sqrt(jnp.where(near, jnp.ones_like(n2), n2))
+    factor_near = 2.0 / ws * nm.atan_over_z(n2 / (ws * ws))
+    factor_far = 2.0 * nm.atan2_first_quadrant(n, w) / n
+    factor = jnp.where(near, factor_near, factor_far)
     return factor[..., None] * v
 
 
@@ -311,7 +313,7 @@ class SO3:
 
     def inverse(self) -> SO3:
         """The inverse rotations (the conjugate quaternions)."""
-        return self._wrap(self.wxyz * jnp.asarray([1.0, -1.0, -1.0, -1.0], self.dtype))
+        return self._wrap(jnp.concatenate([self.wxyz[..., :1], -self.wxyz[..., 1:]], axis=-1))
 
     def normalize(self) -> SO3:
         """Re-normalises the quaternions to unit length, with w ≥ 0."""
@@ -466,7 +468,7 @@ def geodesic_distance(a: SO3, b: SO3) -> Array:
     """The geodesic distance d(a, b) = ‖log(aᵀb)‖: the relative angle, in [0, π].
 
     Computed as 2 atan2(‖v‖, |w|) of the relative quaternion (accurate at all angles). Its
-    gradient at a = b is defined as 0 (the distance is not differentiable there; use the
+    gradient at a = b is finite (0 for bit-identical rotations; the distance is not differentiable there: use the
     squared distance ‖log(aᵀb)‖² for smooth objectives).
 
     Arguments:

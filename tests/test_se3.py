@@ -85,7 +85,9 @@ def test_group_operations():
     lhs = lie.rplus(a, delta).as_matrix()
     rhs = (SE3.exp((a.adjoint() @ delta[..., None])[..., 0]) @ a).as_matrix()
     np.testing.assert_allclose(lhs, rhs, atol=1e-11)
-    np.testing.assert_allclose(lie.rplus(a, lie.rminus(b, a)).as_matrix(), (b @ a.inverse() @ a).as_matrix(), atol=1e-10)
+    np.testing.assert_allclose(
+        lie.rplus(a, lie.rminus(b, a)).as_matrix(), (b @ a.inverse() @ a).as_matrix(), atol=1e-10
+    )
     # Broadcasting constructor, identity, float32.
     c = SE3.from_rotation_translation(SO3.identity(), jnp.zeros((7, 3), jnp.float32))
     assert c.batch_shape == (7,)
@@ -165,7 +167,9 @@ def test_gradients_at_awkward_points(dtype):
     jf, jr = f(xi), r(xi)
     assert np.all(np.isfinite(jf)) and np.all(np.isfinite(jr))
     # At ξ = 0 the log∘exp Jacobian is exactly the identity.
-    np.testing.assert_allclose(jax.jacfwd(lambda x: SE3.exp(x).log())(jnp.zeros(6, dtype)), np.eye(6), atol=TOL[dtype])
+    np.testing.assert_allclose(
+        jax.jacfwd(lambda x: SE3.exp(x).log())(jnp.zeros(6, dtype)), np.eye(6), atol=TOL[dtype]
+    )
 
 
 def test_bad_input():

@@ -173,7 +173,9 @@ def test_exact_gradients_at_identity(dtype):
     zero = jnp.zeros(3, dtype)
     eye = np.eye(3)
     for jac in (jax.jacfwd, jax.jacrev):
-        np.testing.assert_array_equal(_jac_log_exp["fwd" if jac is jax.jacfwd else "rev"](zero), eye)
+        np.testing.assert_array_equal(
+            _jac_log_exp["fwd" if jac is jax.jacfwd else "rev"](zero), eye
+        )
         # d exp(ω)/dω at 0: the generators, d R / dω_i = hat(e_i).
         d_r = jax.jit(jac(lambda x: SO3.exp(x).as_matrix()))(zero)
         np.testing.assert_array_equal(np.moveaxis(d_r, -1, 0), lie.hat(jnp.eye(3)))
@@ -256,7 +258,11 @@ def test_jacobian_series_branch_matches_closed_form():
     for theta in (1.0 - 1e-9, 1.0 + 1e-9, 0.3, 2.5):
         x = jnp.asarray(theta * AXES[4])
         k = np.asarray(lie.hat(x))
-        ref = np.eye(3) + (1 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * k @ k
+        ref = (
+            np.eye(3)
+            + (1 - np.cos(theta)) / theta**2 * k
+            + (theta - np.sin(theta)) / theta**3 * k @ k
+        )
         np.testing.assert_allclose(lie.so3_left_jacobian(x), ref, atol=1e-14)
         d = (1 - 0.5 * theta / np.tan(0.5 * theta)) / theta**2
         ref_inv = np.eye(3) - 0.5 * k + d * k @ k
@@ -363,7 +369,9 @@ def test_from_matrix_non_orthogonal():
     assert np.all(np.linalg.det(nearest) > 0)
     np.testing.assert_allclose(r1.as_matrix(), nearest, atol=1e-12)
     # A scaled rotation projects to the rotation itself.
-    np.testing.assert_allclose(SO3.from_matrix(3.0 * base, project=True).as_matrix(), base, atol=1e-12)
+    np.testing.assert_allclose(
+        SO3.from_matrix(3.0 * base, project=True).as_matrix(), base, atol=1e-12
+    )
     # det < 0 input (a reflection): the projection flips the smallest singular pair.
     refl = base[0] @ np.diag([1.0, 1.0, -1.0])
     r = SO3.from_matrix(refl, project=True).as_matrix()
@@ -400,7 +408,9 @@ def test_sample_uniform_is_uniform():
 
 
 def test_bad_input_raises_with_names():
-    with pytest.raises(ValueError, match=r"`omega` must have shape \(\.\.\., 3\), got shape \(2, 5\)"):
+    with pytest.raises(
+        ValueError, match=r"`omega` must have shape \(\.\.\., 3\), got shape \(2, 5\)"
+    ):
         SO3.exp(jnp.zeros((2, 5)))
     with pytest.raises(ValueError, match="`matrix`"):
         SO3.from_matrix(jnp.zeros((3, 4)))
