@@ -468,8 +468,8 @@ def geodesic_distance(a: SO3, b: SO3) -> Array:
     """The geodesic distance d(a, b) = ‖log(aᵀb)‖: the relative angle, in [0, π].
 
     Computed as 2 atan2(‖v‖, |w|) of the relative quaternion (accurate at all angles). Its
-    gradient at a = b is finite (0 for bit-identical rotations; the distance is not differentiable there: use the
-    squared distance ‖log(aᵀb)‖² for smooth objectives).
+    gradient at a = b is finite (0 for bit-identical rotations). The distance is not
+    differentiable there: use the squared distance ‖log(aᵀb)‖² for smooth objectives.
 
     Arguments:
         a, b: `SO3` with broadcastable batch shapes.
