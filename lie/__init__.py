@@ -7,6 +7,7 @@ perturbations R exp(δ); batch axes lead and broadcast like numpy.
 
 from importlib.metadata import PackageNotFoundError, version
 
+from . import quaternion as quaternion
 from ._manifold import rminus as rminus
 from ._manifold import rplus as rplus
 from .se3 import SE3 as SE3
@@ -33,6 +34,7 @@ __all__ = [
     "SO3",
     "geodesic_distance",
     "hat",
+    "quaternion",
     "rminus",
     "rplus",
     "se3_left_jacobian",
