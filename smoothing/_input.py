@@ -38,11 +38,11 @@ def is_concrete(x) -> bool:
 
 
 def prepare_weights(weights, batch_shape: tuple[int, ...], dtype, name: str = "weights"):
-    """Checks the weights of a set of batch shape (*b, N).
+    """Checks the weights of a set of batch shape (*b, N) (eagerly, before any jit).
 
     Returns:
-        (w, bad): `w` of shape (*b, N) in `dtype`, with every row whose weights are bad
-        replaced by ones; `bad` of shape (*b,), True where the row was bad.
+        `w` of shape (*b, N) in `dtype` (ones when `weights` is None). Concrete bad
+        values raise here; traced ones are masked later by `mask_bad_weights`.
     """
     if len(batch_shape) == 0:
         raise ValueError(
@@ -52,7 +52,7 @@ def prepare_weights(weights, batch_shape: tuple[int, ...], dtype, name: str = "w
     if batch_shape[-1] == 0:
         raise ValueError(f"cannot average an empty set (batch shape {batch_shape})")
     if weights is None:
-        return jnp.ones(batch_shape, dtype), jnp.zeros(batch_shape[:-1], bool)
+        return jnp.ones(batch_shape, dtype)
     w = jnp.asarray(weights)
     if w.dtype.kind not in "biuf":
         raise ValueError(f"`{name}` must be real, got dtype {w.dtype}")
@@ -60,8 +60,7 @@ def prepare_weights(weights, batch_shape: tuple[int, ...], dtype, name: str = "w
     if tuple(w.shape) != tuple(batch_shape):
         if w.ndim > len(batch_shape):
             raise ValueError(
-                f"`{name}` has shape {tuple(w.shape)}, the rotations have batch shape "
-                f"{batch_shape}"
+                f"`{name}` has shape {tuple(w.shape)}, the rotations have batch shape {batch_shape}"
             )
         try:
             w = jnp.broadcast_to(w, batch_shape)
@@ -78,13 +77,15 @@ def prepare_weights(weights, batch_shape: tuple[int, ...], dtype, name: str = "w
             raise ValueError(f"`{name}` must be non-negative")
         if np.any(wn.sum(axis=-1) <= 0):
             raise ValueError(f"`{name}` must not sum to zero over the averaged axis")
-    bad = (
-        jnp.any(w < 0, axis=-1)
-        | jnp.any(~jnp.isfinite(w), axis=-1)
-        | ~(jnp.sum(w, axis=-1) > 0)
-    )
-    w = jnp.where(bad[..., None], jnp.ones_like(w), w)
-    return w, bad
+    return w
+
+
+def mask_bad_weights(w):
+    """(w_safe, bad) for weights (*b, N): rows with a negative or non-finite weight, or
+    summing to zero, are flagged in `bad` (*b,) and replaced by ones in `w_safe`."""
+    bad = jnp.any(w < 0, axis=-1) | jnp.any(~jnp.isfinite(w), axis=-1)
+    bad = bad | ~(jnp.sum(w, axis=-1) > 0)
+    return jnp.where(bad[..., None], jnp.ones_like(w), w), bad
 
 
 def nan_where(bad, x):

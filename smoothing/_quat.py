@@ -40,7 +40,7 @@ def qmul(p, q):
 
 def qconj(q):
     """Conjugate (= inverse for unit quaternions) of a (*, 4) wxyz array."""
-    return q * jnp.asarray([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
+    return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
 def canonical(q):
@@ -158,7 +158,7 @@ def left_jacobian_inverse(omega):
     series = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
     c = jnp.where(small, series, exact)
     k = hat(omega)
-    eye = jnp.eye(3, dtype=omega.dtype)
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=omega.dtype), k.shape)
     return eye - 0.5 * k + c[..., None, None] * (k @ k)
 
 

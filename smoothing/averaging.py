@@ -23,10 +23,11 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 
 from . import _quat as Q
-from ._input import build_group, nan_where, prepare_weights, split_group
+from ._input import build_group, mask_bad_weights, nan_where, prepare_weights, split_group
 
 __all__ = [
     "chordal_mean",
@@ -113,19 +114,29 @@ def chordal_mean_wxyz(q, w):
     return project_to_rotation(matrix_sum_from_markley(markley_matrix(q, w)))
 
 
-def _init_wxyz(init, q, w, name="init"):
-    if init is None or (isinstance(init, str) and init == "quaternion"):
+def _init_wxyz(init_mode, q_init, q, w):
+    """The start R₀ (*b, 4): an aligned quaternion or chordal mean, or a given array."""
+    if init_mode == "quaternion":
         return quaternion_mean_wxyz(q, w)
-    if isinstance(init, str) and init == "chordal":
+    if init_mode == "chordal":
         return chordal_mean_wxyz(q, w)
+    return Q.normalize(q_init)
+
+
+def _check_init(init, q):
+    """(init_mode, q_init or None) from the public `init` argument."""
+    if init is None:
+        return "quaternion", None
     if isinstance(init, str):
-        raise ValueError(f"`{name}` must be 'quaternion', 'chordal' or an SO3, got {init!r}")
-    q0, _, _ = split_group(init, name)
+        if init not in ("quaternion", "chordal"):
+            raise ValueError(f"`init` must be 'quaternion', 'chordal' or an SO3, got {init!r}")
+        return init, None
+    q0, _, _ = split_group(init, "init")
     if tuple(q0.shape[:-1]) != tuple(q.shape[:-2]):
         raise ValueError(
-            f"`{name}` has batch shape {tuple(q0.shape[:-1])}, expected {tuple(q.shape[:-2])}"
+            f"`init` has batch shape {tuple(q0.shape[:-1])}, expected {tuple(q.shape[:-2])}"
         )
-    return Q.normalize(q0.astype(q.dtype))
+    return "array", q0.astype(q.dtype)
 
 
 def _relative_logs(q0, delta, q):
@@ -196,9 +207,13 @@ def _full_residual(delta, args):
 
 def _default_tolerances(dtype, rtol, atol):
     # Gauss-Newton converges linearly at a rate ~ E[θ²]/10 here, and optimistix stops once
-    # the last step is below tolerance, so the final error is ~100× below it.
+    # the last step is below tolerance, so the final error is far below it. np.float64
+    # (not a Python float): optimistix's FixedPointIteration keeps its error estimate in
+    # float64 under x64, and a weakly typed tolerance would make it float32 for float32 y.
     tol = 1e-8 if jnp.finfo(dtype).bits >= 64 else 1e-5
-    return (tol if rtol is None else rtol), (tol if atol is None else atol)
+    rtol = tol if rtol is None else rtol
+    atol = tol if atol is None else atol
+    return np.float64(rtol), np.float64(atol)
 
 
 def _flatten_sets(q, w, q0):
@@ -207,17 +222,14 @@ def _flatten_sets(q, w, q0):
     return q.reshape(-1, n, 4), w.reshape(-1, n), q0.reshape(-1, 4)
 
 
+def _reduced_fn(delta, args):
+    return _reduced_residual(delta, *args)
+
+
 def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
     """One set: q0 (4,), q (N, 4), w (N,) -> (mean (4,), info dict)."""
-    if reduced:
-
-        def fn(delta, args):
-            return _reduced_residual(delta, *args)
-
-    else:
-        fn = _full_residual
     sol = optx.least_squares(
-        fn,
+        _reduced_fn if reduced else _full_residual,
         solver,
         jnp.zeros((3,), q.dtype),
         args=(q0, q, w),
@@ -235,20 +247,56 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
     return mean, info
 
 
-def _finish(q_mean, bad, t, w, is_se3, batch):
-    q_mean = nan_where(bad, q_mean.reshape((*batch, 4)))
-    t_mean = None
-    if is_se3:
-        t_mean = jnp.sum(w[..., None] * t, axis=-2) / jnp.sum(w, axis=-1)[..., None]
-        t_mean = nan_where(bad, t_mean)
-    return build_group(q_mean, t_mean, is_se3)
+def _translation_mean(t, w, bad):
+    if t is None:
+        return None
+    t_mean = jnp.matmul(w[..., None, :], t)[..., 0, :] / jnp.sum(w, axis=-1)[..., None]
+    return nan_where(bad, t_mean)
+
+
+def _closed_form_kernel(kernel):
+    """jit-compiled (q, w, t) -> (mean wxyz, mean translation) for a closed-form mean."""
+
+    def run(q, w, t):
+        w, bad = mask_bad_weights(w)
+        return nan_where(bad, kernel(Q.normalize(q), w)), _translation_mean(t, w, bad)
+
+    return jax.jit(run)
+
+
+_quaternion_kernel = _closed_form_kernel(quaternion_mean_wxyz)
+_chordal_kernel = _closed_form_kernel(chordal_mean_wxyz)
+
+
+def _geodesic_kernel(q, w, t, q_init, init_mode, solver, max_steps, rtol, atol, adjoint, throw):
+    w, bad = mask_bad_weights(w)
+    q = Q.normalize(q)
+    if solver is None:
+        solver = optx.GaussNewton(rtol=rtol, atol=atol)
+    if adjoint is None:
+        adjoint = optx.ImplicitAdjoint()
+    reduced = isinstance(solver, optx.GaussNewton)
+    # R₀ is held fixed under differentiation: the mean does not depend on it, and the
+    # implicit adjoint differentiates the stationarity condition at the solution.
+    q0 = jax.lax.stop_gradient(_init_wxyz(init_mode, q_init, q, w))
+    batch = q.shape[:-2]
+    qf, wf, q0f = _flatten_sets(q, w, q0)
+    mean, info = jax.vmap(
+        lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
+    )(q0f, qf, wf)
+    info = {k: v.reshape(batch) for k, v in info.items()}
+    info["cost"] = jnp.where(bad, jnp.nan, info["cost"])
+    return nan_where(bad, mean.reshape((*batch, 4))), _translation_mean(t, w, bad), info
+
+
+_GEODESIC_STATIC = ("init_mode", "solver", "max_steps", "rtol", "atol", "adjoint", "throw")
+_geodesic_kernel_jit = jax.jit(_geodesic_kernel, static_argnames=_GEODESIC_STATIC)
 
 
 def _prepare(R, weights):
     q, t, is_se3 = split_group(R)
-    batch_shape = tuple(q.shape[:-1])
-    w, bad = prepare_weights(weights, batch_shape, q.dtype)
-    return Q.normalize(q), t, is_se3, w, bad
+    w = prepare_weights(weights, tuple(q.shape[:-1]), q.dtype)
+    return q, t, is_se3, w
 
 
 # ---------------------------------------------------------------------------------------
@@ -259,9 +307,10 @@ def quaternion_mean(R, weights=None):
     """Quaternion (sign-aligned barycentre) mean: align signs, weighted sum, normalise.
 
     The signs are aligned to a robust reference, the dominant eigenvector of Markley's
-    matrix Σ w_k q_k q_kᵀ found by three power iterations (sign invariant, so q and −q give
-    the same answer); aligning to the first element instead gives errors of tens of degrees
-    at large spread. The result minimises Σ w_k ‖q ∓ q_k‖² (quaternion distance 2 sin(θ/4)).
+    matrix Σ w_k q_k q_kᵀ found by power iteration on that 4×4 matrix (sign invariant, so
+    q and −q give the same answer); aligning to the first element instead gives errors of
+    tens of degrees at large spread. The result minimises Σ w_k min‖q ∓ q_k‖² over unit q
+    among sign choices consistent with the reference (quaternion distance 2 sin(θ/4)).
 
     Arguments:
         R: an `SO3` of batch shape (*b, N), or an `SE3` (translations averaged by the
@@ -271,8 +320,8 @@ def quaternion_mean(R, weights=None):
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,).
     """
-    q, t, is_se3, w, bad = _prepare(R, weights)
-    return _finish(quaternion_mean_wxyz(q, w), bad, t, w, is_se3, q.shape[:-2])
+    q, t, is_se3, w = _prepare(R, weights)
+    return build_group(*_quaternion_kernel(q, w, t), is_se3)
 
 
 def chordal_mean(R, weights=None):
@@ -281,7 +330,7 @@ def chordal_mean(R, weights=None):
     With M = UΣVᵀ, the mean is U diag(1, 1, det(UVᵀ)) Vᵀ (Hartley et al. 2013, §5.2). It
     minimises Σ w_k ‖R − R_k‖²_F and equals Markley's eigenvector method (the top
     eigenvector of Σ w_k q_k q_kᵀ, Markley et al. 2007), which is what scipy's
-    ``Rotation.mean`` computes.
+    ``Rotation.mean`` computes. M is formed from Σ w_k q_k q_kᵀ (R is quadratic in q).
 
     Arguments:
         R: an `SO3` of batch shape (*b, N), or an `SE3`.
@@ -290,8 +339,8 @@ def chordal_mean(R, weights=None):
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,).
     """
-    q, t, is_se3, w, bad = _prepare(R, weights)
-    return _finish(chordal_mean_wxyz(q, w), bad, t, w, is_se3, q.shape[:-2])
+    q, t, is_se3, w = _prepare(R, weights)
+    return build_group(*_chordal_kernel(q, w, t), is_se3)
 
 
 def geodesic_mean(
@@ -320,6 +369,8 @@ def geodesic_mean(
     residual Jacobian has analytic −√w_k J_l⁻¹(ω_k) J_r(δ) blocks, so the normal equations
     are 3×3; see ``_reduced_step_impl``). Any other optimistix least-squares solver or
     minimiser (e.g. ``LevenbergMarquardt``, ``BFGS``) gets the N residuals r_k.
+    Gauss-Newton converges linearly here, at a rate of about E[θ²]/10 per step: at an RMS
+    spread of 0.3 rad, four steps from the quaternion mean reach 1e-10 rad.
 
     Gradients (w.r.t. the rotations and the weights) use implicit differentiation
     (``optimistix.ImplicitAdjoint``) of the stationarity condition Σ w_k ω_k = 0.
@@ -332,9 +383,11 @@ def geodesic_mean(
         init: the start R₀: ``"quaternion"`` (default), ``"chordal"``, or an `SO3` of batch
             shape (*b,). It is held fixed under differentiation (the mean does not depend
             on it).
-        max_steps: the solver's step limit.
+        max_steps: the solver's step limit (optimistix counts the evaluation at the start:
+            ``max_steps=k`` applies at most k − 1 updates).
         rtol, atol: tolerances of the default solver (default 1e-8 in float64, 1e-5 in
-            float32; the error at termination is far below: see the module notes).
+            float32; the solve stops once the last step is below them, and the error then
+            is about E[θ²]/10 times smaller).
         adjoint: optimistix adjoint, default ``optimistix.ImplicitAdjoint()``.
         throw: passed to optimistix: raise if the solve fails (e.g. runs out of steps).
             Default False: check ``info["converged"]`` instead.
@@ -345,25 +398,59 @@ def geodesic_mean(
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
-    q, t, is_se3, w, bad = _prepare(R, weights)
+    q, t, is_se3, w = _prepare(R, weights)
+    init_mode, q_init = _check_init(init, q)
     rtol, atol = _default_tolerances(q.dtype, rtol, atol)
-    if solver is None:
-        solver = optx.GaussNewton(rtol=rtol, atol=atol)
-    if adjoint is None:
-        adjoint = optx.ImplicitAdjoint()
-    reduced = isinstance(solver, optx.GaussNewton)
-    q0 = jax.lax.stop_gradient(_init_wxyz(init, q, w))
-    batch = q.shape[:-2]
-    qf, wf, q0f = _flatten_sets(q, w, q0)
-    mean, info = jax.vmap(
-        lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
-    )(q0f, qf, wf)
-    out = _finish(mean, bad, t, w, is_se3, batch)
-    if return_info:
-        info = {k: v.reshape(batch) for k, v in info.items()}
-        info["cost"] = jnp.where(bad, jnp.nan, info["cost"])
-        return out, info
-    return out
+    if solver is None and adjoint is None:
+        # The default configuration is hashable: compile it once per shape.
+        kernel = _geodesic_kernel_jit
+        rtol, atol = float(rtol), float(atol)
+    else:
+        kernel = _geodesic_kernel  # optimistix's own filter_jit compiles the solve
+    mean, t_mean, info = kernel(
+        q,
+        w,
+        t,
+        q_init,
+        init_mode=init_mode,
+        solver=solver,
+        max_steps=max_steps,
+        rtol=rtol,
+        atol=atol,
+        adjoint=adjoint,
+        throw=throw,
+    )
+    out = build_group(mean, t_mean, is_se3)
+    return (out, info) if return_info else out
+
+
+def _manton_kernel(q, w, t, q_init, init_mode, max_steps, tol):
+    w, bad = mask_bad_weights(w)
+    q = Q.normalize(q)
+    q0 = _init_wxyz(init_mode, q_init, q, w)
+    wn = w / jnp.sum(w, axis=-1, keepdims=True)
+
+    def step(qm):
+        om = Q.qlog(Q.qmul(Q.qconj(qm)[..., None, :], q))
+        delta = jnp.matmul(wn[..., None, :], om)[..., 0, :]
+        return Q.normalize(Q.qmul(qm, Q.qexp(delta))), jnp.linalg.norm(delta, axis=-1)
+
+    def cond(state):
+        i, _, size = state
+        return (i < max_steps) & jnp.any(size >= tol)
+
+    def body(state):
+        i, qm, _ = state
+        qm, size = step(qm)
+        return i + 1, qm, jnp.where(bad, jnp.zeros_like(size), size)
+
+    init_size = jnp.full(q.shape[:-2], jnp.inf, q.dtype)
+    n, qm, size = jax.lax.while_loop(cond, body, (jnp.asarray(0), q0, init_size))
+    info = {"num_steps": n, "converged": size < tol}
+    return nan_where(bad, Q.canonical(qm)), _translation_mean(t, w, bad), info
+
+
+_manton_kernel_jit = jax.jit(_manton_kernel, static_argnames=("init_mode", "max_steps", "tol"))
 
 
 def manton_mean(
@@ -379,7 +466,7 @@ def manton_mean(
 
     The classic baseline for `geodesic_mean` (Manton 2004): it converges to the unique mean
     when the data lie inside a geodesic ball of radius π/2, linearly, at a rate that
-    grows with the spread. A ``lax.while_loop``: it supports ``jit`` and ``vmap`` and
+    grows with the spread. A ``lax.while_loop``: it supports ``jit``, ``vmap`` and
     forward-mode differentiation, but not ``jax.grad`` (use `geodesic_mean` for that).
 
     Arguments:
@@ -395,48 +482,63 @@ def manton_mean(
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
-    q, t, is_se3, w, bad = _prepare(R, weights)
+    q, t, is_se3, w = _prepare(R, weights)
+    init_mode, q_init = _check_init(init, q)
     if tol is None:
         tol = 1e-12 if jnp.finfo(q.dtype).bits >= 64 else 1e-6
-    q0 = _init_wxyz(init, q, w)
-    wn = w / jnp.sum(w, axis=-1, keepdims=True)
-
-    def step(qm):
-        om = Q.qlog(Q.qmul(Q.qconj(qm)[..., None, :], q))
-        delta = jnp.sum(wn[..., None] * om, axis=-2)
-        return Q.normalize(Q.qmul(qm, Q.qexp(delta))), jnp.linalg.norm(delta, axis=-1)
-
-    def cond(state):
-        i, _, size = state
-        return (i < max_steps) & jnp.any(size >= tol)
-
-    def body(state):
-        i, qm, _ = state
-        qm, size = step(qm)
-        return i + 1, qm, jnp.where(bad, 0.0, size)
-
-    init_size = jnp.full(q.shape[:-2], jnp.inf, q.dtype)
-    n, qm, size = jax.lax.while_loop(cond, body, (jnp.asarray(0), q0, init_size))
-    out = _finish(Q.canonical(qm), bad, t, w, is_se3, q.shape[:-2])
-    if return_info:
-        return out, {"num_steps": n, "converged": size < tol}
-    return out
+    mean, t_mean, info = _manton_kernel_jit(
+        q, w, t, q_init, init_mode=init_mode, max_steps=max_steps, tol=float(tol)
+    )
+    out = build_group(mean, t_mean, is_se3)
+    return (out, info) if return_info else out
 
 
 def _robust_fixed_point(delta, args):
     """One IRLS / Weiszfeld step in chart coordinates around R₀ (one set)."""
-    q0, q, w, loss, threshold, eps = args
+    q0, q, w, threshold, eps, is_l1 = args
     om = _relative_logs(q0, delta, q)
     theta2 = _dot(om, om)
     # Double-where: θ = ‖ω‖ has an infinite derivative at 0.
     pos = theta2 > eps * eps
     theta = jnp.where(pos, jnp.sqrt(jnp.where(pos, theta2, jnp.ones_like(theta2))), eps)
     # IRLS weights ψ(θ)/θ (Hartley et al. 2013, §6): Huber min(1, c/θ), L1 1/θ (Weiszfeld).
-    huber = jnp.minimum(1.0, threshold / theta)
-    l1 = 1.0 / theta
-    u = w * jnp.where(loss == 0, huber, l1)
-    body_step = jnp.sum(u[:, None] * om, axis=0) / jnp.sum(u)
+    u = w * jnp.where(is_l1, 1.0 / theta, jnp.minimum(1.0, threshold / theta))
+    body_step = (u @ om) / jnp.sum(u)
     return delta + Q.left_jacobian_inverse(-delta) @ body_step  # J_r⁻¹(δ) = J_l⁻¹(−δ)
+
+
+def _robust_kernel(q, w, t, q_init, threshold, init_mode, loss, max_steps, rtol, atol, throw):
+    w, bad = mask_bad_weights(w)
+    q = Q.normalize(q)
+    eps = jnp.asarray(1e-6 if jnp.finfo(q.dtype).bits >= 64 else 1e-3, q.dtype)
+    q0 = jax.lax.stop_gradient(_init_wxyz(init_mode, q_init, q, w))
+    batch = q.shape[:-2]
+    qf, wf, q0f = _flatten_sets(q, w, q0)
+    solver = optx.FixedPointIteration(rtol=np.float64(rtol), atol=np.float64(atol))
+    is_l1 = jnp.asarray(loss == "l1")
+    thr = jnp.asarray(threshold, q.dtype)
+
+    def one(a, b, c):
+        sol = optx.fixed_point(
+            _robust_fixed_point,
+            solver,
+            jnp.zeros((3,), q.dtype),
+            args=(a, b, c, thr, eps, is_l1),
+            max_steps=max_steps,
+            throw=throw,
+        )
+        mean = Q.canonical(Q.qmul(a, Q.qexp(sol.value)))
+        return mean, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
+
+    mean, steps, ok = jax.vmap(one)(q0f, qf, wf)
+    info = {"num_steps": steps.reshape(batch), "converged": ok.reshape(batch)}
+    return nan_where(bad, mean.reshape((*batch, 4))), _translation_mean(t, w, bad), info
+
+
+_robust_kernel_jit = jax.jit(
+    _robust_kernel,
+    static_argnames=("init_mode", "loss", "max_steps", "rtol", "atol", "throw"),
+)
 
 
 def robust_mean(
@@ -479,30 +581,21 @@ def robust_mean(
     """
     if loss not in ("huber", "l1"):
         raise ValueError(f"`loss` must be 'huber' or 'l1', got {loss!r}")
-    q, t, is_se3, w, bad = _prepare(R, weights)
+    q, t, is_se3, w = _prepare(R, weights)
+    init_mode, q_init = _check_init(init, q)
     rtol, atol = _default_tolerances(q.dtype, rtol, atol)
-    eps = 1e-6 if jnp.finfo(q.dtype).bits >= 64 else 1e-3
-    q0 = jax.lax.stop_gradient(_init_wxyz(init, q, w))
-    batch = q.shape[:-2]
-    qf, wf, q0f = _flatten_sets(q, w, q0)
-    loss_code = jnp.asarray(0 if loss == "huber" else 1)
-    thr = jnp.asarray(threshold, q.dtype)
-    solver = optx.FixedPointIteration(rtol=rtol, atol=atol)
-
-    def one(a, b, c):
-        sol = optx.fixed_point(
-            _robust_fixed_point,
-            solver,
-            jnp.zeros((3,), q.dtype),
-            args=(a, b, c, loss_code, thr, eps),
-            max_steps=max_steps,
-            throw=throw,
-        )
-        mean = Q.canonical(Q.qmul(a, Q.qexp(sol.value)))
-        return mean, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
-
-    mean, steps, ok = jax.vmap(one)(q0f, qf, wf)
-    out = _finish(mean, bad, t, w, is_se3, batch)
-    if return_info:
-        return out, {"num_steps": steps.reshape(batch), "converged": ok.reshape(batch)}
-    return out
+    mean, t_mean, info = _robust_kernel_jit(
+        q,
+        w,
+        t,
+        q_init,
+        threshold,
+        init_mode=init_mode,
+        loss=loss,
+        max_steps=max_steps,
+        rtol=float(rtol),
+        atol=float(atol),
+        throw=throw,
+    )
+    out = build_group(mean, t_mean, is_se3)
+    return (out, info) if return_info else out

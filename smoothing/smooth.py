@@ -29,6 +29,7 @@ The translations of an `SE3` trajectory are smoothed by the same normalised weig
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -44,6 +45,7 @@ _POWER_ITERATIONS = 2
 
 
 def _check_kernel(kernel, dtype):
+    """The kernel as a (K,) array of `dtype`, after the eager shape and value checks."""
     k = jnp.asarray(kernel)
     if k.ndim != 1:
         raise ValueError(f"`kernel` must be 1-D, got shape {tuple(k.shape)}")
@@ -56,6 +58,10 @@ def _check_kernel(kernel, dtype):
         kn = np.asarray(k)
         if not np.all(np.isfinite(kn)) or np.any(kn < 0) or not kn.sum() > 0:
             raise ValueError("`kernel` must be finite, non-negative and not sum to zero")
+    return k
+
+
+def _mask_bad_kernel(k):
     bad = jnp.any(k < 0) | jnp.any(~jnp.isfinite(k)) | ~(jnp.sum(k) > 0)
     return jnp.where(bad, jnp.ones_like(k), k), bad
 
@@ -185,7 +191,21 @@ def smooth(trajectory, kernel, *, method: str = "quaternion", mode: str = "neare
     t_len = batch[-1]
     if t_len == 0:
         raise ValueError("cannot smooth an empty trajectory (T = 0)")
-    k, bad = _check_kernel(kernel, q.dtype)
+    k = _check_kernel(kernel, q.dtype)
+    items = tuple(sorted(kwargs.items()))
+    try:
+        hash(items)
+        run = _smooth_kernel_jit
+    except TypeError:  # e.g. an optimistix solver object: optimistix compiles the solve
+        run = _smooth_kernel
+    q_out, t_out = run(q, k, t, method=method, mode=mode, items=items)
+    return build_group(q_out, t_out, is_se3)
+
+
+def _smooth_kernel(q, k, t, method, mode, items):
+    k, bad = _mask_bad_kernel(k)
+    batch = tuple(q.shape[:-1])
+    t_len = batch[-1]
     q = Q.normalize(q)
     u = _tap_weights(k, mode, t_len)  # (K, T)
 
@@ -197,12 +217,14 @@ def smooth(trajectory, kernel, *, method: str = "quaternion", mode: str = "neare
         idx = _window_indices(mode, t_len, k.shape[0])
         windows = build_group(q[..., idx, :], None, False)  # (*b, T, K)
         mean = geodesic_mean if method == "geodesic" else robust_mean
-        q_out = mean(windows, weights=u.T, **kwargs).wxyz
+        q_out = mean(windows, weights=u.T, **dict(items)).wxyz
 
     t_out = None
-    if is_se3:
+    if t is not None:
         h = k.shape[0] // 2
         tp = _pad_time(t, h, mode, t.ndim - 2)
         t_out = nan_where(jnp.broadcast_to(bad, batch), _shifted_sum(tp, u, t_len, 1))
-    q_out = nan_where(jnp.broadcast_to(bad, batch), q_out)
-    return build_group(q_out, t_out, is_se3)
+    return nan_where(jnp.broadcast_to(bad, batch), q_out), t_out
+
+
+_smooth_kernel_jit = jax.jit(_smooth_kernel, static_argnames=("method", "mode", "items"))
