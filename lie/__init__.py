@@ -7,6 +7,7 @@ perturbations R exp(δ); batch axes lead and broadcast like numpy.
 
 from importlib.metadata import PackageNotFoundError, version
 
+from . import checks as checks
 from . import quaternion as quaternion
 from ._manifold import rminus as rminus
 from ._manifold import rplus as rplus
@@ -32,6 +33,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 __all__ = [
     "SE3",
     "SO3",
+    "checks",
     "geodesic_distance",
     "hat",
     "quaternion",
