@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from . import _numerics as nm
+from . import checks
 from .so3 import SO3, _apply, _as_matrix, _hat, _left_jacobian, _left_jacobian_inverse
 
 Array = jax.Array
@@ -37,6 +38,7 @@ class SE3:
         if not isinstance(rotation, SO3):
             raise ValueError(f"`rotation` must be an SO3, got {type(rotation).__name__}")
         t = nm.as_float_array(translation, "translation", (3,))
+        t = checks.check_finite(t, "translation")
         if tuple(t.shape[:-1]) != rotation.batch_shape:
             raise ValueError(
                 f"`rotation` has batch shape {rotation.batch_shape} but `translation` has "

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from . import _numerics as nm
+from . import checks
 from .quaternion import as_matrix as _as_matrix
 from .quaternion import canonical as _canonical
 from .quaternion import exp as _exp_wxyz
@@ -57,7 +58,8 @@ class SO3:
     wxyz: Array
 
     def __init__(self, wxyz):
-        object.__setattr__(self, "wxyz", nm.as_float_array(wxyz, "wxyz", (4,)))
+        wxyz = checks.check_unit_quaternion(nm.as_float_array(wxyz, "wxyz", (4,)), "wxyz")
+        object.__setattr__(self, "wxyz", wxyz)
 
     def __setattr__(self, name, value):
         raise AttributeError("SO3 is immutable")
@@ -102,7 +104,8 @@ class SO3:
         Returns:
             An `SO3` of batch shape (*batch,), with w ≥ 0.
         """
-        return cls._wrap(_exp_wxyz(nm.as_float_array(omega, "omega", (3,))))
+        omega = checks.check_finite(nm.as_float_array(omega, "omega", (3,)), "omega")
+        return cls._wrap(_exp_wxyz(omega))
 
     @classmethod
     def from_matrix(cls, matrix, project: bool = False) -> SO3:
@@ -121,6 +124,7 @@ class SO3:
             An `SO3` of batch shape (*batch,), with w ≥ 0.
         """
         m = nm.as_float_array(matrix, "matrix", (3, 3))
+        m = checks.check_rotation_matrix(m, "matrix", orthogonal=not project)
         if project:
             u, _, vt = jnp.linalg.svd(m)
             det = jnp.linalg.det(u @ vt)
@@ -140,7 +144,7 @@ class SO3:
         Returns:
             An `SO3` of batch shape (*batch,).
         """
-        q = nm.as_float_array(wxyz, "wxyz", (4,))
+        q = checks.check_nonzero_quaternion(nm.as_float_array(wxyz, "wxyz", (4,)), "wxyz")
         return cls._wrap(_canonical(q / jnp.linalg.norm(q, axis=-1, keepdims=True)))
 
     @classmethod
