@@ -88,13 +88,18 @@ class CumulativeBSpline(FrozenSpline):
         if m < 4:
             raise ValueError(f"a cubic B-spline needs at least 4 control points, got {m}")
         dtype = rot.dtype
-        t0_c, dt_c = is_concrete(t0), is_concrete(dt)
+        if is_concrete(t0) and is_concrete(dt):
+            t0_np, dt_np = np.asarray(t0), np.asarray(dt)
+            if t0_np.shape != () or dt_np.shape != ():
+                raise ValueError(
+                    f"`t0` and `dt` must be scalars, got shapes {t0_np.shape}, {dt_np.shape}"
+                )
+            if not (np.isfinite(t0_np) and np.isfinite(dt_np) and dt_np > 0):
+                raise ValueError(f"`dt` must be positive and `t0` finite, got t0={t0}, dt={dt}")
         t0 = jnp.asarray(t0, dtype)
         dt = jnp.asarray(dt, dtype)
         if t0.shape != () or dt.shape != ():
             raise ValueError(f"`t0` and `dt` must be scalars, got shapes {t0.shape}, {dt.shape}")
-        if t0_c and dt_c and not (np.isfinite(float(t0)) and float(dt) > 0):
-            raise ValueError(f"`dt` must be positive and `t0` finite, got t0={t0}, dt={dt}")
         d = log_q(mul_q(rot[:-1].inverse().wxyz, rot[1:].wxyz))
         self._set(control=control, t0=t0, dt=dt, _d=d, is_se3=is_se3)
 

@@ -146,9 +146,14 @@ def bezier(control: lie.SO3, u) -> lie.SO3:
     u = _weights(u, control.dtype)
     shape = nm.broadcast_batch("control[..., 0]", control.batch_shape[:-1], "u", u.shape)
     n1 = control.batch_shape[-1]
-    pts = lie.SO3(jnp.broadcast_to(control.wxyz, (*shape, n1, 4)))
+    pts = jnp.broadcast_to(control.wxyz, (*shape, n1, 4))
     uu = jnp.broadcast_to(u, shape)[..., None]
-    # de Casteljau: each level replaces k points by k − 1 slerps of neighbours.
-    for _ in range(n1 - 1):
-        pts = slerp(pts[..., :-1], pts[..., 1:], uu)
-    return pts[..., 0]
+
+    # de Casteljau: level k replaces points 0 … n−k by slerps of neighbours. Done at fixed
+    # width in a fori_loop (the tail entries are ignored), so the slerp is compiled once.
+    def level(_, q):
+        s = slerp(lie.SO3(q[..., :-1, :]), lie.SO3(q[..., 1:, :]), uu).wxyz
+        return jnp.concatenate([s, q[..., -1:, :]], axis=-2)
+
+    pts = jax.lax.fori_loop(0, n1 - 1, level, pts)
+    return lie.SO3(pts[..., 0, :])

@@ -168,6 +168,13 @@ def _residual(w: Array, args) -> Array:
 
 def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, max_steps: int,
                        solver):
+    dtype = r.dtype
+    # optimistix keeps its error estimate in the default float dtype: with x64 on and float32
+    # keys the loop state would change dtype, so solve in the default float and cast back.
+    work = jnp.promote_types(dtype, jnp.result_type(float))
+    r, h = r.astype(work), h.astype(work)
+    if clamped is not None:
+        clamped = clamped.astype(work)
     args = _global_system(r, h, clamped)
     w0 = _picard(jnp.zeros((r.shape[0] + 1, 3), r.dtype), args)
     # Backward pass: implicit function theorem; the operator I − ∂(M⁻¹g) is close to the
@@ -179,12 +186,10 @@ def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, ma
         sol = optx.fixed_point(_picard, fp, w0, args, max_steps=max_steps, adjoint=adjoint)
     else:
         sol = optx.root_find(_residual, solver, w0, args, max_steps=max_steps, adjoint=adjoint)
-    return sol.value
+    return sol.value.astype(dtype)
 
 
-@register_spline(
-    leaves=("times", "keys", "a", "b", "c", "knot_velocities"), static=("method",)
-)
+@register_spline(leaves=("times", "keys", "a", "b", "c", "knot_velocities"))
 class ParkRavani(FrozenSpline):
     """Park & Ravani (1997) cubic rotation spline through key rotations (non-uniform times).
 
@@ -226,7 +231,7 @@ class ParkRavani(FrozenSpline):
         knot_velocities: body angular velocity at each key, shape (N, 3).
     """
 
-    __slots__ = ("a", "b", "c", "keys", "knot_velocities", "method", "times")
+    __slots__ = ("a", "b", "c", "keys", "knot_velocities", "times")
 
     def __init__(
         self,
@@ -275,8 +280,8 @@ class ParkRavani(FrozenSpline):
             tol = _tol(dtype) if tol is None else float(tol)
             knots = _global_velocities(r, h, clamped, tol, int(max_steps), solver)
             a, b, c, _ = _hermite(r, h[:, None], knots)
-        self._set(times=times, keys=rotations, a=a, b=b, c=c, knot_velocities=knots,
-                  method=method)
+        # Both methods give the same representation (evaluation does not depend on it).
+        self._set(times=times, keys=rotations, a=a, b=b, c=c, knot_velocities=knots)
 
     def _poly(self, t):
         t = as_time(t, self.keys.dtype)
