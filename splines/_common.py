@@ -76,7 +76,7 @@ def check_times(times, n_keys: int, dtype) -> Array:
                 f"`times` must be strictly increasing: times[{k}] = {t[k]} and "
                 f"times[{k + 1}] = {t[k + 1]}"
             )
-    return times
+    return lie.checks.check_sorted(times, "times")  # traced times: only in validation mode
 
 
 def as_time(t, dtype) -> Array:
