@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import lie
+
 from . import _quat as Q
 from ._input import build_group, is_concrete, nan_where, split_group
 from .averaging import geodesic_mean, project_to_rotation, robust_mean
@@ -185,6 +187,7 @@ def smooth(trajectory, kernel, *, method: str = "quaternion", mode: str = "neare
     if kwargs and method in ("quaternion", "chordal"):
         raise ValueError(f"method {method!r} takes no extra arguments, got {sorted(kwargs)}")
     q, t, is_se3 = split_group(trajectory, "trajectory")
+    q = lie.checks.check_nonzero_quaternion(q, "trajectory")  # no-op unless validation is on
     batch = tuple(q.shape[:-1])
     if len(batch) == 0:
         raise ValueError("`trajectory` needs a time axis (its last batch axis); got batch ()")
