@@ -45,6 +45,7 @@ class FitInfo(NamedTuple):
     converged: Array
     cost: Array
 
+
 # Gauss–Legendre nodes on [0, 1] (two points) and their weights.
 _GL_NODES = (0.5 - 0.5 / math.sqrt(3.0), 0.5 + 0.5 / math.sqrt(3.0))
 _GL_WEIGHTS = (0.5, 0.5)
@@ -121,7 +122,7 @@ def fit_bspline(
         raise ValueError(f"`knot_spacing` must be positive, got {knot_spacing}")
     dtype = poses.dtype
     t_first, span = float(t_np[0]), float(t_np[-1] - t_np[0])
-    m = int(math.ceil(span / knot_spacing * (1 + 1e-9))) + 3
+    m = math.ceil(span / knot_spacing * (1 + 1e-9)) + 3
     # Initial control points: the sample nearest to the centre of each control point's
     # support, t_first + (k − 1)·dt.
     centres = t_first + (np.arange(m) - 1.0) * knot_spacing
@@ -140,7 +141,7 @@ def fit_bspline(
         u_d = rel - seg_d
         seg_s = np.repeat(seg, 2).astype(np.int32)
         u_s = np.tile(np.asarray(_GL_NODES), m - 3)
-        k_d, k_s = n, seg_s.size
+        k_d = n
 
         def col(x, k):
             return jnp.full((k,), x, dtype)
@@ -273,7 +274,12 @@ def _banded_lm(control, data, max_steps, tol):
 
     dtype = control.dtype
     p6 = 6 * m
-    best0 = (control, jnp.zeros((p6, p6), dtype), jnp.zeros((p6,), dtype), jnp.asarray(jnp.inf, dtype))
+    best0 = (
+        control,
+        jnp.zeros((p6, p6), dtype),
+        jnp.zeros((p6,), dtype),
+        jnp.asarray(jnp.inf, dtype),
+    )
     init = (control, best0, jnp.asarray(1e-3, dtype), 0, False)
     _, best, _, k, done = jax.lax.while_loop(cond, body, init)
     return best[0], FitInfo(k, done, best[3])
@@ -291,7 +297,9 @@ def _jitted_solve(solver, max_steps: int, throw: bool):
             _residuals, solver, step0, args=args, max_steps=max_steps, throw=throw
         )
         cost = sum(jnp.sum(r * r) for r in _residuals(sol.value, args))
-        return sol.value, FitInfo(sol.stats["num_steps"], sol.result == optx.RESULTS.successful, cost)
+        return sol.value, FitInfo(
+            sol.stats["num_steps"], sol.result == optx.RESULTS.successful, cost
+        )
 
     return jax.jit(solve)
 
