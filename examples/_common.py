@@ -1,0 +1,106 @@
+"""Small helpers shared by the examples: noise, error tables, timing, figure output."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lie import SE3, SO3
+from lie.align import pose_errors
+
+HERE = Path(__file__).resolve().parent
+EMBEDDED = HERE / "data" / "freiburg1_xyz-groundtruth.txt"
+SHARED = HERE.parent.parent / "shared" / "data"
+
+
+def base_parser(description: str) -> argparse.ArgumentParser:
+    """The options every example has: --quick, --out, --seed."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="a small, fast run (what CI runs)")
+    p.add_argument("--out", default="out", help="folder for the figures (default: out/)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise")
+    return p
+
+
+def non_negative(name: str, value: float) -> float:
+    if not value >= 0:
+        raise ValueError(f"{name} must be non-negative, got {value}")
+    return value
+
+
+def add_noise(poses: SE3, key, rot_sigma_rad: float, trans_sigma: float) -> SE3:
+    """Right-multiplies exp(σ_R ε) with ε ~ N(0, I₃) and adds σ_t N(0, I₃) to positions.
+
+    σ_R is the standard deviation per axis, so the RMS rotation error is √3 σ_R.
+    """
+    non_negative("the rotation noise sigma", rot_sigma_rad)
+    non_negative("the translation noise sigma", trans_sigma)
+    k1, k2 = jax.random.split(key)
+    shape = (*poses.batch_shape, 3)
+    eps_r = jax.random.normal(k1, shape, poses.dtype)
+    eps_t = jax.random.normal(k2, shape, poses.dtype)
+    rot = poses.rotation @ SO3.exp(rot_sigma_rad * eps_r)
+    return SE3(rot, poses.translation + trans_sigma * eps_t)
+
+
+def rmse(estimate, reference) -> tuple[float, float, np.ndarray]:
+    """(rotation RMSE in degrees, translation RMSE in cm, per-pose rotation error in deg)."""
+    rot, trans = pose_errors(estimate, reference)
+    rot_deg = np.rad2deg(np.asarray(rot))
+    return float(np.sqrt(np.mean(rot_deg**2))), float(100 * np.sqrt(np.mean(np.asarray(trans) ** 2))), rot_deg
+
+
+def timed(fn, *args, repeats: int = 3):
+    """(result, first-call seconds incl. compilation, median warm seconds)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    warm = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        warm.append(time.perf_counter() - t0)
+    return out, first, float(np.median(warm))
+
+
+def print_table(title: str, header: list[str], rows: list[list]) -> None:
+    widths = [max(len(str(h)), *(len(_fmt(r[i])) for r in rows)) for i, h in enumerate(header)]
+    print(f"\n{title}")
+    print("| " + " | ".join(str(h).ljust(w) for h, w in zip(header, widths, strict=True)) + " |")
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in rows:
+        print("| " + " | ".join(_fmt(v).ljust(w) for v, w in zip(r, widths, strict=True)) + " |")
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.3e}"
+    return str(v)
+
+
+def figure_path(out: str, name: str) -> Path:
+    path = Path(out)
+    path.mkdir(parents=True, exist_ok=True)
+    return path / name
+
+
+def pyplot():
+    """matplotlib's pyplot with a non-interactive backend."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def as_jax_times(t: np.ndarray, t_ref: float) -> jax.Array:
+    """Seconds relative to t_ref (epoch times do not fit float32)."""
+    return jnp.asarray(np.asarray(t, np.float64) - t_ref)
