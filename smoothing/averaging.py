@@ -97,16 +97,49 @@ def matrix_sum_from_markley(s):
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def project_to_rotation(m):
-    """Nearest rotation in Frobenius norm to M (*, 3, 3): U diag(1, 1, det(UVᵀ)) Vᵀ.
+def _svd_polar(m):
+    u, s, vt = jnp.linalg.svd(m, full_matrices=False)
+    d = jnp.linalg.det(u @ vt)
+    fix = jnp.stack([jnp.ones_like(d), jnp.ones_like(d), d], axis=-1)  # diag(1, 1, det)
+    return (u * fix[..., None, :]) @ vt, s, vt, fix
+
+
+@jax.custom_jvp
+def special_polar(m):
+    """argmax_{R ∈ SO(3)} tr(RᵀM) = U diag(1, 1, det(UVᵀ)) Vᵀ for M = UΣVᵀ (*, 3, 3).
 
     The sign fix goes on the smallest singular pair (DESIGN.md §5; flipping an arbitrary
-    column of UVᵀ is a known bug). Returns the unit quaternion (*, 4), w ≥ 0.
+    column of UVᵀ is a known bug).
     """
-    u, _, vt = jnp.linalg.svd(m, full_matrices=False)
-    d = jnp.linalg.det(u @ vt)
-    fix = jnp.stack([jnp.ones_like(d), jnp.ones_like(d), d], axis=-1)
-    return Q.from_matrix((u * fix[..., None, :]) @ vt)
+    return _svd_polar(m)[0]
+
+
+@special_polar.defjvp
+def _special_polar_jvp(primals, tangents):
+    # jax's SVD derivative divides by σ_i² − σ_j², which is 0 for a set of identical
+    # rotations (M = cR has three equal singular values). The projection itself only
+    # depends on σ_i + σ_j: with R stationary for tr(RᵀM), RᵀM = VΛVᵀ symmetric,
+    # Λ = diag(σ1, σ2, det·σ3); differentiating, dR = RΞ with Ξ skew and
+    # ΞS + SΞ = A − Aᵀ (S = RᵀM, A = RᵀdM), i.e. in the V basis
+    # Ξ'_ij = (A'_ij − A'_ji)/(λ_i + λ_j), A' = D Uᵀ dM V.
+    (m,), (dm,) = primals, tangents
+    r, s, vt, fix = _svd_polar(m)
+    v = jnp.swapaxes(vt, -1, -2)
+    u = r @ v * fix[..., None, :]  # U = R V D (D = D⁻¹)
+    a = fix[..., :, None] * (jnp.swapaxes(u, -1, -2) @ dm @ v)
+    lam = s * fix
+    denom = lam[..., :, None] + lam[..., None, :]
+    # Double-where: λ_i + λ_j = 0 only for a rank-deficient M (the projection is not
+    # unique there); keep the derivative finite.
+    ok = jnp.abs(denom) > jnp.finfo(m.dtype).tiny
+    xi = (a - jnp.swapaxes(a, -1, -2)) / jnp.where(ok, denom, jnp.ones_like(denom))
+    xi = jnp.where(ok, xi, jnp.zeros_like(xi))
+    return r, r @ v @ xi @ vt
+
+
+def project_to_rotation(m):
+    """Nearest rotation in Frobenius norm to M (*, 3, 3), as a unit quaternion (*, 4), w ≥ 0."""
+    return Q.from_matrix(special_polar(m))
 
 
 def chordal_mean_wxyz(q, w):
@@ -207,10 +240,10 @@ def _full_residual(delta, args):
 
 def _default_tolerances(dtype, rtol, atol):
     # Gauss-Newton converges linearly at a rate ~ E[θ²]/10 here, and optimistix stops once
-    # the last step is below tolerance, so the final error is far below it. np.float64
+    # the last step is below tolerance, so the final error is ~10-100× below it. np.float64
     # (not a Python float): optimistix's FixedPointIteration keeps its error estimate in
     # float64 under x64, and a weakly typed tolerance would make it float32 for float32 y.
-    tol = 1e-8 if jnp.finfo(dtype).bits >= 64 else 1e-5
+    tol = 1e-9 if jnp.finfo(dtype).bits >= 64 else 1e-5
     rtol = tol if rtol is None else rtol
     atol = tol if atol is None else atol
     return np.float64(rtol), np.float64(atol)
@@ -385,7 +418,7 @@ def geodesic_mean(
             on it).
         max_steps: the solver's step limit (optimistix counts the evaluation at the start:
             ``max_steps=k`` applies at most k − 1 updates).
-        rtol, atol: tolerances of the default solver (default 1e-8 in float64, 1e-5 in
+        rtol, atol: tolerances of the default solver (default 1e-9 in float64, 1e-5 in
             float32; the solve stops once the last step is below them, and the error then
             is about E[θ²]/10 times smaller).
         adjoint: optimistix adjoint, default ``optimistix.ImplicitAdjoint()``.
@@ -572,7 +605,7 @@ def robust_mean(
         threshold: the Huber threshold c in radians (ignored for ``"l1"``).
         init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
         max_steps: the iteration limit.
-        rtol, atol: fixed-point tolerances (default 1e-8 float64, 1e-5 float32).
+        rtol, atol: fixed-point tolerances (default 1e-9 float64, 1e-5 float32).
         throw: raise if the iteration does not converge (default False).
         return_info: also return a dict with ``num_steps`` and ``converged``, each (*b,).
 
