@@ -1,0 +1,191 @@
+"""Smoothing very long trajectories: split along time across devices or into blocks.
+
+Both functions cut the time axis into pieces, give each piece a halo of h = K // 2 samples
+from its neighbours (so every window sees exactly the samples it sees in the unsplit
+sequence), smooth the piece with `smoothing.smooth` and drop the halo again. The result
+equals ``smooth(trajectory, kernel, method=..., mode=...)`` to rounding.
+
+- `smooth_sharded`: the time axis is sharded over one axis of a device mesh; the halos are
+  exchanged between neighbouring devices with `jax.lax.ppermute` inside `jax.shard_map`.
+  (Plain ``jax.jit(smooth)`` on a time-sharded input is also correct: XLA partitions the
+  shifted slices itself. This function makes the communication explicit: two halo
+  transfers of h samples per device, nothing else.)
+- `smooth_blocked`: one device, the time axis processed block by block in a
+  `jax.lax.fori_loop`, writing into the output in place, so the peak memory is the input,
+  the output and the temporaries of one block (instead of several copies of the whole
+  sequence).
+
+Only the edge modes ``"nearest"`` and ``"wrap"`` are supported: in ``"shrink"`` and
+``"truncate"`` the weights depend on the distance to the ends of the whole sequence.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from jax.sharding import PartitionSpec as P
+
+from ._input import build_group, split_group
+from .smooth import smooth
+
+__all__ = ["smooth_blocked", "smooth_sharded"]
+
+_MODES = ("nearest", "wrap")
+
+
+def _check(trajectory, kernel, mode: str):
+    if mode not in _MODES:
+        raise ValueError(
+            f"`mode` must be one of {_MODES} for split trajectories, got {mode!r} (in "
+            "'shrink' and 'truncate' the weights depend on the distance to the ends)"
+        )
+    q, t, is_se3 = split_group(trajectory, "trajectory")
+    if q.ndim < 2:
+        raise ValueError("`trajectory` needs a time axis (its last batch axis); got batch ()")
+    k_len = jnp.shape(kernel)[0] if jnp.ndim(kernel) == 1 else None
+    if k_len is None or k_len % 2 == 0:
+        raise ValueError(f"`kernel` must be 1-D with an odd number of taps, got {kernel!r}")
+    return q, t, is_se3, k_len // 2
+
+
+def _smooth_piece(parts, kernel, h: int, method: str, kwargs):
+    """Smooths one piece whose arrays (*b, h + L + h, d) carry h halo samples per side."""
+    q, t = parts
+    out = smooth(build_group(q, t, t is not None), kernel, method=method, mode="nearest",
+                 **kwargs)
+    qo, to, _ = split_group(out)
+    length = q.shape[-2] - 2 * h
+
+    def crop(x):
+        return None if x is None else jax.lax.slice_in_dim(x, h, h + length, axis=-2)
+
+    return crop(qo), crop(to)
+
+
+def smooth_sharded(trajectory, kernel, mesh: jax.sharding.Mesh, axis_name: str, *,
+                   method: str = "quaternion", mode: str = "nearest", **kwargs):
+    """Smooths a trajectory whose time axis is sharded over the mesh axis `axis_name`.
+
+    Each device holds T / n consecutive samples (n = the size of that mesh axis), receives
+    the h = K // 2 samples on either side of its block from its neighbours
+    (`jax.lax.ppermute`; at the ends of the sequence the ``"nearest"`` or ``"wrap"`` edge
+    samples), smooths its block and keeps it: the output is sharded like the input and
+    never gathered on one device. Works inside and outside `jax.jit`.
+
+    Arguments:
+        trajectory: an `SO3` (or `SE3`) of batch shape (*b, T); T must be a multiple of n
+            with T / n ≥ h. Leading batch axes are replicated over the mesh in the
+            computation (only the time axis is split).
+        kernel: the smoothing weights, shape (K,), K odd (as in `smooth`).
+        mesh: the device mesh.
+        axis_name: the mesh axis the time axis is split over.
+        method: as in `smooth`.
+        mode: ``"nearest"`` (default) or ``"wrap"``.
+        **kwargs: passed on to `smooth` (for the geodesic and robust methods).
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b, T), time-sharded over `axis_name`.
+
+    Raises:
+        ValueError: for an unsupported mode, a bad kernel, T not a multiple of n, or
+            blocks shorter than h.
+    """
+    q, t, is_se3, h = _check(trajectory, kernel, mode)
+    n = mesh.shape[axis_name]
+    t_len = q.shape[-2]
+    if t_len % n:
+        raise ValueError(f"T = {t_len} is not a multiple of the mesh axis size {n}")
+    if t_len // n < h:
+        raise ValueError(f"blocks of {t_len // n} samples are shorter than the halo h = {h}")
+    cyclic = mode == "wrap"
+    to_next = [(i, i + 1) for i in range(n - 1)] + ([(n - 1, 0)] if cyclic else [])
+    to_prev = [(i + 1, i) for i in range(n - 1)] + ([(0, n - 1)] if cyclic else [])
+
+    def halo(x):
+        """(*b, L, d) local block -> (*b, h + L + h, d) with the neighbours' samples."""
+        if h == 0:
+            return x
+        length = x.shape[-2]
+        tail = jax.lax.slice_in_dim(x, length - h, length, axis=-2)
+        head = jax.lax.slice_in_dim(x, 0, h, axis=-2)
+        if n == 1:
+            left, right = (tail, head) if cyclic else (None, None)
+        else:
+            left = jax.lax.ppermute(tail, axis_name, to_next)  # the previous block's end
+            right = jax.lax.ppermute(head, axis_name, to_prev)  # the next block's start
+        if not cyclic:  # "nearest": the first and last devices repeat their end samples
+            i = jax.lax.axis_index(axis_name)
+            first = jnp.repeat(jax.lax.slice_in_dim(x, 0, 1, axis=-2), h, axis=-2)
+            last = jnp.repeat(jax.lax.slice_in_dim(x, length - 1, length, axis=-2), h, axis=-2)
+            left = first if left is None else jnp.where(i == 0, first, left)
+            right = last if right is None else jnp.where(i == n - 1, last, right)
+        return jnp.concatenate([left, x, right], axis=-2)
+
+    def local(q_blk, t_blk):
+        parts = (halo(q_blk), None if t_blk is None else halo(t_blk))
+        return _smooth_piece(parts, kernel, h, method, kwargs)
+
+    spec = P(*([None] * (q.ndim - 2)), axis_name, None)
+    if t is None:
+        run = jax.shard_map(lambda a: local(a, None)[0], mesh=mesh, in_specs=(spec,),
+                            out_specs=spec)
+        return build_group(run(q), None, False)
+    run = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec))
+    q_out, t_out = run(q, t)
+    return build_group(q_out, t_out, is_se3)
+
+
+def smooth_blocked(trajectory, kernel, block_size: int = 1 << 16, *,
+                   method: str = "quaternion", mode: str = "nearest", **kwargs):
+    """Smooths a long trajectory block by block along time, with bounded memory.
+
+    A `jax.lax.fori_loop` over ⌈T / B⌉ blocks of B = `block_size` samples: each block is
+    read with its halo of h = K // 2 samples (edge samples at the ends, or the other end
+    for ``"wrap"``), smoothed with `smooth` and written into the output in place (the
+    last block is shifted back to end at T, recomputing a few samples). Peak memory is
+    the input plus the output plus one block's temporaries, independent of K, where a
+    direct `smooth` call holds several whole-sequence temporaries.
+
+    Arguments:
+        trajectory: an `SO3` (or `SE3`) of batch shape (*b, T).
+        kernel: the smoothing weights, shape (K,), K odd (as in `smooth`).
+        block_size: samples per block B (≥ 1); T ≤ B falls back to one `smooth` call.
+        method: as in `smooth`.
+        mode: ``"nearest"`` (default) or ``"wrap"``.
+        **kwargs: passed on to `smooth` (for the geodesic and robust methods).
+
+    Returns:
+        An `SO3` (or `SE3`) of batch shape (*b, T), equal to
+        ``smooth(trajectory, kernel, method=method, mode=mode)`` to rounding.
+
+    Raises:
+        ValueError: for an unsupported mode, a bad kernel or a non-positive block size.
+    """
+    q, t, is_se3, h = _check(trajectory, kernel, mode)
+    if not isinstance(block_size, int) or block_size < 1:
+        raise ValueError(f"`block_size` must be a positive integer, got {block_size!r}")
+    t_len = q.shape[-2]
+    if t_len <= block_size:
+        return smooth(trajectory, kernel, method=method, mode=mode, **kwargs)
+    b = block_size
+    offsets = jnp.arange(b + 2 * h) - h
+
+    def read(x, start):
+        idx = start + offsets
+        idx = jnp.mod(idx, t_len) if mode == "wrap" else jnp.clip(idx, 0, t_len - 1)
+        return jnp.take(x, idx, axis=-2)
+
+    def body(i, outs):
+        start = jnp.minimum(i * b, t_len - b)
+        parts = (read(q, start), None if t is None else read(t, start))
+        pieces = _smooth_piece(parts, kernel, h, method, kwargs)
+        return tuple(
+            o if p is None else jax.lax.dynamic_update_slice_in_dim(o, p, start, axis=-2)
+            for o, p in zip(outs, pieces, strict=True)
+        )
+
+    init = (jnp.zeros_like(q), None if t is None else jnp.zeros_like(t))
+    q_out, t_out = jax.lax.fori_loop(0, math.ceil(t_len / b), body, init)
+    return build_group(q_out, t_out, is_se3)
