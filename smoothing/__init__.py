@@ -12,6 +12,8 @@ from .averaging import quaternion_mean as quaternion_mean
 from .averaging import robust_mean as robust_mean
 from .kernels import binomial_kernel as binomial_kernel
 from .kernels import gaussian_kernel as gaussian_kernel
+from .sharded import smooth_blocked as smooth_blocked
+from .sharded import smooth_sharded as smooth_sharded
 from .smooth import smooth as smooth
 
 __all__ = [
@@ -23,4 +25,6 @@ __all__ = [
     "quaternion_mean",
     "robust_mean",
     "smooth",
+    "smooth_blocked",
+    "smooth_sharded",
 ]
