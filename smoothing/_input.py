@@ -70,7 +70,8 @@ def prepare_weights(weights, batch_shape: tuple[int, ...], dtype, name: str = "w
                 f"batch shape {batch_shape} of the rotations"
             ) from None
     if is_concrete(weights):
-        wn = np.asarray(w)
+        # Checked on the input itself: under an outer jit even jnp ops on constants trace.
+        wn = np.broadcast_to(np.asarray(weights, np.float64), batch_shape)
         if not np.all(np.isfinite(wn)):
             raise ValueError(f"`{name}` must be finite")
         if np.any(wn < 0):

@@ -57,7 +57,7 @@ def _check_kernel(kernel, dtype):
         raise ValueError(f"`kernel` must be real, got dtype {k.dtype}")
     k = k.astype(dtype)
     if is_concrete(kernel):
-        kn = np.asarray(k)
+        kn = np.asarray(kernel, np.float64)  # the input itself: jnp ops trace under jit
         if not np.all(np.isfinite(kn)) or np.any(kn < 0) or not kn.sum() > 0:
             raise ValueError("`kernel` must be finite, non-negative and not sum to zero")
     return k

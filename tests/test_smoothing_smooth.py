@@ -1,0 +1,236 @@
+"""Trajectory smoothing: scipy / numpy loop references, edge modes, SE3, jit/vmap, memory."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from test_smoothing_geodesic import karcher_np, tangent_perturb
+from test_smoothing_means import angle, flip_some
+
+import lie
+import smoothing
+
+T = 40
+K5 = np.array([1.0, 4, 6, 4, 1]) / 16
+METHODS = ["quaternion", "chordal", "geodesic", "robust"]
+
+
+def trajectory(seed, batch=(2,), t_len=T, step=0.08, noise=0.05):
+    """A random-walk rotation trajectory with noise, (*batch, T), float64 numpy wxyz."""
+    rng = np.random.default_rng(seed)
+    q = np.roll(Rotation.random(int(np.prod(batch, dtype=int)), random_state=seed).as_quat(), 1, -1)
+    q = np.broadcast_to(q.reshape(*batch, 1, 4), (*batch, t_len, 4)).copy()
+    walk = np.cumsum(step * rng.standard_normal((*batch, t_len, 3)), axis=-2)
+    clean = tangent_perturb(q, walk)
+    return tangent_perturb(clean, noise * rng.standard_normal((*batch, t_len, 3))), clean
+
+
+def window_loop(q, kernel, mode):
+    """Per-window (index list, weights) of one sequence, written out with a Python loop."""
+    t_len, h = len(q), len(kernel) // 2
+    out = []
+    for t in range(t_len):
+        idx, w = [], []
+        for j in range(-h, h + 1):
+            s = t + j
+            if mode == "nearest":
+                s = min(max(s, 0), t_len - 1)
+            elif mode == "wrap":
+                s = s % t_len
+            elif mode == "truncate" and not 0 <= s < t_len:
+                continue
+            elif mode == "shrink" and abs(j) > min(t, t_len - 1 - t):
+                continue
+            idx.append(s)
+            w.append(kernel[j + h])
+        out.append((np.array(idx), np.array(w)))
+    return out
+
+
+@pytest.mark.parametrize("mode", ["nearest", "shrink", "truncate", "wrap"])
+def test_chordal_method_equals_a_scipy_loop(mode):
+    q, _ = trajectory(1)
+    out = np.asarray(
+        smoothing.smooth(lie.SO3(jnp.asarray(q)), K5, method="chordal", mode=mode).wxyz
+    )
+    for b in range(2):
+        rots = Rotation.from_quat(np.roll(q[b], -1, -1))
+        for t, (idx, w) in enumerate(window_loop(q[b], K5, mode)):
+            ref = rots[idx].mean(weights=w)
+            got = Rotation.from_quat(np.roll(out[b, t], -1))
+            assert (ref.inv() * got).magnitude() < 1e-12
+
+
+def test_quaternion_and_geodesic_methods_equal_loop_references():
+    q, _ = trajectory(2)
+    r = lie.SO3(jnp.asarray(q))
+    quat = np.asarray(smoothing.smooth(r, K5, mode="truncate").wxyz)
+    geo = np.asarray(smoothing.smooth(r, K5, method="geodesic", mode="shrink").wxyz)
+    for b in range(2):
+        for t, (idx, w) in enumerate(window_loop(q[b], K5, "truncate")):
+            win = q[b, idx]
+            aligned = win * np.sign(win @ q[b, t])[:, None]
+            ref = w @ aligned
+            ref = ref / np.linalg.norm(ref) * np.sign(ref[0])
+            np.testing.assert_allclose(quat[b, t], ref, atol=1e-12)
+        for t, (idx, w) in enumerate(window_loop(q[b], K5, "shrink")):
+            g = karcher_np(q[b, idx], w)
+            assert angle(lie.SO3(jnp.asarray(geo[b, t])), lie.SO3(jnp.asarray(g))) < 1e-9
+
+
+def test_edge_modes_and_constant_trajectories():
+    q, _ = trajectory(3)
+    r = lie.SO3(jnp.asarray(q))
+    # shrink keeps the first and last samples (their window is a single sample).
+    s = np.asarray(smoothing.smooth(r, K5, mode="shrink").wxyz)
+    q_canon = q * np.sign(q[..., :1])
+    np.testing.assert_allclose(s[:, [0, -1]], q_canon[:, [0, -1]], atol=1e-14)
+    # wrap on a sequence repeated twice equals nearest in the middle of it.
+    q2 = np.concatenate([q, q], axis=-2)
+    w2 = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q2)), K5, mode="wrap").wxyz)
+    n2 = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q2)), K5, mode="nearest").wxyz)
+    np.testing.assert_allclose(w2[:, 2 : 2 * T - 2], n2[:, 2 : 2 * T - 2], atol=1e-14)
+    np.testing.assert_allclose(w2[:, :T], w2[:, T:], atol=1e-12)  # periodic output
+    # A constant trajectory is unchanged by every method and mode.
+    const = lie.SO3(jnp.asarray(np.broadcast_to(q[:, :1], q.shape)))
+    for method in METHODS:
+        out = smoothing.smooth(const, K5, method=method, mode="shrink")
+        assert np.max(angle(out, lie.SO3(q[:, :1]))) < 1e-9, method
+
+
+def test_smoothing_reduces_noise_and_methods_agree():
+    q, clean = trajectory(4, step=0.01, noise=0.05)
+    r = lie.SO3(jnp.asarray(q))
+    truth = lie.SO3(jnp.asarray(clean))
+    raw = np.sqrt(np.mean(angle(r, truth) ** 2))
+    outs = {m: smoothing.smooth(r, K5, method=m, mode="shrink") for m in METHODS}
+    for m, out in outs.items():
+        assert np.sqrt(np.mean(angle(out, truth) ** 2)) < 0.8 * raw, m
+    assert np.max(angle(outs["quaternion"], outs["geodesic"])) < 1e-3
+    assert np.max(angle(outs["chordal"], outs["geodesic"])) < 1e-3
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_sign_flips_se3_jit_and_vmap(method):
+    q, _ = trajectory(5)
+    r = lie.SO3(jnp.asarray(q))
+    t = jnp.asarray(np.cumsum(np.random.default_rng(6).standard_normal((2, T, 3)), axis=-2))
+    base = smoothing.smooth(lie.SE3(r, t), K5, method=method, mode="shrink")
+    flipped = smoothing.smooth(lie.SE3(flip_some(r, 7), t), K5, method=method, mode="shrink")
+    np.testing.assert_allclose(
+        np.asarray(flipped.rotation.wxyz), np.asarray(base.rotation.wxyz), atol=1e-12
+    )
+    # Translation: the same normalised kernel weights as the rotation windows.
+    tn = np.asarray(t)
+    for tt, (idx, w) in enumerate(window_loop(tn[0], K5, "shrink")):
+        np.testing.assert_allclose(
+            np.asarray(base.translation[0, tt]), w @ tn[0, idx] / w.sum(), atol=1e-12
+        )
+    # vmap over trajectories and jit give the batched result.
+    f = jax.jit(jax.vmap(lambda x: smoothing.smooth(x, K5, method=method, mode="shrink")))
+    vm = f(lie.SE3(r, t))
+    np.testing.assert_allclose(
+        np.asarray(vm.rotation.wxyz), np.asarray(base.rotation.wxyz), atol=1e-12
+    )
+    np.testing.assert_allclose(np.asarray(vm.translation), np.asarray(base.translation), atol=1e-12)
+
+
+def largest_intermediate(fn, x):
+    """The element count of the largest array any equation of fn's jaxpr produces."""
+
+    def walk(jp):
+        for eqn in jp.eqns:
+            for v in eqn.outvars:
+                yield int(np.prod(v.aval.shape, dtype=int))
+            for p in eqn.params.values():
+                for sub in p if isinstance(p, (tuple, list)) else (p,):
+                    inner = getattr(sub, "jaxpr", sub)
+                    if hasattr(inner, "eqns"):
+                        yield from walk(inner)
+
+    return max(walk(jax.make_jaxpr(fn)(x).jaxpr))
+
+
+@pytest.mark.parametrize("method", ["quaternion", "chordal"])
+def test_float32_and_memory_stays_linear_in_t(method):
+    q, _ = trajectory(8, batch=(1,), t_len=1000)
+    r32 = lie.SO3(jnp.asarray(q, jnp.float32))
+    out32 = smoothing.smooth(r32, smoothing.binomial_kernel(9, dtype=jnp.float32), method=method)
+    out64 = smoothing.smooth(lie.SO3(jnp.asarray(q)), smoothing.binomial_kernel(9), method=method)
+    assert out32.wxyz.dtype == jnp.float32
+    assert np.max(angle(out32, out64)) < 1e-5
+    # No intermediate near the size of the (T, K, 4) windows (1000 × 15 × 4 = 60000
+    # elements): the convolution is K shifted slices; the largest arrays are O(T) with a
+    # small factor independent of K (e.g. the 4 Shepperd candidates, (T, 4, 4)).
+    kernel = smoothing.binomial_kernel(15)
+    largest = largest_intermediate(
+        lambda x: smoothing.smooth(x, kernel, method=method).wxyz, lie.SO3(jnp.asarray(q))
+    )
+    assert 4000 <= largest < 1000 * 15 * 4 / 3
+
+
+def test_geodesic_windows_do_materialise():
+    # The contrast that shows the memory test can fail: the geodesic method gathers the
+    # (T, K, 4) windows.
+    q, _ = trajectory(8, batch=(1,), t_len=1000)
+    kernel = smoothing.binomial_kernel(15)
+    largest = largest_intermediate(
+        lambda x: smoothing.smooth(x, kernel, method="geodesic").wxyz, lie.SO3(jnp.asarray(q))
+    )
+    assert largest >= 1000 * 15 * 4
+
+
+def test_gradient_through_smoothing_is_finite():
+    q, _ = trajectory(9)
+    const = jnp.asarray(np.broadcast_to(q[:, :1], q.shape))  # includes exactly-equal windows
+    for method in ("quaternion", "chordal"):
+
+        def loss(wxyz, kernel, method=method):
+            return jnp.sum(smoothing.smooth(lie.SO3(wxyz), kernel, method=method).log() ** 2)
+
+        for x in (jnp.asarray(q), const):
+            g = jax.grad(loss, argnums=(0, 1))(x, jnp.asarray(K5))
+            assert all(np.all(np.isfinite(np.asarray(v))) for v in g)
+
+
+def test_bad_input():
+    q, _ = trajectory(10)
+    r = lie.SO3(jnp.asarray(q))
+    with pytest.raises(ValueError, match="odd"):
+        smoothing.smooth(r, np.ones(4))
+    with pytest.raises(ValueError, match="1-D"):
+        smoothing.smooth(r, np.ones((1, 5)))
+    with pytest.raises(ValueError, match="non-negative"):
+        smoothing.smooth(r, np.array([1.0, -1.0, 1.0]))
+    with pytest.raises(ValueError, match="non-negative"):
+        smoothing.smooth(r, np.zeros(3))
+    with pytest.raises(ValueError, match="method"):
+        smoothing.smooth(r, K5, method="slerp")
+    with pytest.raises(ValueError, match="mode"):
+        smoothing.smooth(r, K5, mode="reflect")
+    with pytest.raises(ValueError, match="time axis"):
+        smoothing.smooth(r[0, 0], K5)
+    with pytest.raises(ValueError, match="empty"):
+        smoothing.smooth(lie.SO3(jnp.zeros((0, 4))), K5)
+    with pytest.raises(ValueError, match="extra"):
+        smoothing.smooth(r, K5, method="quaternion", loss="l1")
+    # Under jit a bad kernel gives NaN (documented), not garbage.
+    out = jax.jit(lambda k: smoothing.smooth(r, k).wxyz)(jnp.asarray([1.0, -3.0, 1.0]))
+    assert np.all(np.isnan(np.asarray(out)))
+
+
+def test_kernels():
+    np.testing.assert_allclose(np.asarray(smoothing.binomial_kernel(5)), K5)
+    np.testing.assert_allclose(np.asarray(smoothing.binomial_kernel(1)), [1.0])
+    g = np.asarray(smoothing.gaussian_kernel(1.5))
+    assert g.shape == (11,) and abs(g.sum() - 1) < 1e-15 and np.allclose(g, g[::-1])
+    assert np.argmax(g) == 5 and np.all(np.diff(g[:6]) > 0)
+    assert smoothing.gaussian_kernel(2.0, radius=2, dtype=jnp.float32).dtype == jnp.float32
+    for bad in (4, 0, -1, 2.0):
+        with pytest.raises(ValueError):
+            smoothing.binomial_kernel(bad)
+    with pytest.raises(ValueError):
+        smoothing.gaussian_kernel(0.0)
+    with pytest.raises(ValueError):
+        smoothing.gaussian_kernel(1.0, radius=-1)
