@@ -57,10 +57,15 @@ def rmse(estimate, reference) -> tuple[float, float, np.ndarray]:
 
 
 def timed(fn, *args, repeats: int = 3):
-    """(result, first-call seconds incl. compilation, median warm seconds)."""
+    """(result, first-call seconds incl. compilation, median warm seconds).
+
+    With repeats=0 the warm time is reported as NaN (not measured).
+    """
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t0
+    if repeats == 0:
+        return out, first, float("nan")
     warm = []
     for _ in range(repeats):
         t0 = time.perf_counter()
