@@ -128,6 +128,18 @@ def smooth_sharded(trajectory, kernel, mesh: jax.sharding.Mesh, axis_name: str, 
         return _smooth_piece(parts, kernel, h, method, kwargs)
 
     spec = P(*([None] * (q.ndim - 2)), axis_name, None)
+    sharding = jax.sharding.NamedSharding(mesh, spec)
+    axis_type = dict(zip(mesh.axis_names, mesh.axis_types, strict=True))[axis_name]
+    explicit = axis_type == jax.sharding.AxisType.Explicit
+
+    def place(x):  # shard_map needs its inputs laid out as in_specs says
+        if x is None:
+            return None
+        if explicit:
+            return jax.sharding.reshard(x, sharding)
+        return jax.lax.with_sharding_constraint(x, sharding)
+
+    q, t = place(q), place(t)
     if t is None:
         run = jax.shard_map(lambda a: local(a, None)[0], mesh=mesh, in_specs=(spec,),
                             out_specs=spec)
