@@ -8,6 +8,8 @@ BODY frame, Ṙ = R [ω]×.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -99,6 +101,18 @@ def locate(knots: Array, t: Array) -> Array:
     """
     i = jnp.searchsorted(knots, t, side="right") - 1
     return jnp.clip(i, 0, knots.shape[0] - 2)
+
+
+# ---------------------------------------------------------------------------------------
+# Jitted dispatch. Eager JAX compiles every primitive separately (seconds for a spline's
+# first call); the public methods run their body as one compiled program instead, cached per
+# spline type, number of keys, dtype and shape of t. Inside a caller's jit this inlines.
+
+
+@functools.partial(jax.jit, static_argnames=("name",))
+def call(spline, t: Array, name: str):
+    """Runs ``spline.<name>(t)`` as one jitted program."""
+    return getattr(spline, name)(t)
 
 
 # ---------------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ import lie
 from ._common import (
     FrozenSpline,
     as_time,
+    call,
     exp_q,
     is_concrete,
     log_q,
@@ -45,6 +46,12 @@ def _basis(u: Array):
                      axis=-1) / 6.0
     ddlam = jnp.stack([(-6.0 + 6.0 * u), (6.0 - 12.0 * u), 6.0 * u], axis=-1) / 6.0
     return lam, dlam, ddlam
+
+
+@jax.jit
+def _increments(q: Array) -> Array:
+    """d_k = log(R_k⁻¹ R_{k+1}), shape (M − 1, 3)."""
+    return log_q(mul_q(lie.SO3(q[:-1]).inverse().wxyz, q[1:]))
 
 
 @register_spline(leaves=("control", "t0", "dt", "_d"), static=("is_se3",))
@@ -100,7 +107,7 @@ class CumulativeBSpline(FrozenSpline):
         dt = jnp.asarray(dt, dtype)
         if t0.shape != () or dt.shape != ():
             raise ValueError(f"`t0` and `dt` must be scalars, got shapes {t0.shape}, {dt.shape}")
-        d = log_q(mul_q(rot[:-1].inverse().wxyz, rot[1:].wxyz))
+        d = _increments(rot.wxyz)
         self._set(control=control, t0=t0, dt=dt, _d=d, is_se3=is_se3)
 
     @property
@@ -123,10 +130,16 @@ class CumulativeBSpline(FrozenSpline):
         u = s - i.astype(s.dtype)
         return i, u
 
+    def _increment_steps(self, i, lam):
+        """λ_j d_{i+j} for j = 1, 2, 3, and their exponentials, each shape (*S, 3, ·)."""
+        d = jnp.stack([self._d[i], self._d[i + 1], self._d[i + 2]], axis=-2)
+        return d, exp_q(lam[..., None] * d)
+
     def _rotation(self, i, lam):
+        _, a = self._increment_steps(i, lam)
         q = self._rot().wxyz[i]
         for j in range(3):
-            q = mul_q(q, exp_q(lam[..., j : j + 1] * self._d[i + j]))
+            q = mul_q(q, a[..., j, :])
         return q
 
     def _translation_steps(self, i, lam):
@@ -146,6 +159,9 @@ class CumulativeBSpline(FrozenSpline):
         Returns:
             An `SO3` (or `SE3` for SE(3) control points) of batch shape (*S,).
         """
+        return call(self, as_time(t, self._d.dtype), name="_evaluate")
+
+    def _evaluate(self, t):
         i, u = self._segment(t)
         lam, _, _ = _basis(u)
         q = lie.SO3(self._rotation(i, lam))
@@ -156,14 +172,15 @@ class CumulativeBSpline(FrozenSpline):
     def _rates(self, t):
         i, u = self._segment(t)
         lam, dlam, ddlam = _basis(u)
+        d, a = self._increment_steps(i, lam)
         w = jnp.zeros((*u.shape, 3), u.dtype)
         dw = jnp.zeros((*u.shape, 3), u.dtype)
         for j in range(3):
-            d = self._d[i + j]
-            a = exp_q(lam[..., j : j + 1] * d)
-            vel = dlam[..., j : j + 1] * d
-            w = rotate_inv(a, w) + vel
-            dw = rotate_inv(a, dw) + ddlam[..., j : j + 1] * d + jnp.cross(w, vel)
+            # Sommer et al. (2020), eq. 14: ω ← A_jᵀω + λ̇_j d_j; ω̇ ← A_jᵀω̇ + λ̈_j d_j + ω × λ̇_j d_j.
+            rot = rotate_inv(a[..., j : j + 1, :], jnp.stack([w, dw], axis=-2))
+            vel = dlam[..., j : j + 1] * d[..., j, :]
+            w = rot[..., 0, :] + vel
+            dw = rot[..., 1, :] + ddlam[..., j : j + 1] * d[..., j, :] + jnp.cross(w, vel)
         return w / self.dt, dw / (self.dt * self.dt)
 
     def angular_velocity(self, t) -> Array:
@@ -175,7 +192,13 @@ class CumulativeBSpline(FrozenSpline):
         Returns:
             ω, shape (*S, 3).
         """
+        return call(self, as_time(t, self._d.dtype), name="_velocity")
+
+    def _velocity(self, t):
         return self._rates(t)[0]
+
+    def _acceleration(self, t):
+        return self._rates(t)[1]
 
     def angular_acceleration(self, t) -> Array:
         """Body angular acceleration ω̇, analytic.
@@ -186,7 +209,7 @@ class CumulativeBSpline(FrozenSpline):
         Returns:
             ω̇, shape (*S, 3).
         """
-        return self._rates(t)[1]
+        return call(self, as_time(t, self._d.dtype), name="_acceleration")
 
     def _check_se3(self):
         if not self.is_se3:
@@ -202,6 +225,9 @@ class CumulativeBSpline(FrozenSpline):
             shape (*S, 3).
         """
         self._check_se3()
+        return call(self, as_time(t, self._d.dtype), name="_linear_velocity")
+
+    def _linear_velocity(self, t):
         i, u = self._segment(t)
         _, dlam, _ = _basis(u)
         return self._translation_steps(i, dlam) / self.dt
@@ -216,6 +242,9 @@ class CumulativeBSpline(FrozenSpline):
             shape (*S, 3).
         """
         self._check_se3()
+        return call(self, as_time(t, self._d.dtype), name="_linear_acceleration")
+
+    def _linear_acceleration(self, t):
         i, u = self._segment(t)
         _, _, ddlam = _basis(u)
         return self._translation_steps(i, ddlam) / (self.dt * self.dt)

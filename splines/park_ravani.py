@@ -27,17 +27,20 @@ Two ways to choose the coefficients:
   one O(N) tridiagonal solve (`jax.lax.linalg.tridiagonal_solve`) of the well-conditioned
   matrix M. It converges linearly (about 14 steps to 1e-11 for 0.3 rad between keys, ~60
   for steps near π). Any optimistix root finder can be passed instead (`solver=`), e.g.
-  Newton with matrix-free GMRES on F(ω) = ω − M⁻¹ g(ω). Gradients with respect to the key
-  rotations and times come from the implicit function theorem (`optimistix.ImplicitAdjoint`
-  with GMRES on I − ∂(M⁻¹g), which is close to the identity). The result stays bounded on
-  long sequences.
+  Newton with matrix-free GMRES on F(ω) = ω − M⁻¹ g(ω). Reverse-mode gradients with respect
+  to the key rotations and times come from the implicit function theorem (a `custom_vjp`
+  whose adjoint equation λ = ω̄ + (∂G/∂ω)ᵀ λ, G = M⁻¹g, is solved by the same contracting
+  iteration), so `grad` costs about as much as construction. Forward-mode derivatives
+  (`jvp`, `jacfwd`) through the global constructor are not supported. The result stays
+  bounded on long sequences.
 """
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import optimistix as optx
 
 import lie
@@ -46,6 +49,7 @@ from lie import _numerics as nm
 from ._common import (
     FrozenSpline,
     as_time,
+    call,
     check_rotations,
     check_times,
     exp_q,
@@ -74,6 +78,7 @@ def _vec(x, name: str, dtype) -> Array:
     return v
 
 
+@jax.jit
 def _recursive_coefficients(r: Array, h: Array, w0: Array, dw0: Array):
     """The forward recursion of Park & Ravani (1997); r (N, 3), h (N,) → a, b, c (N, 3)."""
     c0 = h[0] * w0
@@ -94,11 +99,12 @@ def _recursive_coefficients(r: Array, h: Array, w0: Array, dw0: Array):
         return (*out, h_i), out
 
     _, (a, b, c) = jax.lax.scan(step, (a0, b0, c0, h[0]), (r[:-1], r[1:], h[1:]))
-    return (
-        jnp.concatenate([a0[None], a], axis=0),
-        jnp.concatenate([b0[None], b], axis=0),
-        jnp.concatenate([c0[None], c], axis=0),
-    )
+    a = jnp.concatenate([a0[None], a], axis=0)
+    b = jnp.concatenate([b0[None], b], axis=0)
+    c = jnp.concatenate([c0[None], c], axis=0)
+    # Body ω at the keys: c_0/h_0 at the first, J_r(r_i) ṗ_i(1)/h_i at the end of segment i.
+    w_end = jr_apply(r, 3.0 * a + 2.0 * b + c) / h[:, None]
+    return a, b, c, jnp.concatenate([c[:1] / h[0], w_end], axis=0)
 
 
 def _hermite(r: Array, h: Array, w: Array):
@@ -166,6 +172,52 @@ def _residual(w: Array, args) -> Array:
     return w - _picard(w, args)
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(1, 2, 3))
+def _solve_knots(args, tol: float, max_steps: int, solver) -> Array:
+    """Knot velocities ω with ω = M⁻¹ g(ω), by optimistix (fixed point or a root finder)."""
+    r = args[0]
+    w0 = _picard(jnp.zeros((r.shape[0] + 1, 3), r.dtype), args)
+    # The adjoint is the custom_vjp below, so optimistix need not differentiate its loop.
+    adjoint = optx.RecursiveCheckpointAdjoint()
+    if solver is None:
+        fp = optx.FixedPointIteration(rtol=tol, atol=tol)
+        sol = optx.fixed_point(_picard, fp, w0, args, max_steps=max_steps, adjoint=adjoint)
+    else:
+        sol = optx.root_find(_residual, solver, w0, args, max_steps=max_steps, adjoint=adjoint)
+    return sol.value
+
+
+def _solve_knots_fwd(args, tol, max_steps, solver):
+    w = _solve_knots(args, tol, max_steps, solver)
+    return w, (args, w)
+
+
+def _solve_knots_bwd(tol, max_steps, solver, res, w_bar):
+    # Implicit function theorem at the fixed point ω* = G(ω*, args), G = M⁻¹ g:
+    # args̄ = (∂G/∂args)ᵀ λ with λ = ω̄ + (∂G/∂ω)ᵀ λ. The transposed iteration contracts at
+    # the same rate as the forward one (same spectrum), so it is solved the same way.
+    args, w = res
+    _, vjp_w = jax.vjp(lambda x: _picard(x, args), w)
+
+    def cond(state):
+        k, _, delta = state
+        return (k < max_steps) & (delta > 0.0)
+
+    def body(state):
+        k, lam, _ = state
+        new = w_bar + vjp_w(lam)[0]
+        err = jnp.max(jnp.abs(new - lam)) - tol * (1.0 + jnp.max(jnp.abs(new)))
+        return k + 1, new, jnp.maximum(err, 0.0)
+
+    _, lam, _ = jax.lax.while_loop(cond, body, (0, w_bar, jnp.asarray(1.0, w.dtype)))
+    _, vjp_args = jax.vjp(lambda a: _picard(w, a), args)
+    return vjp_args(lam)
+
+
+_solve_knots.defvjp(_solve_knots_fwd, _solve_knots_bwd)
+
+
+@functools.partial(jax.jit, static_argnames=("tol", "max_steps", "solver"))
 def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, max_steps: int,
                        solver):
     dtype = r.dtype
@@ -175,18 +227,7 @@ def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, ma
     r, h = r.astype(work), h.astype(work)
     if clamped is not None:
         clamped = clamped.astype(work)
-    args = _global_system(r, h, clamped)
-    w0 = _picard(jnp.zeros((r.shape[0] + 1, 3), r.dtype), args)
-    # Backward pass: implicit function theorem; the operator I − ∂(M⁻¹g) is close to the
-    # identity, so matrix-free GMRES converges in a few iterations.
-    gmres = lx.GMRES(rtol=0.1 * tol, atol=0.1 * tol, restart=20, stagnation_iters=20)
-    adjoint = optx.ImplicitAdjoint(linear_solver=gmres)
-    if solver is None:
-        fp = optx.FixedPointIteration(rtol=tol, atol=tol)
-        sol = optx.fixed_point(_picard, fp, w0, args, max_steps=max_steps, adjoint=adjoint)
-    else:
-        sol = optx.root_find(_residual, solver, w0, args, max_steps=max_steps, adjoint=adjoint)
-    return sol.value.astype(dtype)
+    return _solve_knots(_global_system(r, h, clamped), tol, max_steps, solver).astype(dtype)
 
 
 @register_spline(leaves=("times", "keys", "a", "b", "c", "knot_velocities"))
@@ -251,7 +292,7 @@ class ParkRavani(FrozenSpline):
         rotations = check_rotations(rotations)
         dtype = rotations.dtype
         times = check_times(times, rotations.batch_shape[0], dtype)
-        r = _segment_logs(rotations.wxyz)
+        r = jax.jit(_segment_logs)(rotations.wxyz)
         h = jnp.diff(times)
         if method == "recursive":
             if end_velocities is not None:
@@ -260,10 +301,7 @@ class ParkRavani(FrozenSpline):
                 initial_velocity, "initial_velocity", dtype)
             dw0 = jnp.zeros(3, dtype) if initial_acceleration is None else _vec(
                 initial_acceleration, "initial_acceleration", dtype)
-            a, b, c = _recursive_coefficients(r, h, w0, dw0)
-            pd_end = 3.0 * a + 2.0 * b + c
-            w_end = jr_apply(r, pd_end) / h[:, None]
-            knots = jnp.concatenate([c[:1] / h[0], w_end], axis=0)
+            a, b, c, knots = _recursive_coefficients(r, h, w0, dw0)
         else:
             if initial_velocity is not None or initial_acceleration is not None:
                 raise ValueError(
@@ -279,7 +317,7 @@ class ParkRavani(FrozenSpline):
                 )
             tol = _tol(dtype) if tol is None else float(tol)
             knots = _global_velocities(r, h, clamped, tol, int(max_steps), solver)
-            a, b, c, _ = _hermite(r, h[:, None], knots)
+            a, b, c, _ = jax.jit(_hermite)(r, h[:, None], knots)
         # Both methods give the same representation (evaluation does not depend on it).
         self._set(times=times, keys=rotations, a=a, b=b, c=c, knot_velocities=knots)
 
@@ -303,6 +341,9 @@ class ParkRavani(FrozenSpline):
         Returns:
             An `SO3` of batch shape (*S,).
         """
+        return call(self, as_time(t, self.keys.dtype), name="_evaluate")
+
+    def _evaluate(self, t):
         i, _, p, _, _ = self._poly(t)
         return lie.SO3(mul_q(self.keys.wxyz[i], exp_q(p)))
 
@@ -315,6 +356,9 @@ class ParkRavani(FrozenSpline):
         Returns:
             ω, shape (*S, 3).
         """
+        return call(self, as_time(t, self.keys.dtype), name="_velocity")
+
+    def _velocity(self, t):
         _, h, p, pd, _ = self._poly(t)
         return jr_apply(p, pd) / h
 
@@ -327,6 +371,9 @@ class ParkRavani(FrozenSpline):
         Returns:
             ω̇, shape (*S, 3).
         """
+        return call(self, as_time(t, self.keys.dtype), name="_acceleration")
+
+    def _acceleration(self, t):
         _, h, p, pd, pdd = self._poly(t)
         return (jr_apply(p, pdd) + pr_quadratic(p, pd)) / (h * h)
 

@@ -21,6 +21,7 @@ import lie
 from ._common import (
     FrozenSpline,
     as_time,
+    call,
     check_rotations,
     check_times,
     conj_q,
@@ -67,6 +68,23 @@ def mul_raw(p: Array, q: Array) -> Array:
     return jnp.concatenate([w, v], axis=-1)
 
 
+@jax.jit
+def _squad_setup(times: Array, q: Array):
+    """Intermediate points a_n (outgoing), segment logs r_n and m_n = log(a_n⁻¹ b_{n+1})."""
+    h = jnp.diff(times)[:, None]
+    r = _segment_logs(q)
+    v = r / h
+    hl, hr = h[:-1], h[1:]
+    interior = (hr * v[:-1] + hl * v[1:]) / (hl + hr)
+    omega = jnp.concatenate([v[:1], interior, v[-1:]], axis=0)
+    # Intermediate points such that dS/dτ at τ = 0 (body) is h_n ω_n: from
+    # d/dτ Squad|₀ = r_n + 2 log(q_n⁻¹ a_n) (derivation in the class docstring).
+    a = mul_q(q[:-1], exp_q(0.5 * (h * omega[:-1] - r)))
+    b = mul_q(q[1:], exp_q(0.5 * (r - h * omega[1:])))
+    m = log_q(mul_q(conj_q(a), b))
+    return a, r, m
+
+
 @register_spline(leaves=("times", "keys", "_a", "_r", "_m"))
 class Squad(FrozenSpline):
     """Shoemake's squad through key rotations, C¹ at the keys (non-uniform times).
@@ -97,18 +115,7 @@ class Squad(FrozenSpline):
         rotations = check_rotations(rotations)
         dtype = rotations.dtype
         times = check_times(times, rotations.batch_shape[0], dtype)
-        q = rotations.wxyz
-        h = jnp.diff(times)[:, None]
-        r = _segment_logs(q)
-        v = r / h
-        hl, hr = h[:-1], h[1:]
-        interior = (hr * v[:-1] + hl * v[1:]) / (hl + hr)
-        omega = jnp.concatenate([v[:1], interior, v[-1:]], axis=0)
-        # Intermediate points such that dS/dτ at τ = 0 (body) is h_n ω_n: from
-        # d/dτ Squad|₀ = r_n + 2 log(q_n⁻¹ a_n) (derivation in the class docstring).
-        a = mul_q(q[:-1], exp_q(0.5 * (h * omega[:-1] - r)))
-        b = mul_q(q[1:], exp_q(0.5 * (r - h * omega[1:])))
-        m = log_q(mul_q(conj_q(a), b))
+        a, r, m = _squad_setup(times, rotations.wxyz)
         self._set(times=times, keys=rotations, _a=a, _r=r, _m=m)
 
     def _parts(self, t):
@@ -128,18 +135,25 @@ class Squad(FrozenSpline):
         Returns:
             An `SO3` of batch shape (*S,).
         """
-        tau, _, p, a, r, m = self._parts(t)
-        x = mul_q(p, exp_q(tau[..., None] * r))
-        y = mul_q(a, exp_q(tau[..., None] * m))
-        lz = log_q(mul_q(conj_q(x), y))
+        return call(self, as_time(t, self.keys.dtype), name="_evaluate")
+
+    def _inner(self, t):
+        """X = slerp(q_i, q_{i+1}; τ), Y = slerp(a_i, b_{i+1}; τ) and Z = X⁻¹Y."""
+        tau, h, p, a, r, m = self._parts(t)
+        # Both inner slerps in one batched exp/multiply (smaller compiled program).
+        base = jnp.stack([p, a], axis=-2)
+        steps = tau[..., None, None] * jnp.stack([r, m], axis=-2)
+        xy = mul_q(base, exp_q(steps))
+        x, y = xy[..., 0, :], xy[..., 1, :]
+        return tau, h, r, m, x, mul_q(conj_q(x), y)
+
+    def _evaluate(self, t) -> lie.SO3:
+        tau, _, _, _, x, z = self._inner(t)
         beta = 2.0 * tau * (1.0 - tau)
-        return lie.SO3(mul_q(x, exp_q(beta[..., None] * lz)))
+        return lie.SO3(mul_q(x, exp_q(beta[..., None] * log_q(z))))
 
     def _rates(self, t):
-        tau, h, p, a, r, m = self._parts(t)
-        x = mul_q(p, exp_q(tau[..., None] * r))
-        y = mul_q(a, exp_q(tau[..., None] * m))
-        z = mul_q(conj_q(x), y)
+        tau, h, r, m, _, z = self._inner(t)
         lz = log_q(z)
         tau1 = tau[..., None]
         beta, dbeta, ddbeta = 2.0 * tau1 * (1.0 - tau1), 2.0 - 4.0 * tau1, -4.0
@@ -149,15 +163,16 @@ class Squad(FrozenSpline):
         dwz = jnp.cross(wz, rz)
         # L = log Z: J_r(L) L' = ω_Z and J_r(L) L'' + C(L, L') = ω̇_Z (Park & Ravani 1997).
         dl = jr_inv_apply(lz, wz)
-        ddl = jr_inv_apply(lz, dwz - pr_quadratic(lz, dl))
         # S = X exp(φ), φ = βL: ω_S = R_Eᵀ r + J_r(φ)φ', ω̇_S = −ω_E × R_Eᵀ r + J_r(φ)φ'' + C.
         phi = beta * lz
         dphi = dbeta * lz + beta * dl
+        quad = pr_quadratic(jnp.stack([lz, phi], axis=-2), jnp.stack([dl, dphi], axis=-2))
+        ddl = jr_inv_apply(lz, dwz - quad[..., 0, :])
         ddphi = ddbeta * lz + 2.0 * dbeta * dl + beta * ddl
-        e = exp_q(phi)
-        re = rotate_inv(e, r)
-        we = jr_apply(phi, dphi)
-        dwe = jr_apply(phi, ddphi) + pr_quadratic(phi, dphi)
+        re = rotate_inv(exp_q(phi), r)
+        jr = jr_apply(phi[..., None, :], jnp.stack([dphi, ddphi], axis=-2))
+        we = jr[..., 0, :]
+        dwe = jr[..., 1, :] + quad[..., 1, :]
         h1 = h[..., None]
         return (re + we) / h1, (dwe - jnp.cross(we, re)) / (h1 * h1)
 
@@ -170,7 +185,13 @@ class Squad(FrozenSpline):
         Returns:
             ω, shape (*S, 3), in rad per unit of time.
         """
+        return call(self, as_time(t, self.keys.dtype), name="_velocity")
+
+    def _velocity(self, t):
         return self._rates(t)[0]
+
+    def _acceleration(self, t):
+        return self._rates(t)[1]
 
     def angular_acceleration(self, t) -> Array:
         """Body angular acceleration ω̇, analytic (jumps at the keys: squad is C¹).
@@ -181,7 +202,29 @@ class Squad(FrozenSpline):
         Returns:
             ω̇, shape (*S, 3).
         """
-        return self._rates(t)[1]
+        return call(self, as_time(t, self.keys.dtype), name="_acceleration")
+
+
+@jax.jit
+def _bezier_control(qw: Array) -> Array:
+    """Shoemake's (1985) cubic Bézier control points per segment, shape (N − 1, 4, 4)."""
+    q = lie.SO3(qw)
+    dtype = qw.dtype
+    third = jnp.asarray(1.0 / 3.0, dtype)
+    if q.batch_shape[0] > 2:
+        prev, cur, nxt = q[:-2], q[1:-1], q[2:]
+        double = cur @ prev.inverse() @ cur  # Double(q_{n−1}, q_n) = q_n q_{n−1}⁻¹ q_n
+        a_mid = slerp(double, nxt, jnp.asarray(0.5, dtype))  # Bisect(·, q_{n+1})
+        b_mid = cur @ a_mid.inverse() @ cur  # Double(a_n, q_n)
+        a_mid = slerp(cur, a_mid, third).wxyz
+        b_mid = slerp(cur, b_mid, third).wxyz
+    else:
+        a_mid = b_mid = jnp.zeros((0, 4), dtype)
+    a0 = slerp(q[0], q[1], third).wxyz[None]
+    bn = slerp(q[-1], q[-2], third).wxyz[None]
+    a = jnp.concatenate([a0, a_mid], axis=0)  # outgoing, keys 0 … N−2
+    b = jnp.concatenate([b_mid, bn], axis=0)  # incoming, keys 1 … N−1
+    return jnp.stack([qw[:-1], a, b, qw[1:]], axis=-2)
 
 
 @register_spline(leaves=("times", "control"))
@@ -212,23 +255,7 @@ class BezierSpline(FrozenSpline):
     def __init__(self, times, rotations: lie.SO3):
         rotations = check_rotations(rotations)
         times = check_times(times, rotations.batch_shape[0], rotations.dtype)
-        dtype = rotations.dtype
-        q = rotations
-        third = jnp.asarray(1.0 / 3.0, dtype)
-        if q.batch_shape[0] > 2:
-            prev, cur, nxt = q[:-2], q[1:-1], q[2:]
-            double = cur @ prev.inverse() @ cur
-            a_mid = slerp(double, nxt, jnp.asarray(0.5, dtype))
-            b_mid = cur @ a_mid.inverse() @ cur
-            a_mid = slerp(cur, a_mid, third).wxyz
-            b_mid = slerp(cur, b_mid, third).wxyz
-        else:
-            a_mid = b_mid = jnp.zeros((0, 4), dtype)
-        a0 = slerp(q[0], q[1], third).wxyz[None]
-        bn = slerp(q[-1], q[-2], third).wxyz[None]
-        a = jnp.concatenate([a0, a_mid], axis=0)  # outgoing, keys 0 … N−2
-        b = jnp.concatenate([b_mid, bn], axis=0)  # incoming, keys 1 … N−1
-        ctrl = jnp.stack([q.wxyz[:-1], a, b, q.wxyz[1:]], axis=-2)
+        ctrl = _bezier_control(rotations.wxyz)
         self._set(times=times, control=lie.SO3(ctrl))
 
     def _segment(self, t):
@@ -246,11 +273,20 @@ class BezierSpline(FrozenSpline):
         Returns:
             An `SO3` of batch shape (*S,).
         """
+        return call(self, as_time(t, self.control.dtype), name="_evaluate")
+
+    def _evaluate(self, t):
         tau, ctrl = self._segment(t)
         return bezier(ctrl, tau)
 
     def _wxyz(self, t):
-        return self.evaluate(t).wxyz
+        return self._evaluate(t).wxyz
+
+    def _velocity(self, t):
+        return _body_rates_autodiff(self._wxyz, t)[0]
+
+    def _acceleration(self, t):
+        return _body_rates_autodiff(self._wxyz, t)[1]
 
     def angular_velocity(self, t) -> Array:
         """Body angular velocity ω (Ṙ = R[ω]×) by forward-mode autodiff of `evaluate`.
@@ -261,7 +297,7 @@ class BezierSpline(FrozenSpline):
         Returns:
             ω, shape (*S, 3).
         """
-        return _body_rates_autodiff(self._wxyz, as_time(t, self.control.dtype))[0]
+        return call(self, as_time(t, self.control.dtype), name="_velocity")
 
     def angular_acceleration(self, t) -> Array:
         """Body angular acceleration ω̇ by forward-mode autodiff of `evaluate`.
@@ -272,4 +308,4 @@ class BezierSpline(FrozenSpline):
         Returns:
             ω̇, shape (*S, 3).
         """
-        return _body_rates_autodiff(self._wxyz, as_time(t, self.control.dtype))[1]
+        return call(self, as_time(t, self.control.dtype), name="_acceleration")

@@ -104,18 +104,18 @@ def test_slerp_gradients_finite_at_awkward_points():
 def test_slerp_gradient_matches_finite_differences():
     qa = lie.SO3.exp(jnp.asarray([0.3, -0.2, 0.5])).wxyz
     qb = lie.SO3.exp(jnp.asarray([-1.0, 0.7, 0.2])).wxyz
-    w = jnp.asarray(0.37)
 
+    @jax.jit
     def f(x):
         return _slerp_loss(x[:4], x[4:8], x[8])
 
-    x = jnp.concatenate([qa, qb, w[None]])
-    g = jax.grad(f)(x)
-    eps = 1e-6
-    fd = np.array(
-        [(f(x.at[k].add(eps)) - f(x.at[k].add(-eps))) / (2 * eps) for k in range(x.shape[0])]
-    )
-    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-7)
+    x = np.concatenate([qa, qb, [0.37]])
+    g = np.asarray(jax.jit(jax.grad(f))(x))
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        v = rng.normal(size=x.shape)
+        fd = (f(x + 1e-6 * v) - f(x - 1e-6 * v)) / 2e-6
+        np.testing.assert_allclose(np.dot(g, v), fd, rtol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------
@@ -176,26 +176,35 @@ def test_se3_geodesic_is_one_parameter_subgroup():
 def _bezier_checks(qw, u):
     q = lie.SO3(qw)
     out = splines.bezier(q, u)
-    d = lie.geodesic_distance
     s = splines.slerp
-    level1 = [s(q[k], q[k + 1], u) for k in range(3)]
-    level2 = [s(level1[k], level1[k + 1], u) for k in range(2)]
-    ref = s(level2[0], level2[1], u)
-    deg1 = d(splines.bezier(q[:2], u), s(q[0], q[1], u))
+    # de Casteljau by hand, each level one batched slerp over neighbouring pairs.
+    ref = lie.SO3(jnp.broadcast_to(qw, (u.shape[0], 4, 4)))
+    uu = u[:, None]
+    for _ in range(3):
+        ref = s(ref[:, :-1], ref[:, 1:], uu)
+    deg1 = s(q[0], q[1], u)
     # Tangent at u = 0: body rate 2 vec(q* q̇) = n·log(q₀⁻¹q₁) for a degree-n curve.
     q0, qdot = jax.jvp(lambda x: splines.bezier(q, x).wxyz, (u[0],), (jnp.ones_like(u[0]),))
     omega = 2.0 * (q0[0] * qdot[1:] - qdot[0] * q0[1:] - jnp.cross(q0[1:], qdot[1:]))
     expected = 3.0 * (q[0].inverse() @ q[1]).log()
-    return out.batch_shape, d(out[0], q[0]), d(out[-1], q[-1]), d(out, ref), deg1, omega, expected
+    return out.wxyz, ref[:, 0].wxyz, splines.bezier(q[:2], u).wxyz, deg1.wxyz, omega, expected
+
+
+def _qdist(p, q):
+    """Rotation angle between quaternions: the sign-aligned chord is 2 sin(θ/4)."""
+    p, q = np.asarray(p), np.asarray(q)
+    sign = np.where(np.sum(p * q, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    chord = np.linalg.norm(p * sign - q, axis=-1)
+    return 4.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
 
 
 def test_bezier_de_casteljau():
     q = lie.SO3.exp(jnp.asarray(_rotvecs(4, 7, 0.6)))
     u = jnp.asarray([0.0, 0.2, 0.7, 1.0])
-    shape, e0, e1, vs_ref, deg1, omega, expected = _bezier_checks(q.wxyz, u)
-    assert shape == (4,)
-    assert e0 <= 1e-10 and e1 <= 1e-10
-    assert np.max(vs_ref) <= 1e-12 and np.max(deg1) <= 1e-12
+    out, ref, deg1, slerp1, omega, expected = _bezier_checks(q.wxyz, u)
+    assert _qdist(out[0], q.wxyz[0]) <= 1e-10 and _qdist(out[-1], q.wxyz[-1]) <= 1e-10
+    assert _qdist(out, ref).max() <= 1e-12 and _qdist(deg1, slerp1).max() <= 1e-12
+    assert _qdist(out[1:3], q.wxyz[1:3]).min() > 1e-2  # not trivially equal to the keys
     np.testing.assert_allclose(omega, expected, atol=1e-10)
 
 

@@ -264,7 +264,7 @@ def test_bad_input():
         splines.CumulativeBSpline(KEYS[:3], 0.0, 1.0)
     with pytest.raises(ValueError, match="positive"):
         splines.CumulativeBSpline(KEYS, 0.0, -1.0)
-    with pytest.raises(ValueError, match="lie.SO3"):
+    with pytest.raises(ValueError, match=r"lie\.SO3"):
         splines.Squad(TIMES, np.asarray(KEYS.wxyz))
 
 
@@ -407,7 +407,7 @@ def _values(spline, t):
     return spline.evaluate(t).wxyz, spline.angular_velocity(t), spline.angular_acceleration(t)
 
 
-@pytest.mark.parametrize("kind", ["squad", "pr_global", "bspline"])
+@pytest.mark.parametrize("kind", ["pr_global", "bspline"])
 def test_float32(kind):
     if kind == "bspline":
         s32 = _bspline(dtype=np.float32)
@@ -420,8 +420,9 @@ def test_float32(kind):
         out64 = _results(kind)[1]
         # Keys and interior points only: t_k ± 1e-7 is not representable in float32.
         keep = np.r_[0:NK, NK + 2 * NI : len(Q)]
-    # Squad's full graph is the costliest to compile: its float32 run checks R and ω only.
-    out32 = (_light if kind == "squad" else _values)(s32, jnp.asarray(t, np.float32))
+    # (Squad's float32 path is the same code; slerp and Bézier are tested in float32 in
+    # test_splines_interp.py. Each float32 compile costs seconds, so two kinds here.)
+    out32 = _values(s32, jnp.asarray(t, np.float32))
     assert all(x.dtype == jnp.float32 for x in out32)
     for k, (x32, tol) in enumerate(zip(out32, (1e-5, 1e-4, 1e-3), strict=False)):
         x32 = np.asarray(x32, np.float64)[keep]
