@@ -48,6 +48,15 @@ def _dot(a, b):
     return jnp.sum(a * b, axis=-1)
 
 
+def _soa(q):
+    """The components (w, x, y, z), each (*b, N), of quaternions q (*b, N, 4).
+
+    The per-step geodesic kernels work on these four vectors: elementwise code over them
+    and plain sums fuse into one pass, about twice as fast on CPU as the same code on
+    (N, 3) / (N, 4) arrays with small matrix products (measured)."""
+    return q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+
+
 def markley_matrix(q, w):
     """S = Σ_k w_k q_k q_kᵀ (*b, 4, 4) of q (*b, N, 4), w (*b, N): one matrix product."""
     return jnp.matmul(jnp.swapaxes(w[..., None] * q, -1, -2), q)
@@ -62,8 +71,9 @@ def dominant_quaternion(s, v, iterations):
 
 def aligned_sum(q, w, ref):
     """Σ_k w_k s_k q_k with s_k = sign(q_k·ref) ∈ {±1}; q (*b, N, 4), w (*b, N), ref (*b, 4)."""
-    sign = jnp.where(_dot(q, ref[..., None, :]) < 0, -1.0, 1.0).astype(q.dtype)
-    return jnp.matmul((w * sign)[..., None, :], q)[..., 0, :]
+    d = jnp.matmul(q, ref[..., :, None])[..., 0]
+    ws = jnp.where(d < 0, -w, w)
+    return jnp.matmul(ws[..., None, :], q)[..., 0, :]
 
 
 def quaternion_mean_wxyz(q, w):
@@ -178,6 +188,28 @@ def _relative_logs(q0, delta, q):
     return Q.qlog(Q.qmul(Q.qconj(centre)[None, :], q))
 
 
+def _relative_soa(centre, q):
+    """Components (w ≥ 0, x, y, z), each (N,), of A_k = centre⁻¹ ⊗ q_k; centre (4,), q (N, 4)."""
+    cw, cx, cy, cz = centre[0], -centre[1], -centre[2], -centre[3]
+    qw, qx, qy, qz = _soa(q)
+    aw = cw * qw - cx * qx - cy * qy - cz * qz
+    ax = cw * qx + cx * qw + cy * qz - cz * qy
+    ay = cw * qy - cx * qz + cy * qw + cz * qx
+    az = cw * qz + cx * qy - cy * qx + cz * qw
+    neg = aw < 0
+    flip = [jnp.where(neg, -x, x) for x in (aw, ax, ay, az)]
+    return flip[0], flip[1], flip[2], flip[3]
+
+
+def _relative_log_soa(centre, q):
+    """(ω_x, ω_y, ω_z, θ², aw, s, small) of ω_k = log(centre⁻¹ R_k), each (N,)."""
+    aw, ax, ay, az = _relative_soa(centre, q)
+    n2 = ax * ax + ay * ay + az * az
+    small = n2 < Q.small_threshold(aw.dtype) * aw * aw
+    scale = Q.log_scale(aw, n2)  # ω = s·v with s = θ/‖v‖ (DESIGN.md §2)
+    return scale * ax, scale * ay, scale * az, scale * scale * n2, aw, scale, small
+
+
 def _reduced_step_impl(delta, q0, q, w):
     """The negated Gauss-Newton step, in chart coordinates, of the N-residual problem.
 
@@ -188,27 +220,31 @@ def _reduced_step_impl(delta, q0, q, w):
         JᵀJ = J_r(δ)ᵀ H J_r(δ),  H = Σ w_k J_r⁻¹(ω_k) J_l⁻¹(ω_k),  Jᵀr = −J_r(δ)ᵀ Σ w_k ω_k,
     and J_r⁻¹J_l⁻¹ = (I + cK²)² − K²/4 = I + β(ωωᵀ − θ²I) with K = [ω]×, K⁴ = −θ²K²,
     c = (1 − (θ/2)cot(θ/2))/θ², β = 2c − c²θ² − 1/4. The Gauss-Newton step is
-    J_r(δ)⁻¹ H⁻¹ Σ w_k ω_k; this returns its negative, ρ(δ), a 3-vector.
+    J_r(δ)⁻¹ H⁻¹ Σ w_k ω_k; this returns its negative, ρ(δ), a 3-vector. One pass over the
+    data: ten sums of elementwise products (H has six distinct entries).
     """
     centre = Q.qmul(q0, Q.qexp(delta))
-    a = Q.canonical(Q.qmul(Q.qconj(centre)[None, :], q))  # (N, 4), w ≥ 0
-    aw, av = a[:, 0], a[:, 1:]
-    n2 = _dot(av, av)
-    small = n2 < Q.small_threshold(a.dtype) * aw * aw
-    scale = Q.log_scale(aw, n2)  # ω = s·v with s = θ/‖v‖ (DESIGN.md §2)
-    om = scale[:, None] * av
-    theta2 = scale * scale * n2
+    ox, oy, oz, theta2, aw, scale, small = _relative_log_soa(centre, q)
     # c = (1 − (θ/2)cot(θ/2))/θ², and (θ/2)cot(θ/2) = s·w/2 because tan(θ/2) = ‖v‖/w;
     # series 1/12 + θ²/720 + θ⁴/30240 (DESIGN.md §2).
+    # Double-where: keep the unused branch finite so that its gradient is not NaN.
     t2_safe = jnp.where(small, jnp.ones_like(theta2), theta2)
     c_exact = (1.0 - 0.5 * scale * aw) / t2_safe
     c_series = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
     c = jnp.where(small, c_series, c_exact)
     beta = 2.0 * c - c * c * theta2 - 0.25
-    eye = jnp.eye(3, dtype=om.dtype)
-    wb_om = (w * beta)[:, None] * om
-    h = jnp.sum(w * (1.0 - beta * theta2)) * eye + wb_om.T @ om
-    g = w @ om
+    wb = w * beta
+    diag = jnp.sum(w - wb * theta2)
+    hxx, hxy, hxz = jnp.sum(wb * ox * ox), jnp.sum(wb * ox * oy), jnp.sum(wb * ox * oz)
+    hyy, hyz, hzz = jnp.sum(wb * oy * oy), jnp.sum(wb * oy * oz), jnp.sum(wb * oz * oz)
+    h = jnp.stack(
+        [
+            jnp.stack([diag + hxx, hxy, hxz]),
+            jnp.stack([hxy, diag + hyy, hyz]),
+            jnp.stack([hxz, hyz, diag + hzz]),
+        ]
+    )
+    g = jnp.stack([jnp.sum(w * ox), jnp.sum(w * oy), jnp.sum(w * oz)])
     body_step = jnp.linalg.solve(h, g)
     return -(Q.left_jacobian_inverse(-delta) @ body_step)  # J_r⁻¹(δ) = J_l⁻¹(−δ)
 
@@ -243,7 +279,7 @@ def _default_tolerances(dtype, rtol, atol):
     # the last step is below tolerance, so the final error is ~10-100× below it. np.float64
     # (not a Python float): optimistix's FixedPointIteration keeps its error estimate in
     # float64 under x64, and a weakly typed tolerance would make it float32 for float32 y.
-    tol = 1e-9 if jnp.finfo(dtype).bits >= 64 else 1e-5
+    tol = 1e-9 if jnp.finfo(dtype).bits >= 64 else 1e-6
     rtol = tol if rtol is None else rtol
     atol = tol if atol is None else atol
     return np.float64(rtol), np.float64(atol)
@@ -271,11 +307,11 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
         throw=throw,
     )
     mean = Q.canonical(Q.qmul(q0, Q.qexp(sol.value)))
-    om = Q.qlog(Q.qmul(Q.qconj(mean)[None, :], q))
+    theta2 = _relative_log_soa(mean, q)[3]
     info = {
         "num_steps": sol.stats["num_steps"],
         "converged": sol.result == optx.RESULTS.successful,
-        "cost": jnp.sum(w * _dot(om, om)),
+        "cost": jnp.sum(w * theta2),
     }
     return mean, info
 
@@ -301,14 +337,16 @@ _quaternion_kernel = _closed_form_kernel(quaternion_mean_wxyz)
 _chordal_kernel = _closed_form_kernel(chordal_mean_wxyz)
 
 
-def _geodesic_kernel(q, w, t, q_init, init_mode, solver, max_steps, rtol, atol, adjoint, throw):
+def _geodesic_kernel(
+    q, w, t, q_init, init_mode, solver, max_steps, rtol, atol, adjoint, throw, structured
+):
     w, bad = mask_bad_weights(w)
     q = Q.normalize(q)
     if solver is None:
         solver = optx.GaussNewton(rtol=rtol, atol=atol)
     if adjoint is None:
         adjoint = optx.ImplicitAdjoint()
-    reduced = isinstance(solver, optx.GaussNewton)
+    reduced = structured and isinstance(solver, optx.GaussNewton)
     # R₀ is held fixed under differentiation: the mean does not depend on it, and the
     # implicit adjoint differentiates the stationarity condition at the solution.
     q0 = jax.lax.stop_gradient(_init_wxyz(init_mode, q_init, q, w))
@@ -322,7 +360,16 @@ def _geodesic_kernel(q, w, t, q_init, init_mode, solver, max_steps, rtol, atol, 
     return nan_where(bad, mean.reshape((*batch, 4))), _translation_mean(t, w, bad), info
 
 
-_GEODESIC_STATIC = ("init_mode", "solver", "max_steps", "rtol", "atol", "adjoint", "throw")
+_GEODESIC_STATIC = (
+    "init_mode",
+    "solver",
+    "max_steps",
+    "rtol",
+    "atol",
+    "adjoint",
+    "throw",
+    "structured",
+)
 _geodesic_kernel_jit = jax.jit(_geodesic_kernel, static_argnames=_GEODESIC_STATIC)
 
 
@@ -388,6 +435,7 @@ def geodesic_mean(
     adjoint: Any = None,
     throw: bool = False,
     return_info: bool = False,
+    structured: bool = True,
 ):
     """Geodesic (Karcher / maximum-likelihood) mean: argmin_R Σ w_k θ(R, R_k)².
 
@@ -418,7 +466,7 @@ def geodesic_mean(
             on it).
         max_steps: the solver's step limit (optimistix counts the evaluation at the start:
             ``max_steps=k`` applies at most k − 1 updates).
-        rtol, atol: tolerances of the default solver (default 1e-9 in float64, 1e-5 in
+        rtol, atol: tolerances of the default solver (default 1e-9 in float64, 1e-6 in
             float32; the solve stops once the last step is below them, and the error then
             is about E[θ²]/10 times smaller).
         adjoint: optimistix adjoint, default ``optimistix.ImplicitAdjoint()``.
@@ -427,6 +475,9 @@ def geodesic_mean(
         return_info: also return a dict of arrays of shape (*b,): ``num_steps`` (the
             optimistix step count, which includes the final step that detects
             convergence), ``converged`` (bool) and ``cost`` (Σ w_k θ_k² at the result).
+        structured: with a Gauss-Newton solver, use the equivalent 3-residual problem
+            (default True); False hands optimistix the N residuals r_k (same iterates,
+            autodiff Jacobian and a QR solve: slower, kept for comparison).
 
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
@@ -452,6 +503,7 @@ def geodesic_mean(
         atol=atol,
         adjoint=adjoint,
         throw=throw,
+        structured=structured,
     )
     out = build_group(mean, t_mean, is_se3)
     return (out, info) if return_info else out
@@ -529,14 +581,13 @@ def manton_mean(
 def _robust_fixed_point(delta, args):
     """One IRLS / Weiszfeld step in chart coordinates around R₀ (one set)."""
     q0, q, w, threshold, eps, is_l1 = args
-    om = _relative_logs(q0, delta, q)
-    theta2 = _dot(om, om)
+    ox, oy, oz, theta2, _, _, _ = _relative_log_soa(Q.qmul(q0, Q.qexp(delta)), q)
     # Double-where: θ = ‖ω‖ has an infinite derivative at 0.
     pos = theta2 > eps * eps
     theta = jnp.where(pos, jnp.sqrt(jnp.where(pos, theta2, jnp.ones_like(theta2))), eps)
     # IRLS weights ψ(θ)/θ (Hartley et al. 2013, §6): Huber min(1, c/θ), L1 1/θ (Weiszfeld).
     u = w * jnp.where(is_l1, 1.0 / theta, jnp.minimum(1.0, threshold / theta))
-    body_step = (u @ om) / jnp.sum(u)
+    body_step = jnp.stack([jnp.sum(u * ox), jnp.sum(u * oy), jnp.sum(u * oz)]) / jnp.sum(u)
     return delta + Q.left_jacobian_inverse(-delta) @ body_step  # J_r⁻¹(δ) = J_l⁻¹(−δ)
 
 
@@ -605,7 +656,7 @@ def robust_mean(
         threshold: the Huber threshold c in radians (ignored for ``"l1"``).
         init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
         max_steps: the iteration limit.
-        rtol, atol: fixed-point tolerances (default 1e-9 float64, 1e-5 float32).
+        rtol, atol: fixed-point tolerances (default 1e-9 float64, 1e-6 float32).
         throw: raise if the iteration does not converge (default False).
         return_info: also return a dict with ``num_steps`` and ``converged``, each (*b,).
 

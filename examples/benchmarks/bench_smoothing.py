@@ -1,0 +1,162 @@
+"""Benchmark: rotation averages and trajectory smoothing (smoothing/), one run, CPU.
+
+Part 1, averages of one set of N rotations (N = 100 and 10⁴; float32 and float64; RMS
+spread 0.3 rad): quaternion, chordal, geodesic (optimistix Gauss-Newton on the structured
+3-residual problem, and on the plain N residuals for comparison), robust (Huber IRLS),
+Manton's fixed point, and scipy's ``Rotation.mean`` (Markley; float64 only). Every jax
+function is jit-compiled and timed after a warm-up call; the geodesic/chordal ratio is
+taken within the same run.
+
+Part 2, smoothing one trajectory of T = 10⁵ poses with the 5-tap binomial kernel, mode
+"nearest": time per method, and the ratio against a straightforward scipy loop (one
+``Rotation.mean(weights=...)`` per window). With ``--quick`` the scipy loop runs over the
+first 5 000 windows only and is scaled to T (it is linear in T); the jax methods always
+run on the full trajectory.
+
+Run:  python examples/benchmarks/bench_smoothing.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import lie
+import smoothing
+
+jax.config.update("jax_enable_x64", True)
+
+
+def timeit(fn, *args, repeats=10, budget=2.0):
+    """Median wall time (s) of fn(*args) after one warm-up call."""
+    jax.block_until_ready(fn(*args))
+    times = []
+    start = time.perf_counter()
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+        if time.perf_counter() - start > budget:
+            break
+    return float(np.median(times))
+
+
+def sample_set(n, spread, seed=0):
+    rng = np.random.default_rng(seed)
+    omega = spread / np.sqrt(3.0) * rng.standard_normal((n, 3))
+    centre = Rotation.random(random_state=seed)
+    return centre * Rotation.from_rotvec(omega)
+
+
+def to_so3(rot: Rotation, dtype) -> lie.SO3:
+    return lie.SO3(jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1), dtype))
+
+
+def wxyz(x):
+    return x.wxyz
+
+
+def bench_means(sizes, repeats):
+    fns = {
+        "quaternion": jax.jit(lambda r: wxyz(smoothing.quaternion_mean(r))),
+        "chordal": jax.jit(lambda r: wxyz(smoothing.chordal_mean(r))),
+        "geodesic (GN, structured)": jax.jit(lambda r: wxyz(smoothing.geodesic_mean(r))),
+        "geodesic (GN, N residuals)": jax.jit(
+            lambda r: wxyz(smoothing.geodesic_mean(r, structured=False))
+        ),
+        "robust (Huber IRLS)": jax.jit(lambda r: wxyz(smoothing.robust_mean(r))),
+        "Manton iteration": jax.jit(lambda r: wxyz(smoothing.manton_mean(r))),
+    }
+    rows = []
+    for n in sizes:
+        rot = sample_set(n, 0.3)
+        for dtype in (jnp.float32, jnp.float64):
+            r = to_so3(rot, dtype)
+            times = {name: timeit(f, r, repeats=repeats) for name, f in fns.items()}
+            if dtype == jnp.float64:
+                times["scipy Rotation.mean"] = timeit(rot.mean, repeats=repeats)
+            _, info = smoothing.geodesic_mean(r, return_info=True)
+            steps = int(info["num_steps"])
+            rows.append((n, jnp.dtype(dtype).name, times, steps))
+    return rows
+
+
+def print_means(rows):
+    names = list(rows[0][2]) + (["scipy Rotation.mean"] if "scipy" not in rows[0][2] else [])
+    names = list(dict.fromkeys(names))
+    print("\n### Averages of N rotations (RMS spread 0.3 rad), µs per call\n")
+    head = "| N | dtype | " + " | ".join(names) + " | geodesic / chordal | GN steps |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for n, dtype, times, steps in rows:
+        cells = [f"{1e6 * times[k]:.0f}" if k in times else "–" for k in names]
+        ratio = times["geodesic (GN, structured)"] / times["chordal"]
+        print(f"| {n} | {dtype} | " + " | ".join(cells) + f" | {ratio:.1f}× | {steps} |")
+
+
+def scipy_smooth_loop(quat_xyzw, kernel, count):
+    """The straightforward reference: one Rotation.mean per window (mode "nearest")."""
+    t_len, h = len(quat_xyzw), len(kernel) // 2
+    rots = Rotation.from_quat(quat_xyzw)
+    out = []
+    for t in range(count):
+        idx = np.clip(np.arange(t - h, t + h + 1), 0, t_len - 1)
+        out.append(rots[idx].mean(weights=kernel).as_quat())
+    return np.array(out)
+
+
+def bench_smoothing(t_len, quick, repeats):
+    rng = np.random.default_rng(1)
+    walk = np.cumsum(0.01 * rng.standard_normal((t_len, 3)), axis=0)
+    noisy = Rotation.from_rotvec(walk) * Rotation.from_rotvec(
+        0.02 * rng.standard_normal((t_len, 3))
+    )
+    kernel = np.asarray(smoothing.binomial_kernel(5))
+    rows = []
+    count = 5000 if quick else t_len
+    t0 = time.perf_counter()
+    scipy_smooth_loop(noisy.as_quat(), kernel, count)
+    t_scipy = (time.perf_counter() - t0) * t_len / count
+    for dtype in (jnp.float32, jnp.float64):
+        r = to_so3(noisy, dtype)
+        k = jnp.asarray(kernel, dtype)
+        for method in ("quaternion", "chordal", "geodesic", "robust"):
+            f = jax.jit(lambda x, k=k, m=method: smoothing.smooth(x, k, method=m).wxyz)
+            reps = repeats if method in ("quaternion", "chordal") else 3
+            rows.append((jnp.dtype(dtype).name, method, timeit(f, r, repeats=reps)))
+    return rows, t_scipy, count
+
+
+def print_smoothing(rows, t_scipy, t_len, count):
+    print(f"\n### Smoothing T = {t_len} poses, 5-tap binomial kernel, mode 'nearest'\n")
+    scaled = "" if count == t_len else f" (timed on {count} windows, scaled to T)"
+    print(f"scipy loop (one Rotation.mean per window): {t_scipy:.2f} s{scaled}\n")
+    print("| dtype | method | time (ms) | speed-up vs scipy loop |")
+    print("|---|---|---|---|")
+    for dtype, method, t in rows:
+        print(f"| {dtype} | {method} | {1e3 * t:.1f} | {t_scipy / t:.0f}× |")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats, short scipy loop")
+    args = parser.parse_args(argv)
+    repeats = 5 if args.quick else 20
+    print(
+        f"jax {jax.__version__}, {platform.processor() or platform.machine()}, "
+        f"{jax.devices()[0].platform}; one run"
+    )
+    print_means(bench_means([100, 10_000], repeats))
+    t_len = 100_000
+    rows, t_scipy, count = bench_smoothing(t_len, args.quick, repeats)
+    print_smoothing(rows, t_scipy, t_len, count)
+
+
+if __name__ == "__main__":
+    main()
