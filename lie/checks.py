@@ -126,9 +126,7 @@ def _report(x: Array, bad: Array, trailing: int, name: str, what: str) -> None:
         b = np.asarray(flat_bad)
         if b.any():
             i = int(np.argmax(b))
-            raise CheckError(
-                _message(name, what, shape, i, np.asarray(x).reshape((-1, *event))[i])
-            )
+            raise CheckError(_message(name, what, shape, i, np.asarray(x).reshape((-1, *event))[i]))
         return
     i = jnp.argmax(flat_bad)
     value = jnp.reshape(x, (-1, *event))[i]
@@ -202,8 +200,9 @@ def check_nonzero_quaternion(q, name: str = "wxyz"):
     return q
 
 
-def check_rotation_matrix(m, name: str = "matrix", atol: float | None = None,
-                          orthogonal: bool = True):
+def check_rotation_matrix(
+    m, name: str = "matrix", atol: float | None = None, orthogonal: bool = True
+):
     """Reports the first matrix that is non-finite or (if `orthogonal`) not a rotation.
 
     A rotation here means max |MᵀM − I| ≤ `atol` and det M > 0.
@@ -243,19 +242,18 @@ def check_sorted(t, name: str = "times", strict: bool = True):
         strict: require t[k+1] > t[k] (default) rather than t[k+1] ≥ t[k].
 
     Returns:
-        `t`, unchanged. The reported index is that of the first element not greater
-        than (or, if not `strict`, less than) its predecessor.
+        `t`, unchanged. The reported index is that of the first element that is
+        non-finite or not greater than (if not `strict`: less than) its predecessor.
     """
     if not is_enabled():
         return t
     a = _float(t)
-    _report(a, ~jnp.isfinite(a), 0, name, "is not finite")
-    if a.ndim == 0 or a.shape[-1] < 2:
-        return t
-    step = a[..., 1:] - a[..., :-1]
-    bad = ~(step > 0) if strict else ~(step >= 0)
-    # Pad with False in front so that the index is the one of t[..., k + 1].
-    bad = jnp.concatenate([jnp.zeros_like(bad[..., :1]), bad], axis=-1)
-    what = "is not strictly increasing" if strict else "is not sorted"
-    _report(a, bad, 0, name, what + " (element not above its predecessor)")
+    bad = ~jnp.isfinite(a)
+    if a.ndim > 0 and a.shape[-1] >= 2:
+        step = a[..., 1:] - a[..., :-1]
+        down = ~(step > 0) if strict else ~(step >= 0)
+        # Pad with False in front so that the index is the one of t[..., k + 1].
+        bad = bad | jnp.concatenate([jnp.zeros_like(down[..., :1]), down], axis=-1)
+    order = "strictly increasing" if strict else "sorted"
+    _report(a, bad, 0, name, f"is not finite and {order} (first bad element)")
     return t
