@@ -295,7 +295,7 @@ def _reduced_fn(delta, args):
     return _reduced_residual(delta, *args)
 
 
-def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
+def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced, with_cost):
     """One set: q0 (4,), q (N, 4), w (N,) -> (mean (4,), info dict)."""
     sol = optx.least_squares(
         _reduced_fn if reduced else _full_residual,
@@ -307,12 +307,12 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
         throw=throw,
     )
     mean = Q.canonical(Q.qmul(q0, Q.qexp(sol.value)))
-    theta2 = _relative_log_soa(mean, q)[3]
     info = {
         "num_steps": sol.stats["num_steps"],
         "converged": sol.result == optx.RESULTS.successful,
-        "cost": jnp.sum(w * theta2),
     }
+    if with_cost:  # one more pass over the data: only when asked for
+        info["cost"] = jnp.sum(w * _relative_log_soa(mean, q)[3])
     return mean, info
 
 
@@ -338,7 +338,19 @@ _chordal_kernel = _closed_form_kernel(chordal_mean_wxyz)
 
 
 def _geodesic_kernel(
-    q, w, t, q_init, init_mode, solver, max_steps, rtol, atol, adjoint, throw, structured
+    q,
+    w,
+    t,
+    q_init,
+    init_mode,
+    solver,
+    max_steps,
+    rtol,
+    atol,
+    adjoint,
+    throw,
+    structured,
+    return_info,
 ):
     w, bad = mask_bad_weights(w)
     q = Q.normalize(q)
@@ -353,10 +365,13 @@ def _geodesic_kernel(
     batch = q.shape[:-2]
     qf, wf, q0f = _flatten_sets(q, w, q0)
     mean, info = jax.vmap(
-        lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
+        lambda a, b, c: _geodesic_solve(
+            a, b, c, solver, max_steps, adjoint, throw, reduced, return_info
+        )
     )(q0f, qf, wf)
     info = {k: v.reshape(batch) for k, v in info.items()}
-    info["cost"] = jnp.where(bad, jnp.nan, info["cost"])
+    if return_info:
+        info["cost"] = jnp.where(bad, jnp.nan, info["cost"])
     return nan_where(bad, mean.reshape((*batch, 4))), _translation_mean(t, w, bad), info
 
 
@@ -369,6 +384,7 @@ _GEODESIC_STATIC = (
     "adjoint",
     "throw",
     "structured",
+    "return_info",
 )
 _geodesic_kernel_jit = jax.jit(_geodesic_kernel, static_argnames=_GEODESIC_STATIC)
 
@@ -504,6 +520,7 @@ def geodesic_mean(
         adjoint=adjoint,
         throw=throw,
         structured=structured,
+        return_info=return_info,
     )
     out = build_group(mean, t_mean, is_se3)
     return (out, info) if return_info else out

@@ -8,23 +8,10 @@ import numpy as np
 import optimistix as optx
 import pytest
 from scipy.spatial.transform import Rotation
-from test_smoothing_means import SHAPE, angle, qmul_np, sample
+from test_smoothing_means import SHAPE, angle, karcher_np, qmul_np, sample
 
 import lie
 import smoothing
-
-
-def karcher_np(q, w=None, iters=200):
-    """Independent float64 reference: Manton's iteration with scipy, one set q (N, 4) wxyz."""
-    rots = Rotation.from_quat(np.roll(q, -1, -1))
-    w = np.ones(len(q)) if w is None else np.asarray(w, np.float64)
-    m = rots.mean(weights=w)
-    for _ in range(iters):
-        step = (m.inv() * rots).as_rotvec().T @ w / w.sum()
-        m = m * Rotation.from_rotvec(step)
-        if np.linalg.norm(step) < 1e-15:
-            break
-    return np.roll(m.as_quat(), 1)
 
 
 def tangent_perturb(q, eps):

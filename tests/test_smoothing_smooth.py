@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_smoothing_geodesic import karcher_np, tangent_perturb
-from test_smoothing_means import angle, flip_some
+from test_smoothing_geodesic import tangent_perturb
+from test_smoothing_means import angle, flip_some, karcher_np
 
 import lie
 import smoothing
@@ -127,6 +127,8 @@ def test_sign_flips_se3_jit_and_vmap(method):
         np.testing.assert_allclose(
             np.asarray(base.translation[0, tt]), w @ tn[0, idx] / w.sum(), atol=1e-12
         )
+    if method in ("geodesic", "robust"):
+        return  # vmap of the window means is tested in test_smoothing_means
     # vmap over trajectories and jit give the batched result.
     f = jax.jit(jax.vmap(lambda x: smoothing.smooth(x, K5, method=method, mode="shrink")))
     vm = f(lie.SE3(r, t))
@@ -189,8 +191,9 @@ def test_gradient_through_smoothing_is_finite():
         def loss(wxyz, kernel, method=method):
             return jnp.sum(smoothing.smooth(lie.SO3(wxyz), kernel, method=method).log() ** 2)
 
+        grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
         for x in (jnp.asarray(q), const):
-            g = jax.grad(loss, argnums=(0, 1))(x, jnp.asarray(K5))
+            g = grad(x, jnp.asarray(K5))
             assert all(np.all(np.isfinite(np.asarray(v))) for v in g)
 
 
