@@ -149,11 +149,16 @@ def bezier(control: lie.SO3, u) -> lie.SO3:
     pts = jnp.broadcast_to(control.wxyz, (*shape, n1, 4))
     uu = jnp.broadcast_to(u, shape)[..., None]
 
-    # de Casteljau: level k replaces points 0 … n−k by slerps of neighbours. Done at fixed
-    # width in a fori_loop (the tail entries are ignored), so the slerp is compiled once.
+    # de Casteljau: level k replaces points 0 … n−k by slerps of neighbours. Low degrees
+    # are unrolled (fast under nested autodiff); high degrees run at fixed width in a
+    # fori_loop (the tail entries are ignored), so the slerp is compiled once.
     def level(_, q):
         s = slerp(lie.SO3(q[..., :-1, :]), lie.SO3(q[..., 1:, :]), uu).wxyz
         return jnp.concatenate([s, q[..., -1:, :]], axis=-2)
 
-    pts = jax.lax.fori_loop(0, n1 - 1, level, pts)
+    if n1 <= 4:
+        for _ in range(n1 - 1):
+            pts = slerp(lie.SO3(pts[..., :-1, :]), lie.SO3(pts[..., 1:, :]), uu).wxyz
+    else:
+        pts = jax.lax.fori_loop(0, n1 - 1, level, pts)
     return lie.SO3(pts[..., 0, :])

@@ -55,10 +55,11 @@ from ._common import (
     exp_q,
     jr_apply,
     jr_inv_apply,
-    locate,
+    lookup,
     mul_q,
     pr_quadratic,
     register_spline,
+    segment_table,
 )
 from .shoemake import _segment_logs
 
@@ -230,7 +231,7 @@ def _global_velocities(r: Array, h: Array, clamped: Array | None, tol: float, ma
     return _solve_knots(_global_system(r, h, clamped), tol, max_steps, solver).astype(dtype)
 
 
-@register_spline(leaves=("times", "keys", "a", "b", "c", "knot_velocities"))
+@register_spline(leaves=("times", "keys", "a", "b", "c", "knot_velocities", "_table"))
 class ParkRavani(FrozenSpline):
     """Park & Ravani (1997) cubic rotation spline through key rotations (non-uniform times).
 
@@ -272,7 +273,7 @@ class ParkRavani(FrozenSpline):
         knot_velocities: body angular velocity at each key, shape (N, 3).
     """
 
-    __slots__ = ("a", "b", "c", "keys", "knot_velocities", "times")
+    __slots__ = ("_table", "a", "b", "c", "keys", "knot_velocities", "times")
 
     def __init__(
         self,
@@ -319,18 +320,18 @@ class ParkRavani(FrozenSpline):
             knots = _global_velocities(r, h, clamped, tol, int(max_steps), solver)
             a, b, c, _ = jax.jit(_hermite)(r, h[:, None], knots)
         # Both methods give the same representation (evaluation does not depend on it).
-        self._set(times=times, keys=rotations, a=a, b=b, c=c, knot_velocities=knots)
+        table = jax.jit(segment_table)(times, rotations.wxyz[:-1], a, b, c)
+        self._set(times=times, keys=rotations, a=a, b=b, c=c, knot_velocities=knots,
+                  _table=table)
 
     def _poly(self, t):
-        t = as_time(t, self.keys.dtype)
-        i = locate(self.times, t)
-        h = (self.times[i + 1] - self.times[i])[..., None]
-        s = ((t - self.times[i]) / (self.times[i + 1] - self.times[i]))[..., None]
-        a, b, c = self.a[i], self.b[i], self.c[i]
+        s, inv_h, row = lookup(self.times, self._table, t)
+        q, a, b, c = row[..., :4], row[..., 4:7], row[..., 7:10], row[..., 10:13]
+        s = s[..., None]
         p = ((a * s + b) * s + c) * s
         pd = (3.0 * a * s + 2.0 * b) * s + c
         pdd = 6.0 * a * s + 2.0 * b
-        return i, h, p, pd, pdd
+        return q, inv_h[..., None], p, pd, pdd
 
     def evaluate(self, t) -> lie.SO3:
         """The interpolated rotations R_i exp(p_i(τ)).
@@ -344,8 +345,8 @@ class ParkRavani(FrozenSpline):
         return call(self, as_time(t, self.keys.dtype), name="_evaluate")
 
     def _evaluate(self, t):
-        i, _, p, _, _ = self._poly(t)
-        return lie.SO3(mul_q(self.keys.wxyz[i], exp_q(p)))
+        q, _, p, _, _ = self._poly(t)
+        return lie.SO3(mul_q(q, exp_q(p)))
 
     def angular_velocity(self, t) -> Array:
         """Body angular velocity ω = J_r(p) ṗ / h (Ṙ = R[ω]×), analytic.
@@ -359,8 +360,8 @@ class ParkRavani(FrozenSpline):
         return call(self, as_time(t, self.keys.dtype), name="_velocity")
 
     def _velocity(self, t):
-        _, h, p, pd, _ = self._poly(t)
-        return jr_apply(p, pd) / h
+        _, inv_h, p, pd, _ = self._poly(t)
+        return jr_apply(p, pd) * inv_h
 
     def angular_acceleration(self, t) -> Array:
         """Body angular acceleration ω̇ = (J_r(p) p̈ + C(p, ṗ)) / h², analytic.
@@ -374,6 +375,6 @@ class ParkRavani(FrozenSpline):
         return call(self, as_time(t, self.keys.dtype), name="_acceleration")
 
     def _acceleration(self, t):
-        _, h, p, pd, pdd = self._poly(t)
-        return (jr_apply(p, pdd) + pr_quadratic(p, pd)) / (h * h)
+        _, inv_h, p, pd, pdd = self._poly(t)
+        return (jr_apply(p, pdd) + pr_quadratic(p, pd)) * (inv_h * inv_h)
 

@@ -28,12 +28,13 @@ from ._common import (
     exp_q,
     jr_apply,
     jr_inv_apply,
-    locate,
     log_q,
+    lookup,
     mul_q,
     pr_quadratic,
     register_spline,
     rotate_inv,
+    segment_table,
 )
 from .interpolate import bezier, slerp
 
@@ -82,10 +83,10 @@ def _squad_setup(times: Array, q: Array):
     a = mul_q(q[:-1], exp_q(0.5 * (h * omega[:-1] - r)))
     b = mul_q(q[1:], exp_q(0.5 * (r - h * omega[1:])))
     m = log_q(mul_q(conj_q(a), b))
-    return a, r, m
+    return a, r, m, segment_table(times, q[:-1], a, r, m)
 
 
-@register_spline(leaves=("times", "keys", "_a", "_r", "_m"))
+@register_spline(leaves=("times", "keys", "_a", "_r", "_m", "_table"))
 class Squad(FrozenSpline):
     """Shoemake's squad through key rotations, C¹ at the keys (non-uniform times).
 
@@ -109,22 +110,18 @@ class Squad(FrozenSpline):
         rotations: key rotations, an `SO3` of batch shape (N,).
     """
 
-    __slots__ = ("_a", "_m", "_r", "keys", "times")
+    __slots__ = ("_a", "_m", "_r", "_table", "keys", "times")
 
     def __init__(self, times, rotations: lie.SO3):
         rotations = check_rotations(rotations)
         dtype = rotations.dtype
         times = check_times(times, rotations.batch_shape[0], dtype)
-        a, r, m = _squad_setup(times, rotations.wxyz)
-        self._set(times=times, keys=rotations, _a=a, _r=r, _m=m)
+        a, r, m, table = _squad_setup(times, rotations.wxyz)
+        self._set(times=times, keys=rotations, _a=a, _r=r, _m=m, _table=table)
 
     def _parts(self, t):
-        t = as_time(t, self.keys.dtype)
-        i = locate(self.times, t)
-        h = self.times[i + 1] - self.times[i]
-        tau = (t - self.times[i]) / h
-        p = self.keys.wxyz[i]
-        return tau, h, p, self._a[i], self._r[i], self._m[i]
+        tau, inv_h, row = lookup(self.times, self._table, t)
+        return tau, 1.0 / inv_h, row[..., :4], row[..., 4:8], row[..., 8:11], row[..., 11:14]
 
     def evaluate(self, t) -> lie.SO3:
         """The interpolated rotations.
@@ -227,7 +224,7 @@ def _bezier_control(qw: Array) -> Array:
     return jnp.stack([qw[:-1], a, b, qw[1:]], axis=-2)
 
 
-@register_spline(leaves=("times", "control"))
+@register_spline(leaves=("times", "control", "_table"))
 class BezierSpline(FrozenSpline):
     """Shoemake's (1985) piecewise cubic Bézier spline through key rotations.
 
@@ -250,19 +247,18 @@ class BezierSpline(FrozenSpline):
         control: the Bézier control points, an `SO3` of batch shape (N − 1, 4).
     """
 
-    __slots__ = ("control", "times")
+    __slots__ = ("_table", "control", "times")
 
     def __init__(self, times, rotations: lie.SO3):
         rotations = check_rotations(rotations)
         times = check_times(times, rotations.batch_shape[0], rotations.dtype)
         ctrl = _bezier_control(rotations.wxyz)
-        self._set(times=times, control=lie.SO3(ctrl))
+        table = jax.jit(segment_table)(times, ctrl.reshape(ctrl.shape[0], 16))
+        self._set(times=times, control=lie.SO3(ctrl), _table=table)
 
     def _segment(self, t):
-        t = as_time(t, self.control.dtype)
-        i = locate(self.times, t)
-        tau = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
-        return tau, lie.SO3(self.control.wxyz[i])
+        tau, _, row = lookup(self.times, self._table, t)
+        return tau, lie.SO3(row.reshape(*row.shape[:-1], 4, 4))
 
     def evaluate(self, t) -> lie.SO3:
         """The interpolated rotations.

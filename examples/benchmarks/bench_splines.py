@@ -1,0 +1,217 @@
+"""Benchmark of the rotation interpolants in `splines` against scipy (a script, not a test).
+
+Prints three tables:
+
+1. evaluation throughput at 10⁶ times (rotation only, and rotation + ω + ω̇ where the
+   interpolant has rates) for piecewise slerp, Squad, Shoemake's Bézier spline,
+   Park–Ravani (global) and the cumulative B-spline, next to scipy's `Slerp` and
+   `RotationSpline` on the same keys and times, in the same run;
+2. construction time of the global Park–Ravani spline for 10³ and 10⁵ keys (and scipy's
+   RotationSpline for comparison);
+3. smoothness: ∫‖ω̇‖² dt of each interpolant on the same (uniformly timed) keys, and the
+   largest jump of ω at a key.
+
+Run:  PYTHONPATH=. python examples/benchmarks/bench_splines.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.spatial.transform import Rotation, RotationSpline, Slerp
+
+jax.config.update("jax_enable_x64", True)
+
+import lie  # noqa: E402
+import splines  # noqa: E402
+
+
+def _keys(n, seed=0, uniform=False, step=0.4):
+    rng = np.random.default_rng(seed)
+    dt = np.ones(n) if uniform else rng.uniform(0.5, 1.5, n)
+    times = np.cumsum(dt) - dt[0]
+    rotvecs = np.cumsum(rng.normal(size=(n, 3)) * step, axis=0)
+    return times, lie.SO3.exp(jnp.asarray(rotvecs))
+
+
+def _best(f, repeats):
+    """Best wall time of `repeats` calls of f (which must block until done)."""
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        f()
+        out.append(time.perf_counter() - t0)
+    return min(out)
+
+
+def _piecewise_slerp(times, keys):
+    """Piecewise slerp through the keys (scipy's Slerp), on top of splines.slerp."""
+
+    def evaluate(t):
+        i = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, times.shape[0] - 2)
+        tau = (t - times[i]) / (times[i + 1] - times[i])
+        return splines.slerp(keys[i], keys[i + 1], tau)
+
+    return evaluate
+
+
+def bench_evaluation(n_keys, n_eval, repeats):
+    times, keys = _keys(n_keys)
+    t = jnp.asarray(np.sort(np.random.default_rng(1).uniform(times[0], times[-1], n_eval)))
+    tj = jnp.asarray(times)
+    spl = {
+        "Squad": splines.Squad(times, keys),
+        "Bézier (Shoemake)": splines.BezierSpline(times, keys),
+        "Park–Ravani (global)": splines.ParkRavani(times, keys),
+        "cumulative B-spline": splines.CumulativeBSpline(
+            keys, times[0], (times[-1] - times[0]) / (n_keys - 3)),
+    }
+    rows = []
+
+    def timed(name, fn, *args):
+        jf = jax.jit(fn)
+        t0 = time.perf_counter()
+        jax.block_until_ready(jf(*args))
+        compile_s = time.perf_counter() - t0
+        best = _best(lambda: jax.block_until_ready(jf(*args)), repeats)
+        return best, compile_s
+
+    slerp_eval = _piecewise_slerp(tj, keys)
+    best, comp = timed("slerp", lambda tt: slerp_eval(tt).wxyz, t)
+    rows.append(("piecewise slerp", best, None, comp))
+    for name, s in spl.items():
+        b0, c0 = timed(name, lambda sp, tt: sp.evaluate(tt).wxyz, s, t)
+        b2, _ = timed(
+            name,
+            lambda sp, tt: (sp.evaluate(tt).wxyz, sp.angular_velocity(tt),
+                            sp.angular_acceleration(tt)),
+            s, t,
+        )
+        rows.append((name, b0, b2, c0))
+    rot = Rotation.from_quat(np.asarray(keys.as_xyzw()))
+    tn = np.asarray(t)
+    sl = Slerp(times, rot)
+    rows.append(("scipy Slerp", _best(lambda: sl(tn), max(1, repeats // 2)), None, None))
+    rs = RotationSpline(times, rot)
+    b0 = _best(lambda: rs(tn), max(1, repeats // 2))
+    b2 = _best(lambda: (rs(tn), rs(tn, 1), rs(tn, 2)), max(1, repeats // 2))
+    rows.append(("scipy RotationSpline", b0, b2, None))
+    ref0, ref2 = b0, b2
+    by_name = {r[0]: r for r in rows}
+
+    print(f"\n## Evaluation: {n_keys} keys (non-uniform times), {n_eval:.0e} times, float64\n")
+    print("| interpolant | R(t) [ms] | M evals/s | vs RotationSpline | R, ω, ω̇ [ms] "
+          "| vs RotationSpline | compile [s] |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for name, t0, t2, comp in rows:
+        c2 = f"{1e3 * t2:.1f}" if t2 is not None else "–"
+        s2 = f"{ref2 / t2:.1f}×" if t2 is not None else "–"
+        cs = f"{comp:.2f}" if comp is not None else "–"
+        print(f"| {name} | {1e3 * t0:.1f} | {n_eval / t0 / 1e6:.1f} | {ref0 / t0:.1f}× | {c2} "
+              f"| {s2} | {cs} |")
+    pr, bz = by_name["Park–Ravani (global)"], by_name["Bézier (Shoemake)"]
+    print(f"\nPark–Ravani vs Shoemake's Bézier: evaluation {bz[1] / pr[1]:.1f}× faster "
+          f"(rotation only), {bz[2] / pr[2]:.1f}× faster with ω and ω̇ (P–R: one exp per "
+          "point, analytic rates; Bézier: six slerps per point, rates by autodiff).")
+    return rows
+
+
+def bench_construction(sizes, repeats):
+    print("\n## Construction of the global Park–Ravani spline (natural ends), float64\n")
+    print("| keys | jitted build [ms] | first call incl. compile [s] | fixed-point steps "
+          "| scipy RotationSpline [ms] |")
+    print("|---:|---:|---:|---:|---:|")
+    build = jax.jit(lambda t, q: splines.ParkRavani(t, lie.SO3(q)))
+    out = {}
+    for n in sizes:
+        times, keys = _keys(n, seed=2, step=0.3)
+        tj, qj = jnp.asarray(times), keys.wxyz
+        t0 = time.perf_counter()
+        jax.block_until_ready(build(tj, qj))
+        first = time.perf_counter() - t0
+        best = _best(lambda: jax.block_until_ready(build(tj, qj)), repeats)
+        rot = Rotation.from_quat(np.asarray(keys.as_xyzw()))
+        sc = _best(lambda: RotationSpline(times, rot), max(1, repeats // 2))
+        iters = _picard_iterations(tj, qj)
+        print(f"| {n:.0e} | {1e3 * best:.1f} | {first:.2f} | {iters} | {1e3 * sc:.1f} |")
+        out[n] = best
+    return out
+
+
+def _picard_iterations(times, q):
+    """How many fixed-point steps the default solver takes (re-run with optimistix stats)."""
+    import optimistix as optx
+
+    from splines import park_ravani as pr
+    from splines.shoemake import _segment_logs
+
+    r = _segment_logs(q)
+    args = pr._global_system(r, jnp.diff(times), None)
+    w0 = pr._picard(jnp.zeros((r.shape[0] + 1, 3)), args)
+    sol = optx.fixed_point(pr._picard, optx.FixedPointIteration(rtol=1e-11, atol=1e-11), w0,
+                           args, max_steps=256)
+    return int(sol.stats["num_steps"])
+
+
+def bench_smoothness(n_keys, n_samples):
+    times, keys = _keys(n_keys, seed=3, uniform=True, step=0.5)
+    t = np.linspace(times[0], times[-1], n_samples)
+    dt = t[1] - t[0]
+    tj = jnp.asarray(t)
+    rows = []
+    spl = {
+        "Squad": splines.Squad(times, keys),
+        "Bézier (Shoemake)": splines.BezierSpline(times, keys),
+        "Park–Ravani (global, natural)": splines.ParkRavani(times, keys),
+        "cumulative B-spline (keys as control points; approximating)":
+            splines.CumulativeBSpline(keys, times[0], 1.0),
+    }
+    eps = 1e-6
+    tk = jnp.asarray(times[1:-1])
+    for name, s in spl.items():
+        lo, hi = times[0], times[-1]
+        if isinstance(s, splines.CumulativeBSpline):
+            lo, hi = (float(x) for x in s.time_range)
+            tt = jnp.asarray(np.linspace(lo, hi, n_samples))
+            knots = jnp.asarray(np.arange(lo + 1.0, hi - 0.5, 1.0))
+        else:
+            tt, knots = tj, tk
+        acc = np.asarray(jax.jit(type(s).angular_acceleration)(s, tt))
+        integral = float(np.sum(np.sum(acc * acc, axis=-1)) * (hi - lo) / (n_samples - 1))
+        w_l = np.asarray(s.angular_velocity(knots - eps))
+        w_r = np.asarray(s.angular_velocity(knots + eps))
+        rows.append((name, integral, np.abs(w_l - w_r).max()))
+    rs = RotationSpline(times, Rotation.from_quat(np.asarray(keys.as_xyzw())))
+    acc = rs(t, 2)
+    rows.append(("scipy RotationSpline (clamped ends)",
+                 float(np.sum(acc * acc) * dt), np.abs(rs(times[1:-1] - eps, 1)
+                                                       - rs(times[1:-1] + eps, 1)).max()))
+    print(f"\n## Smoothness on {n_keys} uniformly timed keys (0.5 rad steps), "
+          f"{n_samples} samples\n")
+    print("| interpolant | ∫‖ω̇‖² dt | max jump of ω at a key |")
+    print("|---|---:|---:|")
+    for name, integral, jump in rows:
+        print(f"| {name} | {integral:.2f} | {jump:.1e} |")
+    print("\n(Piecewise slerp: ω̇ = 0 inside segments but ω jumps at every key, so ∫‖ω̇‖² "
+          "is infinite — impulses at the keys.)")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes, a few seconds")
+    args = parser.parse_args()
+    n_eval = 10**5 if args.quick else 10**6
+    repeats = 2 if args.quick else 5
+    sizes = (10**3, 10**4) if args.quick else (10**3, 10**5)
+    print(f"jax {jax.__version__}, backend {jax.default_backend()}, devices {jax.devices()}")
+    bench_evaluation(100, n_eval, repeats)
+    bench_construction(sizes, repeats)
+    bench_smoothness(20, 20001 if args.quick else 200001)
+
+
+if __name__ == "__main__":
+    main()
