@@ -53,7 +53,11 @@ def rmse(estimate, reference) -> tuple[float, float, np.ndarray]:
     """(rotation RMSE in degrees, translation RMSE in cm, per-pose rotation error in deg)."""
     rot, trans = pose_errors(estimate, reference)
     rot_deg = np.rad2deg(np.asarray(rot))
-    return float(np.sqrt(np.mean(rot_deg**2))), float(100 * np.sqrt(np.mean(np.asarray(trans) ** 2))), rot_deg
+    return (
+        float(np.sqrt(np.mean(rot_deg**2))),
+        float(100 * np.sqrt(np.mean(np.asarray(trans) ** 2))),
+        rot_deg,
+    )
 
 
 def timed(fn, *args, repeats: int = 3):

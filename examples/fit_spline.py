@@ -49,8 +49,10 @@ def main(argv=None) -> dict:
     sig_r, sig_t = np.deg2rad(args.rot_sigma_deg), args.trans_sigma_cm / 100
     noisy = add_noise(truth, jax.random.PRNGKey(args.seed), sig_r, sig_t)
     gaps = np.diff(t)
-    print(f"{t.size} samples over {t[-1] - t[0]:.1f} s, spacing {1e3 * gaps.min():.0f}–"
-          f"{1e3 * gaps.max():.0f} ms (median {1e3 * np.median(gaps):.0f} ms)")
+    print(
+        f"{t.size} samples over {t[-1] - t[0]:.1f} s, spacing {1e3 * gaps.min():.0f}–"
+        f"{1e3 * gaps.max():.0f} ms (median {1e3 * np.median(gaps):.0f} ms)"
+    )
 
     kw = dict(rotation_sigma=sig_r, translation_sigma=sig_t, smoothness=(1e-3, 1e-2))
     solver = optx.LevenbergMarquardt(rtol=1e-9, atol=1e-9)
@@ -76,10 +78,24 @@ def main(argv=None) -> dict:
     ):
         r, tr, _ = rmse(spline.evaluate(tj), truth)
         rd, td, _ = rmse(spline.evaluate(jnp.asarray(t_all[dense])), traj.poses[jnp.asarray(dense)])
-        rows.append([name, r, tr, f"{rd:.3f} / {td:.3f}", f"{warm:.3g} ({first:.3g})",
-                     f"{int(info.num_steps)} / {float(info.cost):.6g}"])
-        results[name] = {"rot_rmse_deg": r, "trans_rmse_cm": tr, "dense_rot_rmse_deg": rd,
-                         "dense_trans_rmse_cm": td, "time_s": warm, "cost": float(info.cost)}
+        rows.append(
+            [
+                name,
+                r,
+                tr,
+                f"{rd:.3f} / {td:.3f}",
+                f"{warm:.3g} ({first:.3g})",
+                f"{int(info.num_steps)} / {float(info.cost):.6g}",
+            ]
+        )
+        results[name] = {
+            "rot_rmse_deg": r,
+            "trans_rmse_cm": tr,
+            "dense_rot_rmse_deg": rd,
+            "dense_trans_rmse_cm": td,
+            "time_s": warm,
+            "cost": float(info.cost),
+        }
     kernel = smoothing.gaussian_kernel(2.0, 6)
     for method in ("quaternion", "geodesic"):
         fn = jax.jit(lambda x, m=method: smoothing.smooth(x, kernel, method=m, mode="shrink"))
@@ -89,8 +105,14 @@ def main(argv=None) -> dict:
         results[method] = {"rot_rmse_deg": r, "trans_rmse_cm": tr, "time_s": warm}
     print_table(
         "Error against the ground truth (RMSE at the samples; 'dense' = on all 100 Hz poses)",
-        ["method", "rotation [deg]", "translation [cm]", "dense rot [deg] / trans [cm]",
-         "time [s] (first call)", "steps / final cost"],
+        [
+            "method",
+            "rotation [deg]",
+            "translation [cm]",
+            "dense rot [deg] / trans [cm]",
+            "time [s] (first call)",
+            "steps / final cost",
+        ],
         rows,
     )
 
@@ -103,9 +125,13 @@ def main(argv=None) -> dict:
     ax1.plot(td_, pos[:, 0], "-", lw=1.2, label="fitted B-spline")
     ax1.set(xlabel="time [s]", ylabel="x [m]", title="Position x")
     ax1.legend(fontsize=8)
-    omega = np.rad2deg(np.linalg.norm(np.asarray(spline_b.angular_velocity(jnp.asarray(td_))), axis=-1))
+    omega = np.rad2deg(
+        np.linalg.norm(np.asarray(spline_b.angular_velocity(jnp.asarray(td_))), axis=-1)
+    )
     ax2.plot(td_, omega, lw=1, label="B-spline |ω|")
-    ax2.set(xlabel="time [s]", ylabel="angular speed [deg/s]", title="Body angular speed of the fit")
+    ax2.set(
+        xlabel="time [s]", ylabel="angular speed [deg/s]", title="Body angular speed of the fit"
+    )
     ax2.legend(fontsize=8)
     fig.tight_layout()
     path = figure_path(args.out, "fit_spline.png")

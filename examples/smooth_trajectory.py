@@ -73,7 +73,7 @@ def main(argv=None) -> dict:
     non_negative("--trans-sigma-cm", args.trans_sigma_cm)
     ref = load(args.trajectory, args.format)
     if args.estimate is None:
-        n = 600 if args.quick else len(ref)
+        n = 250 if args.quick else len(ref)
         t = ref.timestamps[:n]
         truth = ref.poses[:n]
         sig_r = np.deg2rad(args.rot_sigma_deg)
@@ -87,7 +87,7 @@ def main(argv=None) -> dict:
         iq, ir = associate(est.timestamps, ref.timestamps, max_dt=0.02)
         print(f"associated {iq.size} of {len(est)} estimated poses within 20 ms")
         align, _ = align_umeyama(est.poses.translation[iq], ref.poses.translation[ir])
-        n = len(est) if not args.quick else min(len(est), 600)
+        n = len(est) if not args.quick else min(len(est), 180)
         keep = iq < n
         iq, ir = iq[keep], ir[keep]
         t = est.timestamps[:n]
@@ -102,8 +102,10 @@ def main(argv=None) -> dict:
     dt = float(np.median(np.diff(t)))
     radius = int(np.ceil(3 * args.sigma_samples))
     kernel = smoothing.gaussian_kernel(args.sigma_samples, radius)
-    print(f"{len(t)} poses, median dt {1e3 * dt:.1f} ms, window {2 * radius + 1} taps "
-          f"(σ = {args.sigma_samples} samples); {label}")
+    print(
+        f"{len(t)} poses, median dt {1e3 * dt:.1f} ms, window {2 * radius + 1} taps "
+        f"(σ = {args.sigma_samples} samples); {label}"
+    )
 
     rows, results, curves = [], {}, {}
     r_before, t_before, curve = rmse(noisy[jnp.asarray(pick)], truth_at)
@@ -124,7 +126,11 @@ def main(argv=None) -> dict:
 
     def fit(_):
         spline, info = fit_bspline(
-            t - t[0], noisy, knot, rotation_sigma=sig_r, translation_sigma=sig_t,
+            t - t[0],
+            noisy,
+            knot,
+            rotation_sigma=sig_r,
+            translation_sigma=sig_t,
             smoothness=(1e-3, 1e-2),
         )
         return spline.evaluate(t_rel), info
@@ -132,8 +138,12 @@ def main(argv=None) -> dict:
     (fitted, info), first, warm = timed(fit, None, repeats=1)
     r, tr, curve = rmse(fitted[jnp.asarray(pick)], truth_at)
     rows.append([f"B-spline fit (dt {knot} s)", r, tr, warm, first])
-    results["bspline"] = {"rot_rmse_deg": r, "trans_rmse_cm": tr, "time_s": warm,
-                          "steps": int(info.num_steps)}
+    results["bspline"] = {
+        "rot_rmse_deg": r,
+        "trans_rmse_cm": tr,
+        "time_s": warm,
+        "steps": int(info.num_steps),
+    }
     curves["B-spline"] = curve
     print_table(
         "Error against the reference (RMSE over poses)",
@@ -153,8 +163,13 @@ def main(argv=None) -> dict:
     ax1.legend(fontsize=8)
     tt = np.asarray(t)[pick] - t[0]
     for name, c in curves.items():
-        ax2.plot(tt, c, lw=0.8 if name != "input" else 0.5, label=name,
-                 color="0.75" if name == "input" else None)
+        ax2.plot(
+            tt,
+            c,
+            lw=0.8 if name != "input" else 0.5,
+            label=name,
+            color="0.75" if name == "input" else None,
+        )
     ax2.set(xlabel="time [s]", ylabel="rotation error [deg]", title="Rotation error over time")
     ax2.legend(fontsize=8)
     fig.tight_layout()

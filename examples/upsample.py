@@ -64,7 +64,7 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     traj = load_tum(EMBEDDED)
-    n = 801 if args.quick else len(traj)
+    n = 501 if args.quick else len(traj)
     t_all = jnp.asarray(traj.timestamps[:n] - traj.timestamps[0])
     rot = traj.poses.rotation[:n]
     k = args.every
@@ -74,8 +74,10 @@ def main(argv=None) -> dict:
     held = np.setdiff1d(np.arange(key_idx[0], key_idx[-1] + 1), key_idx)
     tk, keys = t_all[key_idx], rot[jnp.asarray(key_idx)]
     th = t_all[held]
-    print(f"{key_idx.size} keys every {k} samples ({1e3 * float(tk[1] - tk[0]):.0f} ms), "
-          f"{held.size} held-back rotations")
+    print(
+        f"{key_idx.size} keys every {k} samples ({1e3 * float(tk[1] - tk[0]):.0f} ms), "
+        f"{held.size} held-back rotations"
+    )
 
     builders = {
         "slerp (piecewise)": lambda: PiecewiseSlerp(tk, keys),
@@ -97,7 +99,11 @@ def main(argv=None) -> dict:
         speeds[name] = np.linalg.norm(np.asarray(spline.angular_velocity(fine)), axis=-1)
         rmse_deg = float(np.sqrt(np.mean(err**2)))
         rows.append([name, rmse_deg, float(err.max()), integral, t_build, t_eval])
-        results[name] = {"rot_rmse_deg": rmse_deg, "max_deg": float(err.max()), "int_alpha2": integral}
+        results[name] = {
+            "rot_rmse_deg": rmse_deg,
+            "max_deg": float(err.max()),
+            "int_alpha2": integral,
+        }
     print("(slerp: α = 0 inside segments; its velocity jumps at the keys are not in ∫‖α‖²)")
     print_table(
         "Rotation error at the held-back poses",
@@ -114,14 +120,22 @@ def main(argv=None) -> dict:
         / np.diff(np.asarray(t_all))
     )
     tm = 0.5 * (np.asarray(t_all)[1:] + np.asarray(t_all)[:-1])
-    ax.plot(tm[tm <= t_np[window][-1]], truth_speed[tm <= t_np[window][-1]], color="0.8", lw=0.8,
-            label="ground truth (finite differences, 100 Hz)")
+    ax.plot(
+        tm[tm <= t_np[window][-1]],
+        truth_speed[tm <= t_np[window][-1]],
+        color="0.8",
+        lw=0.8,
+        label="ground truth (finite differences, 100 Hz)",
+    )
     for name, s in speeds.items():
         ax.plot(t_np[window], np.rad2deg(s[window]), lw=1, label=name)
     for tkey in np.asarray(tk)[np.asarray(tk) <= t_np[window][-1]]:
         ax.axvline(tkey, color="0.9", lw=0.5, zorder=0)
-    ax.set(xlabel="time [s]", ylabel="angular speed [deg/s]",
-           title=f"Angular speed of each interpolant (keys every {k} samples, grey lines)")
+    ax.set(
+        xlabel="time [s]",
+        ylabel="angular speed [deg/s]",
+        title=f"Angular speed of each interpolant (keys every {k} samples, grey lines)",
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     path = figure_path(args.out, "upsample.png")

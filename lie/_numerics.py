@@ -259,10 +259,12 @@ _REDUCTION = {4: _cody_waite(11, 3, np.float32), 8: _cody_waite(26, 3, np.float6
 _SIN_TERMS = {4: 5, 8: 8}
 _SIN_COEFFS = {k: [(-1) ** j / _f(2 * j + 1) for j in range(n)] for k, n in _SIN_TERMS.items()}
 _COS_COEFFS = {k: [(-1) ** j / _f(2 * j) for j in range(n + 1)] for k, n in _SIN_TERMS.items()}
-# atan(z)/z = Σ (−z²)ᵏ/(2k+1) for |z| ≤ tan(π/8) ≈ 0.414: terms until 0.414^(2k+1) < ε.
-_ATAN_TERMS = {4: 10, 8: 21}
+# atan(z)/z = Σ (−z²)ᵏ/(2k+1) for |z| ≤ tan(π/16) ≈ 0.199: terms until 0.199^(2k+1) < ε.
+_ATAN_TERMS = {4: 7, 8: 13}
 _ATAN_COEFFS = {k: [(-1) ** j / (2 * j + 1) for j in range(n)] for k, n in _ATAN_TERMS.items()}
-_TAN_PI_8 = math.sqrt(2.0) - 1.0
+_TAN_PI_8 = math.tan(math.pi / 8)
+_TAN_PI_16 = math.tan(math.pi / 16)
+_TAN_3PI_16 = math.tan(3 * math.pi / 16)
 
 
 def _size(x: Array) -> int:
@@ -296,23 +298,30 @@ def sincos(x: Array) -> tuple[Array, Array]:
 
 
 def atan_over_z(z2: Array) -> Array:
-    """atan(z)/z as a polynomial in z², for z² ≤ tan²(π/8) (smooth, NaN-free at 0)."""
+    """atan(z)/z as a polynomial in z², for z² ≤ tan²(π/16) (smooth, NaN-free at 0)."""
     return horner(z2, _ATAN_COEFFS[_size(z2)])
 
 
-def atan2_first_quadrant(y: Array, x: Array) -> Array:
-    """atan2(y, x) for y ≥ 0, x ≥ 0 (not both 0), by multiply-adds, one division.
+def atan2_reduce(y: Array, x: Array) -> tuple[Array, Array, Array]:
+    """Reduces atan2(y, x), y ≥ 0, x ≥ 0 (not both 0), to a small argument.
 
-    Reduces to |z| ≤ tan(π/8) with atan(z) = π/2 − atan(1/z) and
-    atan(z) = π/4 + atan((z − 1)/(z + 1)), then `atan_over_z`.
+    Returns (z, base, flip) with |z| ≤ tan(π/16) such that atan2(y, x) = a if not flip
+    else π/2 − a, where a = base + atan(z) = base + z · atan_over_z(z²). Uses
+    atan(q) = π/2 − atan(1/q) and atan(q) = atan(c) + atan((q − c)/(1 + c q)) with
+    c = tan(π/16) or tan(3π/16); one division.
     """
-    big = y > x
-    num = jnp.where(big, x, y)
-    den = jnp.where(big, y, x)  # z = num/den ∈ [0, 1]
-    shift = num > _TAN_PI_8 * den
-    # (z − 1)/(z + 1) = (num − den)/(num + den): one division either way.
-    top = jnp.where(shift, num - den, num)
-    bottom = jnp.where(shift, num + den, den)
-    z = top / bottom
-    a = z * atan_over_z(z * z) + jnp.where(shift, 0.25 * math.pi, 0.0)
-    return jnp.where(big, 0.5 * math.pi - a, a)
+    flip = y > x
+    num = jnp.where(flip, x, y)
+    den = jnp.where(flip, y, x)  # q = num/den ∈ [0, 1]
+    upper = num > _TAN_PI_8 * den
+    c = jnp.where(upper, _TAN_3PI_16, _TAN_PI_16)
+    z = (num - c * den) / (den + c * num)
+    base = jnp.where(upper, 3 * math.pi / 16, math.pi / 16)
+    return z, base, flip
+
+
+def atan2_first_quadrant(y: Array, x: Array) -> Array:
+    """atan2(y, x) for y ≥ 0, x ≥ 0 (not both 0), by multiply-adds and one division."""
+    z, base, flip = atan2_reduce(y, x)
+    a = base + z * atan_over_z(z * z)
+    return jnp.where(flip, 0.5 * math.pi - a, a)

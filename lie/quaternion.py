@@ -9,6 +9,8 @@ the broadcasting).
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -63,16 +65,19 @@ def log(q: Array) -> Array:
     w = jnp.abs(w)
     v = jnp.where(flip[..., None], -v, v)
     n2 = jnp.sum(v * v, axis=-1)
-    # ω = (θ/n) v with θ = 2 atan2(n, w), n = ‖v‖. For θ < π/4 (n < tan(π/8) w) write
+    # ω = (θ/n) v with θ = 2 atan2(n, w), n = ‖v‖. For θ < π/8 (n < tan(π/16) w) write
     # θ/n = (2/w) · atan(z)/z with z = n/w: a polynomial in z², smooth at n = 0, with no
-    # division by n. Elsewhere n ≥ sin(π/8)‖q‖ and the division is safe.
-    near = n2 < (nm._TAN_PI_8**2) * (w * w)
+    # division by n. Elsewhere n ≥ sin(π/16)‖q‖ and the division is safe. Both branches
+    # share one polynomial evaluation.
+    near = n2 < (nm._TAN_PI_16**2) * (w * w)
     # Double where: each branch only sees arguments from its own region.
     ws = jnp.where(near, w, jnp.ones_like(w))
     n = jnp.sqrt(jnp.where(near, jnp.ones_like(n2), n2))
-    factor_near = 2.0 / ws * nm.atan_over_z(n2 / (ws * ws))
-    factor_far = 2.0 * nm.atan2_first_quadrant(n, w) / n
-    factor = jnp.where(near, factor_near, factor_far)
+    z, base, far_flip = nm.atan2_reduce(n, w)
+    poly = nm.atan_over_z(jnp.where(near, n2 / (ws * ws), z * z))
+    half = base + z * poly
+    half = jnp.where(far_flip, 0.5 * math.pi - half, half)
+    factor = jnp.where(near, 2.0 / ws * poly, 2.0 * half / n)
     return factor[..., None] * v
 
 

@@ -24,8 +24,9 @@ import numpy as np
 import optimistix as optx
 
 import lie
+from lie import quaternion as quat
 
-from .bspline import CumulativeBSpline
+from .bspline import CumulativeBSpline, _basis
 
 Array = jax.Array
 
@@ -134,36 +135,18 @@ def fit_bspline(
     w_q = np.broadcast_to(np.asarray(_GL_WEIGHTS) * knot_spacing, (m - 3, 2)).ravel()
     lam_r, lam_p = float(smoothness[0]), float(smoothness[1])
     if solver is None:
-        se3 = poses if isinstance(poses, lie.SE3) else lie.SE3(poses, jnp.zeros((n, 3), dtype))
-        ctrl0 = se3[jnp.asarray(nearest)]
-        rel = (t_np - t_first) / knot_spacing
-        seg_d = np.clip(np.floor(rel).astype(np.int32), 0, m - 4)
-        u_d = rel - seg_d
-        seg_s = np.repeat(seg, 2).astype(np.int32)
-        u_s = np.tile(np.asarray(_GL_NODES), m - 3)
-        k_d = n
-
-        def col(x, k):
-            return jnp.full((k,), x, dtype)
-
-        sig_p = translation_sigma if isinstance(poses, lie.SE3) else 1.0
-        lam_p_eff = lam_p if isinstance(poses, lie.SE3) else 0.0
-        data = (
-            jnp.asarray(seg_d),
-            jnp.asarray(u_d, dtype),
-            se3.rotation.wxyz,
-            se3.translation,
-            col(rotation_sigma, k_d),
-            col(sig_p, k_d),
-            jnp.asarray(seg_s),
-            jnp.asarray(u_s, dtype),
-            jnp.asarray(np.sqrt(lam_r * w_q) / knot_spacing**2, dtype),
-            jnp.asarray(np.sqrt(lam_p_eff * w_q) / knot_spacing**2, dtype),
+        return _fit_banded(
+            t_np,
+            poses,
+            knot_spacing,
+            m,
+            nearest,
+            rotation_sigma,
+            translation_sigma,
+            lam_r,
+            lam_p,
+            max_steps,
         )
-        tol = 1e-10 if jnp.dtype(dtype).itemsize > 4 else 1e-6
-        ctrl, info = _banded_lm_jit(ctrl0, data, max_steps, tol)
-        control = ctrl if isinstance(poses, lie.SE3) else ctrl.rotation
-        return CumulativeBSpline(control, jnp.asarray(t_first, dtype), knot_spacing), info
     step0 = (jnp.zeros((m, 3), dtype), jnp.zeros((m, 3), dtype))
     args = (
         init,
@@ -191,22 +174,42 @@ def fit_bspline(
 # materialising the (6N × 6M) Jacobian.
 
 
-def _local_spline(delta, q4, p4):
-    rot = lie.SO3(q4) @ lie.SO3.exp(delta[:, :3])
-    return CumulativeBSpline(lie.SE3(rot, p4 + delta[:, 3:]), 0.0, 1.0)
+def _local(delta, q4, p4, u):
+    """Pose, body angular acceleration and linear acceleration of a 4-point segment.
+
+    The control points are perturbed by δ (4, 6) with the *first-order* retraction
+    q ⊗ (1, δ/2), p + δ: it has the same value and derivative at δ = 0 as q ⊗ exp(δ), and
+    the solver only ever differentiates at δ = 0, so this is exact for the Jacobians and
+    keeps the compiled model small. Units: u ∈ [0, 1) and derivatives per u (dt = 1).
+    """
+    one = jnp.ones((4, 1), q4.dtype)
+    q = quat.multiply(q4, jnp.concatenate([one, 0.5 * delta[:, :3]], axis=-1))
+    p = p4 + delta[:, 3:]
+    d = quat.log(quat.multiply(quat.conjugate(q[:-1]), q[1:]))
+    lam, dlam, ddlam = _basis(u)
+    r = q[0]
+    w = jnp.zeros(3, q.dtype)
+    dw = jnp.zeros(3, q.dtype)
+    # Sommer et al. (2020) recursion for the body rates, as in CumulativeBSpline.
+    for j in range(3):
+        a = quat.exp(lam[j] * d[j])
+        r = quat.multiply(r, a)
+        vel = dlam[j] * d[j]
+        w = quat.rotate_inverse(a, w) + vel
+        dw = quat.rotate_inverse(a, dw) + ddlam[j] * d[j] + jnp.cross(w, vel)
+    dp = p[1:] - p[:-1]
+    return r, p[0] + lam @ dp, dw, ddlam @ dp
 
 
-def _data_block(delta, q4, p4, u, q_data, p_data, sigma_r, sigma_p):
-    pose = _local_spline(delta, q4, p4).evaluate(u)
-    rot = (pose.rotation.inverse() @ lie.SO3(q_data)).log() / sigma_r
-    return jnp.concatenate([rot, (pose.translation - p_data) / sigma_p])
+def _data_block(delta, q4, p4, u, q_data, p_data, w_r, w_p):
+    r, pos, _, _ = _local(delta, q4, p4, u)
+    rot = quat.log(quat.multiply(quat.conjugate(r), q_data))
+    return jnp.concatenate([w_r * rot, w_p * (pos - p_data)])
 
 
 def _smooth_block(delta, q4, p4, u, scale_r, scale_p):
-    spline = _local_spline(delta, q4, p4)
-    return jnp.concatenate(
-        [scale_r * spline.angular_acceleration(u), scale_p * spline.linear_acceleration(u)]
-    )
+    _, _, dw, acc = _local(delta, q4, p4, u)
+    return jnp.concatenate([scale_r * dw, scale_p * acc])
 
 
 def _blocks(fn, q, p, seg, *rest):
@@ -232,12 +235,12 @@ def _assemble(seg, r, jac, m):
 
 
 def _banded_lm(control, data, max_steps, tol):
-    seg_d, u_d, q_d, p_d, sig_r, sig_p, seg_s, u_s, sc_r, sc_p = data
+    seg_d, u_d, q_d, p_d, w_r, w_p, seg_s, u_s, sc_r, sc_p = data
     m = control.batch_shape[0]
 
     def linearise(ctrl):
         q, p = ctrl.rotation.wxyz, ctrl.translation
-        r1, j1 = _blocks(_data_block, q, p, seg_d, u_d, q_d, p_d, sig_r, sig_p)
+        r1, j1 = _blocks(_data_block, q, p, seg_d, u_d, q_d, p_d, w_r, w_p)
         r2, j2 = _blocks(_smooth_block, q, p, seg_s, u_s, sc_r, sc_p)
         h1, g1 = _assemble(seg_d, r1, j1, m)
         h2, g2 = _assemble(seg_s, r2, j2, m)
@@ -286,6 +289,57 @@ def _banded_lm(control, data, max_steps, tol):
 
 
 _banded_lm_jit = jax.jit(_banded_lm, static_argnums=(2, 3))
+
+
+def _bucket(n: int, size: int) -> int:
+    return max(size, -(-n // size) * size)
+
+
+def _fit_banded(t_np, poses, knot_spacing, m, nearest, sigma_r, sigma_p, lam_r, lam_p, steps):
+    """The default path. Problem sizes are padded up to buckets (data blocks to a multiple
+    of 256, control points to a multiple of 64) with zero-weight blocks, so that fits of
+    similar size share one compiled solver instead of compiling again."""
+    n, dtype = t_np.shape[0], poses.dtype
+    is_se3 = isinstance(poses, lie.SE3)
+    se3 = poses if is_se3 else lie.SE3(poses, jnp.zeros((n, 3), dtype))
+    m_pad, n_pad = _bucket(m, 64), _bucket(n, 256)
+    k_s = 2 * (m - 3)
+    k_s_pad = 2 * (m_pad - 3)
+    t_first = float(t_np[0])
+    rel = (t_np - t_first) / knot_spacing
+    seg_d = np.zeros(n_pad, np.int32)
+    seg_d[:n] = np.clip(np.floor(rel).astype(np.int32), 0, m - 4)
+    u_d = np.zeros(n_pad)
+    u_d[:n] = rel - seg_d[:n]
+    w_d = np.zeros(n_pad)
+    w_d[:n] = 1.0
+    seg_s = np.zeros(k_s_pad, np.int32)
+    seg_s[:k_s] = np.repeat(np.arange(m - 3), 2)
+    u_s = np.zeros(k_s_pad)
+    u_s[:k_s] = np.tile(np.asarray(_GL_NODES), m - 3)
+    w_s = np.zeros(k_s_pad)
+    w_s[:k_s] = np.sqrt(np.asarray(_GL_WEIGHTS[0]) * knot_spacing) / knot_spacing**2
+    pad_d = np.concatenate([np.arange(n), np.zeros(n_pad - n, int)])
+    pad_c = np.concatenate([nearest, np.full(m_pad - m, nearest[-1])])
+    ctrl0 = se3[jnp.asarray(pad_c)]
+    w_p = 1.0 / sigma_p if is_se3 else 0.0
+    data = (
+        jnp.asarray(seg_d),
+        jnp.asarray(u_d, dtype),
+        se3.rotation.wxyz[jnp.asarray(pad_d)],
+        se3.translation[jnp.asarray(pad_d)],
+        jnp.asarray(w_d / sigma_r, dtype),
+        jnp.asarray(w_d * w_p, dtype),
+        jnp.asarray(seg_s),
+        jnp.asarray(u_s, dtype),
+        jnp.asarray(w_s * math.sqrt(lam_r), dtype),
+        jnp.asarray(w_s * math.sqrt(lam_p if is_se3 else 0.0), dtype),
+    )
+    tol = 1e-10 if jnp.dtype(dtype).itemsize > 4 else 1e-6
+    ctrl, info = _banded_lm_jit(ctrl0, data, steps, tol)
+    ctrl = ctrl[:m]
+    control = ctrl if is_se3 else ctrl.rotation
+    return CumulativeBSpline(control, jnp.asarray(t_first, dtype), knot_spacing), info
 
 
 @functools.lru_cache(maxsize=16)

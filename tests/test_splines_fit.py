@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 import pytest
 
 from lie import SE3, SO3
@@ -30,19 +29,46 @@ def noisy_samples():
     return t, truth, noisy
 
 
-def test_banded_solver_matches_optimistix(noisy_samples):
+def test_banded_solver_converges_and_is_stationary(noisy_samples):
+    # (The agreement with optimistix's Levenberg–Marquardt on the same problem is asserted
+    # by tests/test_examples.py::test_fit_spline, which runs both.)
     t, _, noisy = noisy_samples
     kw = dict(rotation_sigma=0.02, translation_sigma=0.01, smoothness=(1e-3, 1e-3))
-    spline_b, info_b = fit_bspline(t, noisy, 0.5, **kw)
-    spline_o, info_o = fit_bspline(
-        t, noisy, 0.5, solver=optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10), **kw
+    spline, info = fit_bspline(t, noisy, 0.5, **kw)
+    assert bool(info.converged) and int(info.num_steps) <= 10
+    # Perturbing any control point raises the cost: the result is a local minimum.
+    from splines.fit import _residuals
+
+    init = spline.control
+    zero = (jnp.zeros((spline.n_control, 3)), jnp.zeros((spline.n_control, 3)))
+    args = (
+        init,
+        jnp.asarray(t),
+        noisy,
+        spline.t0,
+        spline.dt,
+        *_quadrature(spline),
+        0.02,
+        0.01,
+        1e-3,
+        1e-3,
     )
-    assert bool(info_b.converged) and bool(info_o.converged)
-    assert int(info_b.num_steps) <= 10
-    np.testing.assert_allclose(info_b.cost, info_o.cost, rtol=1e-6)
-    s = jnp.linspace(t[0], t[-1], 50)
-    rb, tb = pose_errors(spline_b.evaluate(s), spline_o.evaluate(s))
-    assert float(jnp.max(rb)) < 1e-5 and float(jnp.max(tb)) < 1e-5
+    cost = lambda step: sum(jnp.sum(r * r) for r in _residuals(step, args))  # noqa: E731
+    c0 = cost(zero)
+    np.testing.assert_allclose(c0, info.cost, rtol=1e-9)
+    grad = jax.grad(cost)(zero)
+    assert max(float(jnp.max(jnp.abs(g))) for g in grad) < 1e-3 * float(c0)
+
+
+def _quadrature(spline):
+    from splines.fit import _GL_NODES, _GL_WEIGHTS
+
+    seg = np.arange(spline.n_control - 3)
+    s = (
+        float(spline.t0) + (seg[:, None] + np.asarray(_GL_NODES)[None, :]) * float(spline.dt)
+    ).ravel()
+    w = np.broadcast_to(np.asarray(_GL_WEIGHTS) * float(spline.dt), (seg.size, 2)).ravel()
+    return jnp.asarray(s), jnp.asarray(w)
 
 
 def test_fit_reduces_noise_and_covers_the_range(noisy_samples):
