@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+import lie
+
 from . import _quat as Q
 from ._input import build_group, mask_bad_weights, nan_where, prepare_weights, split_group
 
@@ -391,6 +393,7 @@ _geodesic_kernel_jit = jax.jit(_geodesic_kernel, static_argnames=_GEODESIC_STATI
 
 def _prepare(R, weights):
     q, t, is_se3 = split_group(R)
+    q = lie.checks.check_nonzero_quaternion(q, "R")  # no-op unless validation is on
     w = prepare_weights(weights, tuple(q.shape[:-1]), q.dtype)
     return q, t, is_se3, w
 
