@@ -23,7 +23,8 @@ The environment variable ``LIETRAJ_CHECKS=1`` switches validation on at import.
 Which inputs the library checks (when on): `lie.SO3` (raw constructor: unit quaternions;
 `from_wxyz` / `from_xyzw`: finite, non-zero; `from_matrix`: orthonormal with det +1, or
 finite with ``project=True``; `exp`: finite), `lie.SE3` translations (finite), spline key
-times (finite, strictly increasing) and the trajectories given to `smoothing.smooth`.
+times (finite, strictly increasing) and the rotations given to `smoothing.smooth` and to
+the averages (finite, non-zero).
 
 Under `vmap` the callback runs once per mapped element, so the reported index is the
 index inside one mapped slice.
