@@ -90,10 +90,11 @@ def validation(enabled: bool = True):
 
 
 def default_atol(dtype) -> float:
-    """The default tolerance of the unit-norm and orthogonality checks: √eps of `dtype`
-    (3.5e-4 for float32, 1.5e-8 for float64), loose enough for results of long chains of
-    products and tight enough to catch a forgotten normalisation."""
-    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+    """The default tolerance of the unit-norm and orthogonality checks: max(√eps, 1e-6)
+    of `dtype` (3.5e-4 for float32, 1e-6 for float64). Loose enough for long chains of
+    products and for float32 data cast to float64 (unit only to float32 precision), tight
+    enough to catch a forgotten normalisation."""
+    return max(float(np.sqrt(np.finfo(np.dtype(dtype)).eps)), 1e-6)
 
 
 # ---------------------------------------------------------------------------------------
