@@ -222,3 +222,27 @@ def test_bad_input_raises_when_concrete(name):
         f(r, jnp.ones(4))
     with pytest.raises(ValueError, match="SO3"):
         f(jnp.ones((5, 4)))
+
+
+@pytest.mark.parametrize("name", list(MEANS))
+def test_sets_around_a_half_turn(name):
+    # Centres exactly at θ = π (w = 0, then w ≈ ±1e-12 after the noise, signs mixed) and a
+    # set whose samples are exactly q and −q of one half-turn.
+    f = MEANS[name]
+    rng = np.random.default_rng(40)
+    axes = rng.standard_normal((2, 1, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    centre = np.concatenate([np.zeros((2, 1, 1)), axes], axis=-1)  # w = 0: a half-turn
+    noise = np.roll(Rotation.from_rotvec(0.2 * rng.standard_normal((24, 3))).as_quat(), 1, -1)
+    q = qmul_np(np.broadcast_to(centre, (*SHAPE, 4)), noise.reshape(*SHAPE, 4))
+    q[0, 0] = np.concatenate([[1e-12], axes[0, 0]]) / np.sqrt(1 + 1e-24)
+    r = flip_some(lie.SO3(jnp.asarray(q)), 41)
+    m = f(r)
+    for i in range(2):
+        ref = karcher_np(np.asarray(r.wxyz[i]))
+        # (the Huber estimate is a different estimator: within the noise of the L2 mean)
+        tol = 0.1 if name == "robust" else 0.01
+        assert angle(lie.SO3(m.wxyz[i]), lie.SO3(jnp.asarray(ref))) < tol
+    half = np.broadcast_to(centre, (*SHAPE, 4)) * np.where(np.arange(12) % 2, 1.0, -1.0)[:, None]
+    mh = f(lie.SO3(jnp.asarray(half)))
+    assert np.max(angle(mh, lie.SO3(jnp.asarray(centre[:, 0])))) < 1e-7
