@@ -611,7 +611,7 @@ def _robust_fixed_point(delta, args):
     return delta + Q.left_jacobian_inverse(-delta) @ body_step  # J_r⁻¹(δ) = J_l⁻¹(−δ)
 
 
-def _robust_kernel(q, w, t, q_init, threshold, init_mode, loss, max_steps, rtol, atol, throw):
+def _robust_kernel(q, w, t, q_init, threshold, is_l1, init_mode, max_steps, rtol, atol, throw):
     w, bad = mask_bad_weights(w)
     q = Q.normalize(q)
     eps = jnp.asarray(1e-6 if jnp.finfo(q.dtype).bits >= 64 else 1e-3, q.dtype)
@@ -619,7 +619,6 @@ def _robust_kernel(q, w, t, q_init, threshold, init_mode, loss, max_steps, rtol,
     batch = q.shape[:-2]
     qf, wf, q0f = _flatten_sets(q, w, q0)
     solver = optx.FixedPointIteration(rtol=np.float64(rtol), atol=np.float64(atol))
-    is_l1 = jnp.asarray(loss == "l1")
     thr = jnp.asarray(threshold, q.dtype)
 
     def one(a, b, c):
@@ -641,7 +640,7 @@ def _robust_kernel(q, w, t, q_init, threshold, init_mode, loss, max_steps, rtol,
 
 _robust_kernel_jit = jax.jit(
     _robust_kernel,
-    static_argnames=("init_mode", "loss", "max_steps", "rtol", "atol", "throw"),
+    static_argnames=("init_mode", "max_steps", "rtol", "atol", "throw"),
 )
 
 
@@ -694,8 +693,8 @@ def robust_mean(
         t,
         q_init,
         threshold,
+        jnp.asarray(loss == "l1"),  # traced: both losses share one compiled program
         init_mode=init_mode,
-        loss=loss,
         max_steps=max_steps,
         rtol=float(rtol),
         atol=float(atol),

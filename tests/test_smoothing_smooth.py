@@ -184,17 +184,19 @@ def test_geodesic_windows_do_materialise():
 
 
 def test_gradient_through_smoothing_is_finite():
+    # The chordal method's SVD projection is the delicate one: windows of identical
+    # rotations have three equal singular values (jax's SVD derivative is NaN there).
     q, _ = trajectory(9)
-    const = jnp.asarray(np.broadcast_to(q[:, :1], q.shape))  # includes exactly-equal windows
-    for method in ("quaternion", "chordal"):
+    const = jnp.asarray(np.broadcast_to(q[:, :1], q.shape))
 
-        def loss(wxyz, kernel, method=method):
-            return jnp.sum(smoothing.smooth(lie.SO3(wxyz), kernel, method=method).log() ** 2)
+    def loss(wxyz, kernel):
+        return jnp.sum(smoothing.smooth(lie.SO3(wxyz), kernel, method="chordal").log() ** 2)
 
-        grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
-        for x in (jnp.asarray(q), const):
-            g = grad(x, jnp.asarray(K5))
-            assert all(np.all(np.isfinite(np.asarray(v))) for v in g)
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
+    for x in (jnp.asarray(q), const):
+        g = grad(x, jnp.asarray(K5))
+        assert all(np.all(np.isfinite(np.asarray(v))) for v in g)
+    assert np.max(np.abs(np.asarray(grad(jnp.asarray(q), jnp.asarray(K5))[1]))) > 1e-3
 
 
 def test_bad_input():
