@@ -53,10 +53,19 @@ def sample_sets(key, spread_rad: float, trials: int, n: int) -> lie.SO3:
     return centre @ lie.SO3.exp(omega)
 
 
-def _cost(mean: lie.SO3, rotations: lie.SO3) -> np.ndarray:
+@jax.jit
+def _cost_jit(mean: lie.SO3, rotations: lie.SO3):
     n = rotations.batch_shape[-1]
     m = lie.SO3(jnp.broadcast_to(mean.wxyz[..., None, :], (*mean.batch_shape, n, 4)))
-    return np.asarray(jnp.sum(lie.geodesic_distance(m, rotations) ** 2, axis=-1))
+    return jnp.sum(lie.geodesic_distance(m, rotations) ** 2, axis=-1)
+
+
+def _cost(mean: lie.SO3, rotations: lie.SO3) -> np.ndarray:
+    """C(R) = Σ_k θ(R, R_k)² per set."""
+    return np.asarray(_cost_jit(mean, rotations))
+
+
+_angle = jax.jit(lie.geodesic_distance)
 
 
 def _time(fn, arg, repeats: int) -> float:
@@ -86,7 +95,7 @@ def run(spreads_deg, trials: int, n: int, repeats: int, seed: int = 0) -> dict:
         c_ml = _cost(ml, rotations)
         for name in CHEAP:
             m = fns[name](rotations)
-            angle = np.asarray(lie.geodesic_distance(m, ml))
+            angle = np.asarray(_angle(m, ml))
             c = _cost(m, rotations)
             # At spread 0 every sample equals the centre and both costs are 0.
             excess = np.where(c_ml > 1e-20, (c - c_ml) / np.where(c_ml > 1e-20, c_ml, 1.0), 0.0)

@@ -100,7 +100,7 @@ def test_gradients_match_finite_differences(name):
     r = sample(24, (2, 6), 0.5)
     q = np.asarray(r.wxyz)
     w = np.random.default_rng(25).uniform(0.5, 1.5, (2, 6))
-    ref = np.asarray(GRAD_MEANS[name](r, w).wxyz)
+    ref = np.stack([karcher_np(q[i], w[i]) for i in range(2)])  # any nearby rotation
     loss, grad = loss_and_grad(name)
     eps0 = np.zeros((2, 6, 3))
     g_eps, g_w = grad(eps0, w, q, ref)
