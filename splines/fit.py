@@ -169,9 +169,9 @@ def fit_bspline(
 # The default solver: Levenberg–Marquardt on the normal equations, assembled from local
 # Jacobians. Every residual block (a sample, or a quadrature point) depends on the four
 # control points of its segment only, so its Jacobian is 6 × 24; JᵀJ is block-banded and is
-# assembled by scatter-adding those small blocks, then solved by a dense Cholesky
-# factorisation (6M × 6M). This is the same Gauss–Newton model optimistix builds, without
-# materialising the (6N × 6M) Jacobian.
+# assembled by scatter-adding those small blocks and solved by a block-tridiagonal Cholesky
+# recursion: O(N + M) work per step. This is the same Gauss–Newton model optimistix builds,
+# without materialising the (6N × 6M) Jacobian or a dense (6M × 6M) matrix.
 
 
 def _local(delta, q4, p4, u):
@@ -224,27 +224,70 @@ def _blocks(fn, q, p, seg, *rest):
     return jax.vmap(one)(q[idx], p[idx], *rest)
 
 
-def _assemble(seg, r, jac, m):
-    """Scatter-adds JᵀJ and Jᵀr of the blocks into the (6M, 6M) system."""
-    cols = (6 * seg)[:, None] + jnp.arange(24)[None, :]
+# Three consecutive control points form a super-block of S = 18 unknowns. A residual block
+# touches four consecutive control points, which lie in at most two adjacent super-blocks,
+# so JᵀJ is block-tridiagonal in super-blocks: diagonal blocks D_i and upper blocks U_i
+# (coupling i and i + 1; the lower ones are U_iᵀ).
+_S = 18
+
+
+def _assemble(seg, r, jac, nb):
+    """Scatter-adds JᵀJ and Jᵀr of the blocks into block-tridiagonal storage.
+
+    Returns (D (nb, S, S), U (nb, S, S), g (nb, S)); U[nb − 1] is zero.
+    """
+    cols = (6 * seg)[:, None] + jnp.arange(24)[None, :]  # global unknown of each column
     jtj = jnp.einsum("kra,krb->kab", jac, jac)
     jtr = jnp.einsum("kra,kr->ka", jac, r)
-    h = jnp.zeros((6 * m, 6 * m), r.dtype).at[cols[:, :, None], cols[:, None, :]].add(jtj)
-    g = jnp.zeros((6 * m,), r.dtype).at[cols].add(jtr)
-    return h, g
+    sb, off = cols // _S, cols % _S
+    sa, sbb = sb[:, :, None], sb[:, None, :]
+    inner = (sa * _S + off[:, :, None]) * _S + off[:, None, :]
+    size = nb * _S * _S
+    # Same super-block → D; the next one → U; the previous one is U's transpose: dropped.
+    index = jnp.where(sa == sbb, inner, jnp.where(sbb == sa + 1, size + inner, 2 * size))
+    flat = jnp.zeros((2 * size,), r.dtype).at[index.reshape(-1)].add(jtj.reshape(-1), mode="drop")
+    g = jnp.zeros((nb * _S,), r.dtype).at[cols].add(jtr)
+    d = flat[:size].reshape(nb, _S, _S)
+    u = flat[size:].reshape(nb, _S, _S)
+    return d, u, g.reshape(nb, _S)
+
+
+def _solve_block_tridiagonal(d, u, g):
+    """Solves the SPD block-tridiagonal system (block Thomas / block Cholesky), O(nb S³)."""
+
+    def forward(carry, x):
+        c_prev, y_prev, u_prev = carry
+        d_i, u_i, g_i = x
+        low = u_prev.T
+        chol = jnp.linalg.cholesky(d_i - low @ c_prev)
+        c_i = jax.scipy.linalg.cho_solve((chol, True), u_i)
+        y_i = jax.scipy.linalg.cho_solve((chol, True), g_i - low @ y_prev)
+        return (c_i, y_i, u_i), (c_i, y_i)
+
+    zero = jnp.zeros_like(d[0])
+    _, (c, y) = jax.lax.scan(forward, (zero, jnp.zeros_like(g[0]), zero), (d, u, g))
+
+    def backward(x_next, cy):
+        c_i, y_i = cy
+        x_i = y_i - c_i @ x_next
+        return x_i, x_i
+
+    _, x = jax.lax.scan(backward, jnp.zeros_like(g[0]), (c, y), reverse=True)
+    return x
 
 
 def _banded_lm(control, data, max_steps, tol):
     seg_d, u_d, q_d, p_d, w_r, w_p, seg_s, u_s, sc_r, sc_p = data
     m = control.batch_shape[0]
+    nb = m // 3
 
     def linearise(ctrl):
         q, p = ctrl.rotation.wxyz, ctrl.translation
         r1, j1 = _blocks(_data_block, q, p, seg_d, u_d, q_d, p_d, w_r, w_p)
         r2, j2 = _blocks(_smooth_block, q, p, seg_s, u_s, sc_r, sc_p)
-        h1, g1 = _assemble(seg_d, r1, j1, m)
-        h2, g2 = _assemble(seg_s, r2, j2, m)
-        return h1 + h2, g1 + g2, jnp.sum(r1 * r1) + jnp.sum(r2 * r2)
+        d1, u1, g1 = _assemble(seg_d, r1, j1, nb)
+        d2, u2, g2 = _assemble(seg_s, r2, j2, nb)
+        return (d1 + d2, u1 + u2), g1 + g2, jnp.sum(r1 * r1) + jnp.sum(r2 * r2)
 
     def retract(ctrl, step):
         step = step.reshape(m, 6)
@@ -264,11 +307,12 @@ def _banded_lm(control, data, max_steps, tol):
         done = better & (best[3] - c <= tol * c)
         best = select(better, (trial, h, g, c), best)
         mu = jnp.where(better, mu / 3.0, mu * 4.0)
-        ctrl, h, g, _ = best
-        diag = jnp.diagonal(h)
+        ctrl, (dd, uu), g, _ = best
+        diag = jnp.diagonal(dd, axis1=-2, axis2=-1)
         # Marquardt's scaling, plus a floor that keeps unobserved directions finite.
-        a = h + jnp.diag(mu * diag + 1e-9 * (1.0 + jnp.max(diag)))
-        step = -jax.scipy.linalg.cho_solve((jnp.linalg.cholesky(a), True), g)
+        damp = mu * diag + 1e-9 * (1.0 + jnp.max(diag))
+        a = dd + damp[..., :, None] * jnp.eye(_S, dtype=dd.dtype)[None]
+        step = -_solve_block_tridiagonal(a, uu, g).reshape(-1)
         done = done | (jnp.max(jnp.abs(step)) < tol)
         return retract(ctrl, step), best, mu, k + 1, done
 
@@ -276,13 +320,8 @@ def _banded_lm(control, data, max_steps, tol):
         return (state[3] < max_steps) & ~state[4]
 
     dtype = control.dtype
-    p6 = 6 * m
-    best0 = (
-        control,
-        jnp.zeros((p6, p6), dtype),
-        jnp.zeros((p6,), dtype),
-        jnp.asarray(jnp.inf, dtype),
-    )
+    zero = jnp.zeros((nb, _S, _S), dtype)
+    best0 = (control, (zero, zero), jnp.zeros((nb, _S), dtype), jnp.asarray(jnp.inf, dtype))
     init = (control, best0, jnp.asarray(1e-3, dtype), 0, False)
     _, best, _, k, done = jax.lax.while_loop(cond, body, init)
     return best[0], FitInfo(k, done, best[3])
@@ -297,12 +336,12 @@ def _bucket(n: int, size: int) -> int:
 
 def _fit_banded(t_np, poses, knot_spacing, m, nearest, sigma_r, sigma_p, lam_r, lam_p, steps):
     """The default path. Problem sizes are padded up to buckets (data blocks to a multiple
-    of 256, control points to a multiple of 64) with zero-weight blocks, so that fits of
+    of 256, control points to a multiple of 48) with zero-weight blocks, so that fits of
     similar size share one compiled solver instead of compiling again."""
     n, dtype = t_np.shape[0], poses.dtype
     is_se3 = isinstance(poses, lie.SE3)
     se3 = poses if is_se3 else lie.SE3(poses, jnp.zeros((n, 3), dtype))
-    m_pad, n_pad = _bucket(m, 64), _bucket(n, 256)
+    m_pad, n_pad = _bucket(m, 48), _bucket(n, 256)
     k_s = 2 * (m - 3)
     k_s_pad = 2 * (m_pad - 3)
     t_first = float(t_np[0])
