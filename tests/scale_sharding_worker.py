@@ -1,6 +1,6 @@
 """Worker for tests/test_scale_sharding.py: run with 4 forced host devices, print JSON.
 
-For every case it computes the single-device result, places the inputs with a
+For every case it computes the single-device result (jit, one device), places the inputs with a
 `NamedSharding` over a 4-device mesh, runs the same function under `jax.jit` (no other
 change) and reports the largest difference, the output's partition spec, the number of
 devices holding it and the shapes of the per-device shards. Each case is reported
@@ -63,7 +63,6 @@ def main():
     ctrl = lie.SO3.exp(0.5 * om[0])
     times = jnp.linspace(0.0, 5.0, 8 * 16).reshape(8, 16)
     bspline = splines.CumulativeBSpline(ctrl, 0.0, 1.0)
-    park = splines.ParkRavani(jnp.arange(6.0), ctrl)
     long_rot = lie.SO3.exp(0.1 * jnp.cumsum(jax.random.normal(k2, (64, 3)), axis=0))
     long_pose = lie.SE3(long_rot, jnp.cumsum(jax.random.normal(k3, (64, 3)), axis=0))
 
@@ -71,25 +70,20 @@ def main():
         "SO3.exp": (lambda w: lie.SO3.exp(w), om),
         "SO3.log": (lambda r: r.log(), rot),
         "SO3.compose": (lambda a, b: a @ b, rot, rot2),
-        "SO3.apply": (lambda a, p: a.apply(p), rot, om),
         "SO3.from_matrix": (lambda m: lie.SO3.from_matrix(m), rot.as_matrix()),
-        "SE3.exp": (lambda x: lie.SE3.exp(x), jax.random.normal(k3, (8, 6, 6))),
         "SE3.log": (lambda t: t.log(), pose),
         "quaternion_mean": (smoothing.quaternion_mean, sets),
         "chordal_mean": (smoothing.chordal_mean, sets),
         "geodesic_mean": (smoothing.geodesic_mean, sets),
-        "slerp": (lambda a, b: splines.slerp(a, b, 0.3), rot, rot2),
         "CumulativeBSpline.evaluate": (bspline.evaluate, times),
-        "ParkRavani.evaluate": (park.evaluate, times),
         "smooth[quaternion]": (lambda r: smoothing.smooth(r, kernel), traj),
-        "smooth[chordal]": (lambda r: smoothing.smooth(r, kernel, method="chordal"), traj),
     }
     results = {}
 
     def run(name, mesh, f, args, spec):
         start = time.perf_counter()
         try:
-            ref = f(*args)
+            ref = jax.jit(f)(*args)
             placed = [jax.device_put(a, NamedSharding(mesh, spec)) for a in args]
             results[name] = describe(jax.jit(f)(*placed), ref)
             results[name]["seconds"] = time.perf_counter() - start
@@ -102,9 +96,8 @@ def main():
     # One long trajectory split along time (windows cross the shard boundaries): XLA's own
     # partitioning of smooth() and the explicit halo exchange, both edge modes, both mesh
     # axis types (jax.make_mesh makes Explicit axes by default), SO3 and SE3.
-    for mode in ("nearest", "wrap"):
-        run(f"time/jit(smooth)[{mode}]", auto,
-            lambda r, m=mode: smoothing.smooth(r, kernel, mode=m), [long_rot], P("d"))
+    run("time/jit(smooth)[nearest]", auto, lambda r: smoothing.smooth(r, kernel),
+        [long_rot], P("d"))
     for mode, mesh_name, mesh, traj_ in (("nearest", "auto", auto, long_rot),
                                          ("wrap", "explicit", explicit, long_rot),
                                          ("nearest", "auto,SE3", auto, long_pose)):

@@ -128,7 +128,8 @@ def test_eager_raises_check_error_directly():
 
 def test_valid_input_passes_with_same_values_and_gradients():
     args = _args()
-    f = jax.jit(lambda q, m, t: smoothing.smooth(lie.SO3(q), KERNEL).wxyz)
+    f = jax.jit(lambda q, m, t: (lie.SE3(lie.SO3.exp(lie.SO3(q).log()), t[:, None] * q[:, 1:])
+                                 @ lie.SE3(lie.SO3.from_matrix(m), q[:, :3])).log())
 
     def loss(q, m):
         return jnp.sum((lie.SO3(q) @ lie.SO3.from_matrix(m) @ lie.SO3.from_wxyz(q)).log() ** 2)

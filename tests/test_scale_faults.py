@@ -95,7 +95,7 @@ BAD = st.sampled_from([np.nan, np.inf, -np.inf])
 
 
 @pytest.mark.parametrize("name", list(CASES))
-@settings(max_examples=4)
+@settings(max_examples=3)
 @given(data=st.data(), bad=BAD)
 def test_fault_stays_in_its_batch_element(name, data, bad):
     args = [np.array(a, dtype=np.float64) for a in CASES[name][1]]

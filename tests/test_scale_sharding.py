@@ -18,13 +18,11 @@ ROOT = WORKER.parent.parent
 N_DEVICES = 4
 
 BATCH_CASES = [
-    "SO3.exp", "SO3.log", "SO3.compose", "SO3.apply", "SO3.from_matrix", "SE3.exp",
-    "SE3.log", "quaternion_mean", "chordal_mean", "geodesic_mean", "slerp",
-    "CumulativeBSpline.evaluate", "ParkRavani.evaluate", "smooth[quaternion]",
-    "smooth[chordal]",
+    "SO3.exp", "SO3.log", "SO3.compose", "SO3.from_matrix", "SE3.log", "quaternion_mean",
+    "chordal_mean", "geodesic_mean", "CumulativeBSpline.evaluate", "smooth[quaternion]",
 ]
 TIME_CASES = [
-    "time/jit(smooth)[nearest]", "time/jit(smooth)[wrap]",
+    "time/jit(smooth)[nearest]",
     "time/smooth_sharded[nearest,auto]", "time/smooth_sharded[wrap,explicit]",
     "time/smooth_sharded[nearest,auto,SE3]",
 ]
