@@ -68,22 +68,22 @@ def _mask_bad_kernel(k):
     return jnp.where(bad, jnp.ones_like(k), k), bad
 
 
-def _valid_masks(mode: str, t_len: int, k_len: int):
-    """valid[i, t] (K, T) numpy bool: may tap i (offset i − h) be used at time t."""
-    h = k_len // 2
-    t = np.arange(t_len)[None, :]
-    o = np.arange(k_len)[:, None] - h
-    if mode == "truncate":
-        return (t + o >= 0) & (t + o <= t_len - 1)
-    if mode == "shrink":
-        return np.abs(o) <= np.minimum(t, t_len - 1 - t)
-    return np.ones((k_len, t_len), bool)
-
-
 def _tap_weights(k, mode: str, t_len: int):
-    """Per-tap weights u[i] (K, T), normalised so that Σ_i u[i, t] = 1."""
-    valid = _valid_masks(mode, t_len, k.shape[0])
-    u = jnp.where(jnp.asarray(valid), k[:, None], jnp.zeros_like(k)[:, None])
+    """Per-tap weights u[i, t] (K, T), normalised so that Σ_i u[i, t] = 1.
+
+    Built from iotas and broadcasts (not a (K, T) numpy constant baked into the program),
+    which XLA fuses into the shifted-slice sums.
+    """
+    k_len, h = k.shape[0], k.shape[0] // 2
+    if mode in ("nearest", "wrap"):
+        return jnp.broadcast_to((k / jnp.sum(k))[:, None], (k_len, t_len))
+    t = jnp.arange(t_len)[None, :]
+    o = jnp.arange(k_len)[:, None] - h
+    if mode == "truncate":
+        valid = (t + o >= 0) & (t + o <= t_len - 1)
+    else:  # "shrink": |j| ≤ distance to the nearest end
+        valid = jnp.abs(o) <= jnp.minimum(t, t_len - 1 - t)
+    u = jnp.where(valid, k[:, None], jnp.zeros_like(k)[:, None])
     return u / jnp.sum(u, axis=0, keepdims=True)
 
 
