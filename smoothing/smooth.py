@@ -43,7 +43,7 @@ __all__ = ["smooth"]
 
 _METHODS = ("quaternion", "chordal", "geodesic", "robust")
 _MODES = ("nearest", "shrink", "truncate", "wrap")
-_POWER_ITERATIONS = 2
+_POWER_ITERATIONS = 3
 
 
 def _check_kernel(kernel, dtype):
@@ -122,11 +122,19 @@ def _shifted_sum(xp, u, t_len: int, trailing: int, factor=None):
 
 
 def _smooth_quaternion(q, u, mode):
-    """Sign-aligned convolution of q (*b, T, 4), normalised; reference per window by
-    power iteration v ← Σ_i u_i q_{t+i} (q_{t+i}·v) from the centre sample."""
+    """Sign-aligned convolution of q (*b, T, 4), normalised.
+
+    The reference hemisphere of each window is found as in `quaternion_mean`: power
+    iteration v ← S_t v on the window's Markley matrix S_t = Σ_i u_i q_{t+i} q_{t+i}ᵀ,
+    started at the column of S_t with the largest diagonal entry, so that a gross outlier
+    at the centre of a window does not decide the signs. S_t is never formed: its diagonal
+    and each product S_t v are K shifted slices of (T, 4) arrays.
+    """
     t_len, h = q.shape[-2], u.shape[0] // 2
     qp = _pad_time(q, h, mode, q.ndim - 2)
-    v = q
+    diag = _shifted_sum(qp * qp, u, t_len, 1)  # diag(S_t), (*b, T, 4)
+    axis = jax.nn.one_hot(jnp.argmax(diag, axis=-1), 4, dtype=q.dtype)
+    v = Q.normalize(_shifted_sum(qp, u, t_len, 1, lambda xi: jnp.sum(xi * axis, -1)))
     for _ in range(_POWER_ITERATIONS):
         ref = v
         v = Q.normalize(_shifted_sum(qp, u, t_len, 1, lambda xi, r=ref: jnp.sum(xi * r, -1)))

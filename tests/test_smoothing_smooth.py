@@ -79,6 +79,28 @@ def test_quaternion_and_geodesic_methods_equal_loop_references():
             assert angle(lie.SO3(jnp.asarray(geo[b, t])), lie.SO3(jnp.asarray(g))) < 1e-9
 
 
+def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch():
+    # A gross outlier (2.6 rad away) at the centre of a window: the window's reference
+    # hemisphere must come from the window, not from its centre sample.
+    q, _ = trajectory(11, step=0.05, noise=0.0)
+    q[0, 20] = tangent_perturb(q[0, 20], np.array([0.0, 2.6, 0.0]))
+    q[1, 7] = -q[1, 7]
+    out = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q)), K5, mode="shrink").wxyz)
+    idx_w = [window_loop(q[b], K5, "shrink") for b in range(2)]
+    wins = np.stack(
+        [
+            np.stack([np.pad(q[b, i], ((0, 5 - len(i)), (0, 0)), mode="edge") for i, _ in idx_w[b]])
+            for b in range(2)
+        ]
+    )
+    ws = np.stack([np.stack([np.pad(w, (0, 5 - len(w))) for _, w in idx_w[b]]) for b in range(2)])
+    ref = smoothing.quaternion_mean(lie.SO3(jnp.asarray(wins)), jnp.asarray(ws))
+    np.testing.assert_allclose(out, np.asarray(ref.wxyz), atol=1e-10)
+    # The glitch pulls its own window (an L2 mean) but the signs stay consistent: the
+    # result is within the window's good samples' spread, not a sign-mixing artefact.
+    assert angle(lie.SO3(out[0, 20]), lie.SO3(q[0, 19])) < 1.0
+
+
 def test_edge_modes_and_constant_trajectories():
     q, _ = trajectory(3)
     r = lie.SO3(jnp.asarray(q))
