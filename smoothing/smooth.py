@@ -37,13 +37,13 @@ import lie
 
 from . import _quat as Q
 from ._input import build_group, is_concrete, nan_where, split_group
-from .averaging import geodesic_mean, project_to_rotation, robust_mean
+from .averaging import dominant_quaternion, geodesic_mean, project_to_rotation, robust_mean
 
 __all__ = ["smooth"]
 
 _METHODS = ("quaternion", "chordal", "geodesic", "robust")
 _MODES = ("nearest", "shrink", "truncate", "wrap")
-_POWER_ITERATIONS = 3
+_POWER_ITERATIONS = 4
 
 
 def _check_kernel(kernel, dtype):
@@ -121,23 +121,28 @@ def _shifted_sum(xp, u, t_len: int, trailing: int, factor=None):
     return acc
 
 
+_PAIRS = [(i, j) for i in range(4) for j in range(i, 4)]  # the 10 entries of q qᵀ
+
+
 def _smooth_quaternion(q, u, mode):
     """Sign-aligned convolution of q (*b, T, 4), normalised.
 
     The reference hemisphere of each window is found as in `quaternion_mean`: power
     iteration v ← S_t v on the window's Markley matrix S_t = Σ_i u_i q_{t+i} q_{t+i}ᵀ,
     started at the column of S_t with the largest diagonal entry, so that a gross outlier
-    at the centre of a window does not decide the signs. S_t is never formed: its diagonal
-    and each product S_t v are K shifted slices of (T, 4) arrays.
+    at the centre of a window does not decide the signs. S_t is built from the 10 distinct
+    entries of q qᵀ with K shifted slices ((T, 10) arrays: O(T) memory, independent of K).
     """
     t_len, h = q.shape[-2], u.shape[0] // 2
     qp = _pad_time(q, h, mode, q.ndim - 2)
-    diag = _shifted_sum(qp * qp, u, t_len, 1)  # diag(S_t), (*b, T, 4)
-    axis = jax.nn.one_hot(jnp.argmax(diag, axis=-1), 4, dtype=q.dtype)
-    v = Q.normalize(_shifted_sum(qp, u, t_len, 1, lambda xi: jnp.sum(xi * axis, -1)))
-    for _ in range(_POWER_ITERATIONS):
-        ref = v
-        v = Q.normalize(_shifted_sum(qp, u, t_len, 1, lambda xi, r=ref: jnp.sum(xi * r, -1)))
+    outer = jnp.stack([qp[..., i] * qp[..., j] for i, j in _PAIRS], axis=-1)
+    ent = _shifted_sum(outer, u, t_len, 1)  # (*b, T, 10)
+    index = {p: n for n, p in enumerate(_PAIRS)}
+    rows = [[ent[..., index[(min(i, j), max(i, j))]] for j in range(4)] for i in range(4)]
+    s_t = jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)  # (*b, T, 4, 4)
+    start = jnp.argmax(jnp.diagonal(s_t, axis1=-2, axis2=-1), axis=-1)
+    v = jnp.take_along_axis(s_t, start[..., None, None], axis=-1)[..., 0]
+    v = dominant_quaternion(s_t, v, _POWER_ITERATIONS)
 
     def sign(xi):
         return jnp.where(jnp.sum(xi * v, axis=-1) < 0, -1.0, 1.0).astype(q.dtype)
