@@ -241,6 +241,17 @@ def rotate_inv(q: Array, v: Array) -> Array:
     return v + 2.0 * (w * uv + jnp.cross(u, uv))
 
 
+def barrier(x: Array) -> Array:
+    """Materialises x (`jax.lax.optimization_barrier`).
+
+    XLA CPU treats the polynomial sin/cos/atan2 inside lie's exp/log as cheap and fuses a
+    producer into each consumer element, so chains like log → exp → product recompute the
+    same values many times (slerp ran ~3× slower than its parts, a cubic Bézier ~16×).
+    A barrier after each map keeps every value computed once.
+    """
+    return jax.lax.optimization_barrier(x)
+
+
 def so3(wxyz: Array) -> lie.SO3:
     """Wraps an array as an SO3 without copying."""
     return lie.SO3(wxyz)
@@ -248,17 +259,17 @@ def so3(wxyz: Array) -> lie.SO3:
 
 def exp_q(omega: Array) -> Array:
     """Quaternion (wxyz) of exp([ω]×); ω (*, 3) → (*, 4)."""
-    return lie.SO3.exp(omega).wxyz
+    return barrier(lie.SO3.exp(omega).wxyz)
 
 
 def log_q(q: Array) -> Array:
     """Rotation vector of the unit quaternion q (angle in [0, π]); (*, 4) → (*, 3)."""
-    return lie.SO3(q).log()
+    return barrier(lie.SO3(q).log())
 
 
 def mul_q(p: Array, q: Array) -> Array:
     """Quaternion product p ⊗ q with w ≥ 0 (same batch shapes or broadcastable)."""
-    return (lie.SO3(p) @ lie.SO3(q)).wxyz
+    return barrier((lie.SO3(p) @ lie.SO3(q)).wxyz)
 
 
 def conj_q(q: Array) -> Array:

@@ -17,6 +17,8 @@ import jax.numpy as jnp
 import lie
 from lie import _numerics as nm
 
+from ._common import barrier
+
 Array = jax.Array
 
 
@@ -51,10 +53,12 @@ def slerp(a: lie.SO3, b: lie.SO3, w) -> lie.SO3:
     shape = nm.broadcast_batch("a", a.batch_shape, "b", b.batch_shape)
     shape = nm.broadcast_batch("a and b", shape, "w", w.shape)
     # Shoemake (1985): q(w) = q_a (q_a* q_b)^w; log is NaN-free at 0 and at π (lie.SO3.log).
-    r = (a.inverse() @ b).log()
+    # Materialise the log: otherwise XLA CPU fuses it into every consumer element of exp and
+    # the product, recomputing it many times over (see splines/_common.py::barrier).
+    r = barrier((a.inverse() @ b).log())
     r = jnp.broadcast_to(r, (*shape, 3))
     w = jnp.broadcast_to(w, shape)
-    return a @ lie.SO3.exp(w[..., None] * r)
+    return a @ lie.SO3(barrier(lie.SO3.exp(w[..., None] * r).wxyz))
 
 
 def se3_geodesic(t1: lie.SE3, t2: lie.SE3, w) -> lie.SE3:
@@ -157,8 +161,14 @@ def bezier(control: lie.SO3, u) -> lie.SO3:
         return jnp.concatenate([s, q[..., -1:, :]], axis=-2)
 
     if n1 <= 4:
-        for _ in range(n1 - 1):
-            pts = slerp(lie.SO3(pts[..., :-1, :]), lie.SO3(pts[..., 1:, :]), uu).wxyz
-    else:
-        pts = jax.lax.fori_loop(0, n1 - 1, level, pts)
+        # One (*S, 4) array per control point: slerps on plain batches fuse well on CPU.
+        cur = [lie.SO3(pts[..., k, :]) for k in range(n1)]
+        w1 = uu[..., 0]
+        while len(cur) > 1:
+            nxt = [slerp(cur[k], cur[k + 1], w1).wxyz for k in range(len(cur) - 1)]
+            # Materialise each level: otherwise XLA fuses the whole tree and recomputes the
+            # shared slerps once per consumer (cost exponential in the degree).
+            cur = [lie.SO3(q) for q in jax.lax.optimization_barrier(nxt)]
+        return cur[0]
+    pts = jax.lax.fori_loop(0, n1 - 1, level, pts)
     return lie.SO3(pts[..., 0, :])

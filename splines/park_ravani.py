@@ -19,7 +19,7 @@ Two ways to choose the coefficients:
   segment is the cubic Hermite polynomial with ṗ_i(0) = h_i ω_i and
   ṗ_i(1) = h_i J_r(r_i)⁻¹ ω_{i+1}, and ω̇ must be continuous at every interior key, plus
   either natural ends (ω̇ = 0 at both ends) or clamped ends (given ω at both ends). These are
-  3(N) nonlinear equations with a block-tridiagonal Jacobian whose linear part is the
+  3N nonlinear equations with a block-tridiagonal Jacobian whose linear part is the
   scalar tridiagonal matrix M of the Euclidean cubic spline (diagonally dominant). Writing
   them as M ω = g(ω) (the rotation-dependent terms moved to the right, as scipy's
   RotationSpline does after McEnnan), the knot velocities are the fixed point of

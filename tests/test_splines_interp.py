@@ -1,5 +1,7 @@
 """splines: slerp, SE(3) geodesic vs decoupled interpolation, Bézier (de Casteljau)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,17 +11,21 @@ from scipy.spatial.transform import Rotation, Slerp
 import lie
 import splines
 
+# The test programs are compiled at XLA's lowest backend optimisation level: the results
+# are the same and compiling (the main cost of these tests on a small machine) is ~2× faster.
+jit = functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
+
 
 def _rotvecs(n, seed, scale=1.0):
     return np.random.default_rng(seed).normal(size=(n, 3)) * scale
 
 
 # Jitted once per shape: eager dispatch compiles every primitive separately and is slow.
-slerp = jax.jit(splines.slerp)
-bezier = jax.jit(splines.bezier)
-se3_geodesic = jax.jit(splines.se3_geodesic)
-se3_decoupled = jax.jit(splines.se3_decoupled)
-_distance = jax.jit(lie.geodesic_distance)
+slerp = jit(splines.slerp)
+bezier = jit(splines.bezier)
+se3_geodesic = jit(splines.se3_geodesic)
+se3_decoupled = jit(splines.se3_decoupled)
+_distance = jit(lie.geodesic_distance)
 
 
 def _angle(a: lie.SO3, b: lie.SO3):
@@ -80,12 +86,12 @@ def test_slerp_broadcasts_and_extrapolates():
 
 
 def _slerp_loss(qa, qb, w):
-    out = slerp(lie.SO3(qa), lie.SO3(qb), w)
+    out = splines.slerp(lie.SO3(qa), lie.SO3(qb), w)
     return jnp.sum(out.as_matrix() * jnp.arange(9.0).reshape(3, 3))
 
 
 def test_slerp_gradients_finite_at_awkward_points():
-    grad = jax.jit(jax.grad(_slerp_loss, argnums=(0, 1, 2)))
+    grad = jit(jax.grad(_slerp_loss, argnums=(0, 1, 2)))
     qa = lie.SO3.exp(jnp.asarray([0.3, -0.2, 0.5])).wxyz
     axis = jnp.asarray([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
     cases = {
@@ -105,12 +111,12 @@ def test_slerp_gradient_matches_finite_differences():
     qa = lie.SO3.exp(jnp.asarray([0.3, -0.2, 0.5])).wxyz
     qb = lie.SO3.exp(jnp.asarray([-1.0, 0.7, 0.2])).wxyz
 
-    @jax.jit
-    def f(x):
+    def loss(x):
         return _slerp_loss(x[:4], x[4:8], x[8])
 
+    f = jit(loss)
     x = np.concatenate([qa, qb, [0.37]])
-    g = np.asarray(jax.jit(jax.grad(f))(x))
+    g = np.asarray(jit(jax.grad(loss))(x))
     rng = np.random.default_rng(0)
     for _ in range(3):
         v = rng.normal(size=x.shape)
@@ -172,7 +178,7 @@ def test_se3_geodesic_is_one_parameter_subgroup():
 # Bézier
 
 
-@jax.jit
+@jit
 def _bezier_checks(qw, u):
     q = lie.SO3(qw)
     out = splines.bezier(q, u)

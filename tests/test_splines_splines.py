@@ -4,6 +4,8 @@ Each spline kind is evaluated through one jitted function of (spline, t) at a fi
 query times, so the suite compiles each kind once (the spline is a pytree argument).
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +15,10 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 import lie
 import splines
+
+# The test programs are compiled at XLA's lowest backend optimisation level: the results
+# are the same and compiling (the main cost of these tests on a small machine) is ~2× faster.
+jit = functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
 
 EPS = 1e-7  # half-width of the key neighbourhoods for the continuity checks
 N_KEYS = 7
@@ -62,11 +68,15 @@ def _build(kind, times, keys):
     raise AssertionError(kind)
 
 
+# Built inside one jitted program per kind (the eager constructors are exercised by the
+# bad-input, single-axis and 400-key tests).
+_build_jit = jit(_build, static_argnums=0)
+
 INTERPOLANTS = ["squad", "bezier", "pr_global", "pr_clamped", "pr_recursive"]
 ANALYTIC = ["squad", "pr_global", "pr_clamped", "pr_recursive"]
 
 
-@jax.jit
+@jit
 def _everything(spline, t):
     """Rotation, analytic ω and ω̇, ω from a jvp of `evaluate`, ω̇ from a jvp of ω."""
 
@@ -81,7 +91,7 @@ def _everything(spline, t):
     return q, w, spline.angular_acceleration(t), w_ad, dw_ad
 
 
-@jax.jit
+@jit
 def _light(spline, t):
     """Rotation and ω only (Shoemake's Bézier spline has autodiff rates: nothing to check)."""
     return spline.evaluate(t).wxyz, spline.angular_velocity(t)
@@ -92,7 +102,7 @@ _CACHE = {}
 
 def _results(kind):
     if kind not in _CACHE:
-        s = _build(kind, TIMES, KEYS)
+        s = _build_jit(kind, TIMES, KEYS)
         f = _light if kind == "bezier" else _everything
         _CACHE[kind] = (s, [np.asarray(x) for x in f(s, jnp.asarray(Q))])
     return _CACHE[kind]
@@ -200,7 +210,7 @@ def test_recursive_grows_global_stays_bounded():
     rec = splines.ParkRavani(times, keys, method="recursive")
     glo = splines.ParkRavani(times, keys)
     t = np.linspace(times[0], times[-1], 4000)
-    peak = np.linalg.norm(np.asarray(jax.jit(type(glo).angular_acceleration)(glo, t)), axis=-1)
+    peak = np.linalg.norm(np.asarray(jit(type(glo).angular_acceleration)(glo, t)), axis=-1)
     ref = RotationSpline(times, Rotation.from_quat(np.asarray(keys.as_xyzw())))
     peak_ref = np.linalg.norm(ref(t, 2), axis=-1).max()
     assert peak.max() <= 2.0 * peak_ref
@@ -235,13 +245,13 @@ def test_extrapolation_outside_the_time_range():
 def test_sign_flipped_and_duplicate_keys(kind):
     flipped = lie.SO3(-KEYS.wxyz)
     f = _light if kind == "bezier" else _everything
-    s = _build(kind, TIMES, flipped)
+    s = _build_jit(kind, TIMES, flipped)
     q = np.asarray(f(s, jnp.asarray(Q))[0])
     assert _dist(q, _results(kind)[1][0]).max() <= 1e-12
     # A key repeated as −q at the next time: a standstill segment, still finite and exact.
     dup = np.asarray(KEYS.wxyz).copy()
     dup[3] = -dup[2]
-    s = _build(kind, TIMES, lie.SO3(jnp.asarray(dup)))
+    s = _build_jit(kind, TIMES, lie.SO3(jnp.asarray(dup)))
     out = [np.asarray(x) for x in f(s, jnp.asarray(Q))]
     assert all(np.all(np.isfinite(x)) for x in out)
     assert _dist(out[0][:NK], dup).max() <= 1e-10
@@ -276,7 +286,7 @@ def test_time_shapes_vmap_and_pytree():
     s, (q, w, *_rest) = _results("squad")
     t = jnp.asarray(Q[:6]).reshape(2, 3)
 
-    @jax.jit
+    @jit
     def f(sp, tt):
         return sp.evaluate(tt).wxyz, jax.vmap(jax.vmap(sp.angular_velocity))(tt)
 
@@ -293,9 +303,10 @@ def test_time_shapes_vmap_and_pytree():
         s.times = None
 
 
-def _fd_check(f, x, n_dirs=2, eps=1e-6, rtol=1e-6):
-    """jax.grad of f against central differences along random directions."""
-    g = np.asarray(jax.jit(jax.grad(f))(x))
+def _fd_check(loss, x, n_dirs=2, eps=1e-6, rtol=1e-6):
+    """jax.grad of loss against central differences along random directions."""
+    g = np.asarray(jit(jax.grad(loss))(x))
+    f = jit(loss)
     rng = np.random.default_rng(11)
     for _ in range(n_dirs):
         v = rng.normal(size=x.shape)
@@ -310,7 +321,6 @@ def test_gradients_wrt_keys_and_time(kind):
     t_eval = jnp.asarray(np.linspace(TIMES[0] + 0.1, TIMES[-1] - 0.1, 5))
     base = KEYS
 
-    @jax.jit
     def loss(delta):
         # Right perturbation of the keys, then build the spline inside the traced function
         # (the value checks are skipped for traced times).
@@ -370,7 +380,7 @@ def test_bspline_se3():
     t, _ = _bspline_query(b)
     rot_only = splines.CumulativeBSpline(b.control.rotation, 0.3, 0.7)
 
-    @jax.jit
+    @jit
     def f(sp, so3, tt):
         out = sp.evaluate(tt)
         return (out.rotation.wxyz, out.translation, sp.linear_velocity(tt),
@@ -393,7 +403,6 @@ def test_bspline_gradient_wrt_control():
     target = jnp.asarray(Rotation.from_rotvec([0.3, -0.1, 0.2]).as_matrix())
     t_eval = jnp.asarray([0.5, 1.1, 2.0, 3.3])
 
-    @jax.jit
     def loss(delta):
         ctrl = b.control @ lie.SO3.exp(delta.reshape(-1, 3))
         s = splines.CumulativeBSpline(ctrl, 0.3, 0.7)
@@ -402,7 +411,7 @@ def test_bspline_gradient_wrt_control():
     _fd_check(loss, np.random.default_rng(8).normal(size=24) * 1e-2)
 
 
-@jax.jit
+@jit
 def _values(spline, t):
     return spline.evaluate(t).wxyz, spline.angular_velocity(t), spline.angular_acceleration(t)
 
@@ -415,7 +424,7 @@ def test_float32(kind):
         out64 = _everything(_bspline(), jnp.asarray(t))
         keep = slice(None)
     else:
-        s32 = _build(kind, *_keys(np.float32))
+        s32 = _build_jit(kind, *_keys(np.float32))
         t = Q
         out64 = _results(kind)[1]
         # Keys and interior points only: t_k ± 1e-7 is not representable in float32.

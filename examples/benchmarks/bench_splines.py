@@ -85,6 +85,11 @@ def bench_evaluation(n_keys, n_eval, repeats):
     rows.append(("piecewise slerp", best, None, comp))
     for name, s in spl.items():
         b0, c0 = timed(name, lambda sp, tt: sp.evaluate(tt).wxyz, s, t)
+        if isinstance(s, splines.BezierSpline):
+            # Its rates are nested forward-mode autodiff of the six-slerp evaluation: too
+            # slow to time at 10⁶ points (see RESULTS_splines.md for a 10⁴-point figure).
+            rows.append((name, b0, None, c0))
+            continue
         b2, _ = timed(
             name,
             lambda sp, tt: (sp.evaluate(tt).wxyz, sp.angular_velocity(tt),
@@ -114,9 +119,17 @@ def bench_evaluation(n_keys, n_eval, repeats):
         print(f"| {name} | {1e3 * t0:.1f} | {n_eval / t0 / 1e6:.1f} | {ref0 / t0:.1f}× | {c2} "
               f"| {s2} | {cs} |")
     pr, bz = by_name["Park–Ravani (global)"], by_name["Bézier (Shoemake)"]
-    print(f"\nPark–Ravani vs Shoemake's Bézier: evaluation {bz[1] / pr[1]:.1f}× faster "
-          f"(rotation only), {bz[2] / pr[2]:.1f}× faster with ω and ω̇ (P–R: one exp per "
-          "point, analytic rates; Bézier: six slerps per point, rates by autodiff).")
+    small = t[: max(n_eval // 100, 1000)]
+    bez = spl["Bézier (Shoemake)"]
+    b_small, _ = timed("bz", lambda sp, tt: (sp.evaluate(tt).wxyz, sp.angular_velocity(tt),
+                                            sp.angular_acceleration(tt)), bez, small)
+    p_small, _ = timed("pr", lambda sp, tt: (sp.evaluate(tt).wxyz, sp.angular_velocity(tt),
+                                            sp.angular_acceleration(tt)), spl["Park–Ravani (global)"],
+                       small)
+    print(f"\nPark–Ravani vs Shoemake's Bézier: evaluation of R(t) {bz[1] / pr[1]:.1f}× "
+          f"faster; R, ω, ω̇ at {small.shape[0]} times: P–R {1e3 * p_small:.1f} ms, Bézier "
+          f"{1e3 * b_small:.1f} ms ({b_small / p_small:.0f}×). (P–R: one exp per point and "
+          "analytic rates; Bézier: six slerps per point, rates by nested autodiff.)")
     return rows
 
 
@@ -133,9 +146,9 @@ def bench_construction(sizes, repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(build(tj, qj))
         first = time.perf_counter() - t0
-        best = _best(lambda: jax.block_until_ready(build(tj, qj)), repeats)
+        best = _best(lambda tj=tj, qj=qj: jax.block_until_ready(build(tj, qj)), repeats)
         rot = Rotation.from_quat(np.asarray(keys.as_xyzw()))
-        sc = _best(lambda: RotationSpline(times, rot), max(1, repeats // 2))
+        sc = _best(lambda times=times, rot=rot: RotationSpline(times, rot), max(1, repeats // 2))
         iters = _picard_iterations(tj, qj)
         print(f"| {n:.0e} | {1e3 * best:.1f} | {first:.2f} | {iters} | {1e3 * sc:.1f} |")
         out[n] = best
