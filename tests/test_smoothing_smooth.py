@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 from test_smoothing_geodesic import tangent_perturb
-from test_smoothing_means import angle, flip_some, karcher_np
+from test_smoothing_means import angle, flip_some, karcher_np, qmul_np
 
 import lie
 import smoothing
@@ -80,10 +80,16 @@ def test_quaternion_and_geodesic_methods_equal_loop_references():
 
 
 def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch():
-    # A gross outlier (2.6 rad away) at the centre of a window: the window's reference
-    # hemisphere must come from the window, not from its centre sample.
+    # A gross outlier (3 rad away: its quaternion is nearly orthogonal to its neighbours')
+    # at the centre of a window, in a fast-turning trajectory: aligning the window to its
+    # centre sample would give its good samples mixed signs; the window's own Markley
+    # reference does not.
     q, _ = trajectory(11, step=0.05, noise=0.0)
-    q[0, 20] = tangent_perturb(q[0, 20], np.array([0.0, 2.6, 0.0]))
+    centre = q[0, 20].copy()
+    for t, a in zip((18, 19, 21, 22), (-0.4, -0.2, 0.2, 0.4)):
+        q[0, t] = tangent_perturb(centre, np.array([a, 0.0, 0.0]))
+    # q·q_k = ±0.1 sin(a/2): the neighbours' signs relative to the glitch straddle 0.
+    q[0, 20] = qmul_np(centre, np.array([0.0, 0.1, 0.0, np.sqrt(0.99)]))
     q[1, 7] = -q[1, 7]
     out = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q)), K5, mode="shrink").wxyz)
     idx_w = [window_loop(q[b], K5, "shrink") for b in range(2)]
@@ -96,9 +102,12 @@ def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch(
     ws = np.stack([np.stack([np.pad(w, (0, 5 - len(w))) for _, w in idx_w[b]]) for b in range(2)])
     ref = smoothing.quaternion_mean(lie.SO3(jnp.asarray(wins)), jnp.asarray(ws))
     np.testing.assert_allclose(out, np.asarray(ref.wxyz), atol=1e-10)
-    # The glitch pulls its own window (an L2 mean) but the signs stay consistent: the
-    # result is within the window's good samples' spread, not a sign-mixing artefact.
-    assert angle(lie.SO3(out[0, 20]), lie.SO3(q[0, 19])) < 1.0
+    # The good samples of the glitch's window all get the sign of their own hemisphere.
+    win = q[0, 18:23]
+    v = np.asarray(ref.wxyz[0, 20])
+    good = np.delete(win, 2, axis=0)
+    signs = np.sign(good @ v) * np.sign(good @ good[1])
+    assert np.all(signs == signs[0]) and np.min(np.abs(good @ v)) > 0.3
 
 
 def test_edge_modes_and_constant_trajectories():
