@@ -43,7 +43,7 @@ __all__ = ["smooth"]
 
 _METHODS = ("quaternion", "chordal", "geodesic", "robust")
 _MODES = ("nearest", "shrink", "truncate", "wrap")
-_POWER_ITERATIONS = 8
+_POWER_ITERATIONS = 4
 
 
 def _check_kernel(kernel, dtype):
