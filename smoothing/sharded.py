@@ -27,6 +27,8 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import PartitionSpec as P
 
+import lie
+
 from ._input import build_group, split_group
 from .smooth import smooth
 
@@ -139,13 +141,18 @@ def smooth_sharded(trajectory, kernel, mesh: jax.sharding.Mesh, axis_name: str, 
             return jax.sharding.reshard(x, sharding)
         return jax.lax.with_sharding_constraint(x, sharding)
 
+    # Validation (lie.checks) runs here on the whole array, with global indices. Inside
+    # shard_map it is switched off: a check failing on one device would leave the others
+    # waiting at the next halo exchange.
+    q = lie.checks.check_nonzero_quaternion(q, "trajectory")
     q, t = place(q), place(t)
-    if t is None:
-        run = jax.shard_map(lambda a: local(a, None)[0], mesh=mesh, in_specs=(spec,),
-                            out_specs=spec)
-        return build_group(run(q), None, False)
-    run = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec))
-    q_out, t_out = run(q, t)
+    with lie.checks.validation(False):
+        if t is None:
+            run = jax.shard_map(lambda a: local(a, None)[0], mesh=mesh, in_specs=(spec,),
+                                out_specs=spec)
+            return build_group(run(q), None, False)
+        run = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec), out_specs=(spec, spec))
+        q_out, t_out = run(q, t)
     return build_group(q_out, t_out, is_se3)
 
 
