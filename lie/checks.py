@@ -27,7 +27,12 @@ times (finite, strictly increasing) and the rotations given to `smoothing.smooth
 the averages (finite, non-zero).
 
 Under `vmap` the callback runs once per mapped element, so the reported index is the
-index inside one mapped slice.
+index inside one mapped slice. With sharded inputs under `jit` (automatic partitioning)
+the index is global and the error is raised cleanly. Inside `jax.shard_map`, do not
+leave validation on around code with collectives: a check that fails on one device stops
+that device's program, the others wait at the next collective and XLA aborts the process
+after its rendezvous timeout. Validate the global arrays before `shard_map` and trace the
+body inside ``validation(False)`` (as `smoothing.smooth_sharded` does).
 """
 
 from __future__ import annotations
