@@ -113,6 +113,17 @@ def main():
         hlo = jax.jit(f).lower(placed).compile().as_text()
         results[f"hlo/{name}"] = {op: hlo.count(f" {op}(") + hlo.count(f" {op}-start(")
                                   for op in ops}
+    # Validation mode with a bad sample on one device: a clean error with the global index
+    # (a check failing inside shard_map on one device would deadlock the halo exchange).
+    bad = jax.device_put(lie.SO3(long_rot.wxyz.at[40, 0].set(jnp.nan)),
+                         NamedSharding(auto, P("d")))
+    with lie.checks.validation():
+        try:
+            jax.block_until_ready(
+                jax.jit(lambda r: smoothing.smooth_sharded(r, kernel, auto, "d").wxyz)(bad))
+            results["checks/smooth_sharded"] = {"message": None}
+        except Exception as e:  # the message is what the test checks
+            results["checks/smooth_sharded"] = {"message": str(e)[-2000:]}
     json.dump(results, sys.stdout)
 
 

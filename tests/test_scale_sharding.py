@@ -74,3 +74,9 @@ def test_halo_exchange_is_explicit_and_small(results):
     assert explicit == {"all-gather": 0, "collective-permute": 2, "all-reduce": 0,
                         "all-to-all": 0}, explicit
     assert results["hlo/jit(smooth)"]["all-gather"] == 0, results["hlo/jit(smooth)"]
+
+
+def test_validation_error_under_shard_map_is_clean_and_global(results):
+    message = results["checks/smooth_sharded"]["message"]
+    assert message is not None
+    assert "CheckError: `trajectory` is not a finite non-zero quaternion at index (40,)" in message
