@@ -35,6 +35,12 @@ __all__ = [
 # whose batch shapes are already equal.
 
 
+def _norm(q: Array) -> Array:
+    """‖q‖ of (*, 4) arrays with a trailing axis of 1, written out (no reduction)."""
+    w, x, y, z = q[..., 0:1], q[..., 1:2], q[..., 2:3], q[..., 3:4]
+    return jnp.sqrt(w * w + x * x + y * y + z * z)
+
+
 def canonical(q: Array) -> Array:
     """Flips q to −q where w < 0 (the canonical sign w ≥ 0); (*, 4) → (*, 4)."""
     return jnp.where(q[..., :1] < 0, -q, q)
@@ -54,17 +60,20 @@ def exp(omega: Array) -> Array:
     # Canonical sign (w ≥ 0): for 2π < θ < 4π (mod 4π) the half angle has cos < 0.
     s = jnp.where(c < 0, -s, s)
     c = jnp.abs(c)
-    return jnp.stack([c, s * x, s * y, s * z], axis=-1)
+    # Materialise the two scalars before assembling the output: otherwise XLA's CPU fusion
+    # recomputes the whole scalar chain once per output component (measured 1.8× slower).
+    s, c = jax.lax.optimization_barrier((s, c))
+    return jnp.concatenate([c[..., None], s[..., None] * omega], axis=-1)
 
 
 def log(q: Array) -> Array:
     """log: quaternion (*, 4), any sign and non-zero norm → rotation vector (*, 3), angle ≤ π."""
-    w = q[..., 0]
-    v = q[..., 1:]
-    flip = w < 0
+    # Components, not a reduction over the last axis: XLA's CPU backend turns small
+    # reductions into library calls that split the computation into many passes.
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    sign = jnp.where(w < 0, -1.0, 1.0)  # log(q) = log(−q): work with w ≥ 0
     w = jnp.abs(w)
-    v = jnp.where(flip[..., None], -v, v)
-    n2 = jnp.sum(v * v, axis=-1)
+    n2 = x * x + y * y + z * z
     # ω = (θ/n) v with θ = 2 atan2(n, w), n = ‖v‖. For θ < π/8 (n < tan(π/16) w) write
     # θ/n = (2/w) · atan(z)/z with z = n/w: a polynomial in z², smooth at n = 0, with no
     # division by n. Elsewhere n ≥ sin(π/16)‖q‖ and the division is safe. Both branches
@@ -78,7 +87,9 @@ def log(q: Array) -> Array:
     half = base + z * poly
     half = jnp.where(far_flip, 0.5 * math.pi - half, half)
     factor = jnp.where(near, 2.0 / ws * poly, 2.0 * half / n)
-    return factor[..., None] * v
+    # As in exp: materialise the scalar before the (…, 3) product.
+    factor = jax.lax.optimization_barrier(sign * factor)
+    return factor[..., None] * q[..., 1:]
 
 
 def multiply(p: Array, q: Array) -> Array:
@@ -142,7 +153,7 @@ def from_matrix(m: Array) -> Array:
     q = jnp.stack([pick(t0, a, b, c), pick(a, t1, d, e), pick(b, d, t2, f), pick(c, e, f, t3)], -1)
     # Dividing by the row's norm (= 2√t_i for a rotation) gives a unit quaternion for any
     # input; the chosen row is never near zero for a rotation matrix.
-    q = q / jnp.sqrt(jnp.sum(q * q, axis=-1, keepdims=True))
+    q = q / _norm(q)
     return canonical(q)
 
 
@@ -162,7 +173,7 @@ def conjugate(q: Array) -> Array:
 
 def normalize(q: Array) -> Array:
     """q/‖q‖ with the canonical sign w ≥ 0; (*, 4) → (*, 4). A zero q gives NaN."""
-    return canonical(q / jnp.sqrt(jnp.sum(q * q, axis=-1, keepdims=True)))
+    return canonical(q / _norm(q))
 
 
 def rotate_inverse(q: Array, p: Array) -> Array:

@@ -140,6 +140,8 @@ def _format_row(row):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, few repeats")
+    parser.add_argument("--sizes", type=int, nargs="*", help="override the batch sizes")
+    parser.add_argument("--dtypes", nargs="*", default=["float32", "float64"])
     args = parser.parse_args()
     jax.config.update("jax_enable_x64", True)  # so float64 rows really are float64
     if args.quick:
@@ -149,7 +151,9 @@ def main():
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, {jax.device_count()} device(s)")
     print(HEADER)
     print("|" + "|".join("-" * (len(c)) for c in HEADER.split("|")[1:-1]) + "|")
-    run(sizes, [np.float32, np.float64], reps)
+    if args.sizes:
+        sizes = args.sizes
+    run(sizes, [np.dtype(d).type for d in args.dtypes], reps)
 
 
 if __name__ == "__main__":
