@@ -373,4 +373,7 @@ def geodesic_distance(a: SO3, b: SO3) -> Array:
         Angles in radians, shape broadcast(a.batch_shape, b.batch_shape).
     """
     rel = (a.inverse() @ b).wxyz
-    return 2.0 * jnp.arctan2(nm.safe_norm(rel[..., 1:]), jnp.abs(rel[..., 0]))
+    angle = 2.0 * jnp.arctan2(nm.safe_norm(rel[..., 1:]), jnp.abs(rel[..., 0]))
+    # atan2(inf, inf) is finite: keep a non-finite input visible in its own element.
+    finite = jnp.all(jnp.isfinite(rel), axis=-1)
+    return jnp.where(finite, angle, jnp.nan)

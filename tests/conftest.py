@@ -1,8 +1,18 @@
 """Strict test settings for the whole suite.
 
+XLA_FLAGS gets --xla_backend_optimization_level=0 (set before jax starts its backend).
+
 x64 is on so float64 tests mean float64; float32 tests pass explicit dtypes. Rank promotion
 raises, so silent broadcasting between arrays of different rank is a test failure.
 """
+
+import os
+
+# Compile with LLVM's optimisations off: the suite is dominated by XLA compile time, and
+# the tests check values, not speed (benchmarks run with the default level).
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+).strip()
 
 import jax
 from hypothesis import HealthCheck, settings

@@ -126,9 +126,8 @@ def test_fault_stays_in_its_batch_element(name, data, bad):
         assert np.any(np.isnan(out[i])), out[i]
 
 
-@pytest.mark.xfail(strict=True, reason="lie.geodesic_distance: 2·atan2(‖v‖, |w|) with an "
-                   "infinite quaternion component gives a finite angle (π/2 or 0)")
 def test_geodesic_distance_of_inf_is_not_finite():
+    # atan2(inf, inf) is finite, so geodesic_distance masks non-finite relative quaternions.
     q = np.array(_unit((2,)))
     q[0, 0] = np.inf
     d = _JITTED["geodesic_distance"](q, _unit((2,)))
