@@ -1,6 +1,7 @@
 """splines: slerp, SE(3) geodesic vs decoupled interpolation, Bézier (de Casteljau)."""
 
 import functools
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -25,11 +26,28 @@ slerp = jit(splines.slerp)
 bezier = jit(splines.bezier)
 se3_geodesic = jit(splines.se3_geodesic)
 se3_decoupled = jit(splines.se3_decoupled)
-_distance = jit(lie.geodesic_distance)
+
+
+def _qdist(p, q):
+    """Rotation angle between quaternions (numpy, broadcasting): the sign-aligned chord
+    between unit quaternions is 2 sin(θ/4)."""
+    p, q = np.asarray(p, np.float64), np.asarray(q, np.float64)
+    sign = np.where(np.sum(p * q, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    chord = np.linalg.norm(p * sign - q, axis=-1)
+    return 4.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
 
 
 def _angle(a: lie.SO3, b: lie.SO3):
-    return np.asarray(_distance(a, b))
+    # numpy, not lie.geodesic_distance: no compilation per shape.
+    return _qdist(a.wxyz, b.wxyz)
+
+
+def _np_apply(pose: lie.SE3, c):
+    """T c = R c + t in numpy via scipy (independent of lie)."""
+    q = np.asarray(pose.rotation.wxyz, np.float64)
+    rot = Rotation.from_quat(np.roll(q.reshape(-1, 4), -1, axis=-1))
+    t = np.asarray(pose.translation, np.float64).reshape(-1, 3)
+    return (rot.apply(np.array(np.broadcast_to(np.asarray(c), t.shape))) + t).reshape((*q.shape[:-1], 3))
 
 
 # ---------------------------------------------------------------------------------------
@@ -79,7 +97,7 @@ def test_slerp_broadcasts_and_extrapolates():
     # One element against the formula a exp(w log(a⁻¹b)).
     ai, bj = a[1, 0], b[0, 2]
     ref = ai @ lie.SO3.exp(1.5 * (ai.inverse() @ bj).log())
-    assert _angle(out[2, 1, 2], ref) <= 1e-12
+    assert _qdist(np.asarray(out.wxyz)[2, 1, 2], ref.wxyz) <= 1e-12
     # Extrapolation stays on the geodesic: the angle from a grows like |w| θ.
     theta = _angle(a, b)
     assert np.allclose(_angle(a, out), np.abs(np.asarray(w)) * theta, atol=1e-10)
@@ -146,9 +164,9 @@ def test_se3_decoupled_centre_on_segment_geodesic_not():
     w = jnp.linspace(0.0, 1.0, 11)
     dec = se3_decoupled(t1, t2, w, centre=centre)
     geo = se3_geodesic(t1, t2, w)
-    p1, p2 = np.asarray(t1.apply(centre)), np.asarray(t2.apply(centre))
-    p_dec = np.asarray(dec.apply(centre))
-    p_geo = np.asarray(geo.apply(centre))
+    p1, p2 = _np_apply(t1, centre), _np_apply(t2, centre)
+    p_dec = _np_apply(dec, centre)
+    p_geo = _np_apply(geo, centre)
     assert _distance_to_segment(p_dec, p1, p2).max() <= 1e-12
     np.testing.assert_allclose(p_dec, p1 + np.asarray(w)[:, None] * (p2 - p1), atol=1e-12)
     # The screw motion moves the same body point on a helix, well off the segment.
@@ -157,8 +175,10 @@ def test_se3_decoupled_centre_on_segment_geodesic_not():
     assert _angle(dec.rotation, slerp(t1.rotation, t2.rotation, w)).max() <= 1e-12
     assert _angle(geo.rotation, slerp(t1.rotation, t2.rotation, w)).max() <= 1e-12
     for out in (dec, geo):
-        np.testing.assert_allclose(out[0].as_matrix(), t1.as_matrix(), atol=1e-12)
-        np.testing.assert_allclose(out[-1].as_matrix(), t2.as_matrix(), atol=1e-12)
+        q, t = np.asarray(out.rotation.wxyz), np.asarray(out.translation)
+        assert _qdist(q[0], t1.rotation.wxyz) <= 1e-12 and _qdist(q[-1], t2.rotation.wxyz) <= 1e-12
+        np.testing.assert_allclose(t[0], t1.translation, atol=1e-12)
+        np.testing.assert_allclose(t[-1], t2.translation, atol=1e-12)
 
 
 def test_se3_geodesic_is_one_parameter_subgroup():
@@ -182,36 +202,35 @@ def test_se3_geodesic_is_one_parameter_subgroup():
 def _bezier_checks(qw, u):
     q = lie.SO3(qw)
     out = splines.bezier(q, u)
-    s = splines.slerp
-    # de Casteljau by hand, each level one batched slerp over neighbouring pairs.
-    ref = lie.SO3(jnp.broadcast_to(qw, (u.shape[0], 4, 4)))
-    uu = u[:, None]
-    for _ in range(3):
-        ref = s(ref[:, :-1], ref[:, 1:], uu)
-    deg1 = s(q[0], q[1], u)
+    deg1 = splines.bezier(q[:2], u)
     # Tangent at u = 0: body rate 2 vec(q* q̇) = n·log(q₀⁻¹q₁) for a degree-n curve.
     q0, qdot = jax.jvp(lambda x: splines.bezier(q, x).wxyz, (u[0],), (jnp.ones_like(u[0]),))
     omega = 2.0 * (q0[0] * qdot[1:] - qdot[0] * q0[1:] - jnp.cross(q0[1:], qdot[1:]))
-    expected = 3.0 * (q[0].inverse() @ q[1]).log()
-    return out.wxyz, ref[:, 0].wxyz, splines.bezier(q[:2], u).wxyz, deg1.wxyz, omega, expected
+    return out.wxyz, deg1.wxyz, omega
 
 
-def _qdist(p, q):
-    """Rotation angle between quaternions: the sign-aligned chord is 2 sin(θ/4)."""
-    p, q = np.asarray(p), np.asarray(q)
-    sign = np.where(np.sum(p * q, axis=-1, keepdims=True) < 0, -1.0, 1.0)
-    chord = np.linalg.norm(p * sign - q, axis=-1)
-    return 4.0 * np.arcsin(np.clip(chord / 2.0, 0.0, 1.0))
+def _scipy_de_casteljau(rot: Rotation, u: float) -> Rotation:
+    """Independent reference: de Casteljau with scipy rotations, slerp = a exp(u log(a⁻¹b))."""
+    pts = list(rot)
+    while len(pts) > 1:
+        pts = [a * Rotation.from_rotvec(u * (a.inv() * b).as_rotvec())
+               for a, b in itertools.pairwise(pts)]
+    return pts[0]
 
 
 def test_bezier_de_casteljau():
-    q = lie.SO3.exp(jnp.asarray(_rotvecs(4, 7, 0.6)))
-    u = jnp.asarray([0.0, 0.2, 0.7, 1.0])
-    out, ref, deg1, slerp1, omega, expected = _bezier_checks(q.wxyz, u)
-    assert _qdist(out[0], q.wxyz[0]) <= 1e-10 and _qdist(out[-1], q.wxyz[-1]) <= 1e-10
-    assert _qdist(out, ref).max() <= 1e-12 and _qdist(deg1, slerp1).max() <= 1e-12
-    assert _qdist(out[1:3], q.wxyz[1:3]).min() > 1e-2  # not trivially equal to the keys
-    np.testing.assert_allclose(omega, expected, atol=1e-10)
+    rv = _rotvecs(4, 7, 0.6)
+    q = lie.SO3.exp(jnp.asarray(rv))
+    u = np.asarray([0.0, 0.2, 0.7, 1.0])
+    out, deg1, omega = _bezier_checks(q.wxyz, jnp.asarray(u))
+    rot = Rotation.from_rotvec(rv)
+    ref = np.stack([np.roll(_scipy_de_casteljau(rot, x).as_quat(), 1) for x in u])
+    ref1 = np.stack([np.roll(_scipy_de_casteljau(rot[:2], x).as_quat(), 1) for x in u])
+    qw = np.asarray(q.wxyz)
+    assert _qdist(out[0], qw[0]) <= 1e-10 and _qdist(out[-1], qw[-1]) <= 1e-10
+    assert _qdist(out, ref).max() <= 1e-12 and _qdist(deg1, ref1).max() <= 1e-12
+    assert _qdist(out[1:3], qw[1:3]).min() > 1e-2  # not trivially equal to the keys
+    np.testing.assert_allclose(omega, 3.0 * (rot[0].inv() * rot[1]).as_rotvec(), atol=1e-10)
 
 
 def test_bezier_batched_control_and_float32():
@@ -220,7 +239,7 @@ def test_bezier_batched_control_and_float32():
     out = bezier(q, u)
     assert out.batch_shape == (5, 2) and out.dtype == jnp.float32
     ref = bezier(lie.SO3(q.wxyz[1].astype(jnp.float64)), 0.9)
-    assert _angle(lie.SO3(out.wxyz[2, 1].astype(jnp.float64)), ref) <= 1e-5
+    assert _qdist(np.asarray(out.wxyz)[2, 1], ref.wxyz) <= 1e-5
 
 
 def test_bad_input():
