@@ -27,6 +27,11 @@ import smoothing
 from lie.io import load_tum
 from splines.fit import fit_bspline
 
+_smooth = jax.jit(
+    lambda x, kernel, method: smoothing.smooth(x, kernel, method=method, mode="shrink"),
+    static_argnames="method",
+)
+
 
 def main(argv=None) -> dict:
     p = base_parser(__doc__.splitlines()[0])
@@ -98,8 +103,7 @@ def main(argv=None) -> dict:
         }
     kernel = smoothing.gaussian_kernel(2.0, 6)
     for method in ("quaternion", "geodesic"):
-        fn = jax.jit(lambda x, m=method: smoothing.smooth(x, kernel, method=m, mode="shrink"))
-        out, _, warm = timed(fn, noisy)
+        out, _, warm = timed(lambda x, m=method: _smooth(x, kernel, method=m), noisy)
         r, tr, _ = rmse(out, truth)
         rows.append([f"window σ=2 samples, {method}", r, tr, "", warm, ""])
         results[method] = {"rot_rmse_deg": r, "trans_rmse_cm": tr, "time_s": warm}

@@ -44,6 +44,11 @@ from lie.io import load_euroc, load_tum
 from splines.fit import fit_bspline
 
 METHODS = ("quaternion", "chordal", "geodesic")
+# One jitted function at module level, so repeated runs reuse its compilations.
+_smooth = jax.jit(
+    lambda x, kernel, method: smoothing.smooth(x, kernel, method=method, mode="shrink"),
+    static_argnames="method",
+)
 
 
 def load(path: str, fmt: str):
@@ -87,7 +92,7 @@ def main(argv=None) -> dict:
         iq, ir = associate(est.timestamps, ref.timestamps, max_dt=0.02)
         print(f"associated {iq.size} of {len(est)} estimated poses within 20 ms")
         align, _ = align_umeyama(est.poses.translation[iq], ref.poses.translation[ir])
-        n = len(est) if not args.quick else min(len(est), 180)
+        n = len(est) if not args.quick else min(len(est), 250)
         keep = iq < n
         iq, ir = iq[keep], ir[keep]
         t = est.timestamps[:n]
@@ -113,8 +118,7 @@ def main(argv=None) -> dict:
     results["before"] = {"rot_rmse_deg": r_before, "trans_rmse_cm": t_before}
     curves["input"] = curve
     for method in METHODS:
-        fn = jax.jit(lambda x, m=method: smoothing.smooth(x, kernel, method=m, mode="shrink"))
-        out, first, warm = timed(fn, noisy)
+        out, first, warm = timed(lambda x, m=method: _smooth(x, kernel, method=m), noisy)
         r, tr, curve = rmse(out[jnp.asarray(pick)], truth_at)
         rows.append([f"window, {method} mean", r, tr, warm, first])
         results[method] = {"rot_rmse_deg": r, "trans_rmse_cm": tr, "time_s": warm}

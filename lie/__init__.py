@@ -11,6 +11,7 @@ from . import checks as checks
 from . import quaternion as quaternion
 from ._manifold import rminus as rminus
 from ._manifold import rplus as rplus
+from ._polar import nearest_rotation_matrix as nearest_rotation_matrix
 from .se3 import SE3 as SE3
 from .se3 import se3_left_jacobian as se3_left_jacobian
 from .se3 import se3_left_jacobian_inverse as se3_left_jacobian_inverse
@@ -36,6 +37,7 @@ __all__ = [
     "checks",
     "geodesic_distance",
     "hat",
+    "nearest_rotation_matrix",
     "quaternion",
     "rminus",
     "rplus",

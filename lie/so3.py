@@ -18,6 +18,7 @@ import jax.numpy as jnp
 
 from . import _numerics as nm
 from . import checks
+from ._polar import nearest_rotation_matrix
 from .quaternion import as_matrix as _as_matrix
 from .quaternion import canonical as _canonical
 from .quaternion import exp as _exp_wxyz
@@ -117,8 +118,9 @@ class SO3:
                 non-orthogonal matrix still gives a valid rotation that is close to it
                 (to first order in the deviation), but not exactly the nearest one. If
                 True, the input is first replaced by the nearest rotation matrix in the
-                Frobenius norm (SVD, with the determinant sign corrected), at the price of
-                an SVD per matrix.
+                Frobenius norm (`nearest_rotation_matrix`: SVD with the determinant sign
+                corrected, and a derivative that stays finite at exact rotations), at the
+                price of an SVD per matrix.
 
         Returns:
             An `SO3` of batch shape (*batch,), with w ≥ 0.
@@ -126,11 +128,7 @@ class SO3:
         m = nm.as_float_array(matrix, "matrix", (3, 3))
         m = checks.check_rotation_matrix(m, "matrix", orthogonal=not project)
         if project:
-            u, _, vt = jnp.linalg.svd(m)
-            det = jnp.linalg.det(u @ vt)
-            # Flip the smallest singular pair (the last column of U), not a column of UVᵀ.
-            u = u.at[..., :, 2].multiply(det[..., None])
-            m = u @ vt
+            m = nearest_rotation_matrix(m)
         return cls._wrap(_from_matrix(m))
 
     @classmethod

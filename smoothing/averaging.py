@@ -27,6 +27,7 @@ import numpy as np
 import optimistix as optx
 
 import lie
+from lie.so3 import nearest_rotation_matrix
 
 from . import _quat as Q
 from ._input import build_group, mask_bad_weights, nan_where, prepare_weights, split_group
@@ -109,49 +110,9 @@ def matrix_sum_from_markley(s):
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
-def _svd_polar(m):
-    u, s, vt = jnp.linalg.svd(m, full_matrices=False)
-    d = jnp.linalg.det(u @ vt)
-    fix = jnp.stack([jnp.ones_like(d), jnp.ones_like(d), d], axis=-1)  # diag(1, 1, det)
-    return (u * fix[..., None, :]) @ vt, s, vt, fix
-
-
-@jax.custom_jvp
-def special_polar(m):
-    """argmax_{R ∈ SO(3)} tr(RᵀM) = U diag(1, 1, det(UVᵀ)) Vᵀ for M = UΣVᵀ (*, 3, 3).
-
-    The sign fix goes on the smallest singular pair (DESIGN.md §5; flipping an arbitrary
-    column of UVᵀ is a known bug).
-    """
-    return _svd_polar(m)[0]
-
-
-@special_polar.defjvp
-def _special_polar_jvp(primals, tangents):
-    # jax's SVD derivative divides by σ_i² − σ_j², which is 0 for a set of identical
-    # rotations (M = cR has three equal singular values). The projection itself only
-    # depends on σ_i + σ_j: with R stationary for tr(RᵀM), RᵀM = VΛVᵀ symmetric,
-    # Λ = diag(σ1, σ2, det·σ3); differentiating, dR = RΞ with Ξ skew and
-    # ΞS + SΞ = A − Aᵀ (S = RᵀM, A = RᵀdM), i.e. in the V basis
-    # Ξ'_ij = (A'_ij − A'_ji)/(λ_i + λ_j), A' = D Uᵀ dM V.
-    (m,), (dm,) = primals, tangents
-    r, s, vt, fix = _svd_polar(m)
-    v = jnp.swapaxes(vt, -1, -2)
-    u = r @ v * fix[..., None, :]  # U = R V D (D = D⁻¹)
-    a = fix[..., :, None] * (jnp.swapaxes(u, -1, -2) @ dm @ v)
-    lam = s * fix
-    denom = lam[..., :, None] + lam[..., None, :]
-    # Double-where: λ_i + λ_j = 0 only for a rank-deficient M (the projection is not
-    # unique there); keep the derivative finite.
-    ok = jnp.abs(denom) > jnp.finfo(m.dtype).tiny
-    xi = (a - jnp.swapaxes(a, -1, -2)) / jnp.where(ok, denom, jnp.ones_like(denom))
-    xi = jnp.where(ok, xi, jnp.zeros_like(xi))
-    return r, r @ v @ xi @ vt
-
-
 def project_to_rotation(m):
     """Nearest rotation in Frobenius norm to M (*, 3, 3), as a unit quaternion (*, 4), w ≥ 0."""
-    return Q.from_matrix(special_polar(m))
+    return Q.from_matrix(nearest_rotation_matrix(m))
 
 
 def chordal_mean_wxyz(q, w):

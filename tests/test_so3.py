@@ -439,3 +439,20 @@ def test_integer_input_is_promoted():
     np.testing.assert_allclose(R.log(), [1.0, 0.0, 0.0], atol=1e-12)
     assert jnp.issubdtype(SO3.from_wxyz([1, 0, 0, 0]).dtype, jnp.floating)
     assert lie.hat([1, 2, 3]).dtype == jnp.float64
+
+
+def test_projected_from_matrix_gradient_is_finite_at_a_rotation():
+    # jax's SVD derivative divides by σ_i² − σ_j² = 0 at M = c·R; ours does not.
+    r = SO3.exp(jnp.array([0.3, -0.2, 0.1])).as_matrix()
+    c = jnp.arange(9.0).reshape(3, 3)
+    f = jax.jit(jax.grad(lambda m: jnp.sum(SO3.from_matrix(m, project=True).as_matrix() * c)))
+    g = f(3.0 * r)
+    assert np.all(np.isfinite(g))
+    num = numerical_jacobian(
+        lambda m: np.sum(
+            np.asarray(SO3.from_matrix(jnp.asarray(m).reshape(3, 3), project=True).as_matrix()) * c
+        ),
+        np.asarray(3.0 * r).ravel(),
+    )
+    np.testing.assert_allclose(g.ravel(), num, atol=1e-6)
+    np.testing.assert_allclose(lie.nearest_rotation_matrix(3.0 * r), r, atol=1e-12)
