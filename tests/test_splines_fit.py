@@ -1,4 +1,4 @@
-"""fit_bspline: the banded Levenberg–Marquardt default against optimistix, and its accuracy."""
+"""fit_bspline: the banded Levenberg–Marquardt default converges to a stationary point and denoises."""
 
 import jax
 import jax.numpy as jnp
@@ -8,6 +8,10 @@ import pytest
 from lie import SE3, SO3
 from lie.align import pose_errors
 from splines.fit import fit_bspline
+
+# One xdist worker runs every test that fits a B-spline, so they share its compilation
+# (fit_bspline pads problems to shape buckets for exactly this).
+pytestmark = pytest.mark.xdist_group("bspline")
 
 
 def _truth(t):
