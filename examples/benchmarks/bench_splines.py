@@ -87,7 +87,7 @@ def bench_evaluation(n_keys, n_eval, repeats):
         b0, c0 = timed(name, lambda sp, tt: sp.evaluate(tt).wxyz, s, t)
         if isinstance(s, splines.BezierSpline):
             # Its rates are nested forward-mode autodiff of the six-slerp evaluation: too
-            # slow to time at 10⁶ points (see RESULTS_splines.md for a 10⁴-point figure).
+            # slow to time at 10⁶ points (see BENCHMARKS.md for a 10⁴-point figure).
             rows.append((name, b0, None, c0))
             continue
         b2, _ = timed(
