@@ -6,6 +6,8 @@ BODY frame (Ṙ = R[ω]×); every spline is a JAX pytree, evaluated at times of 
 """
 
 from .bspline import CumulativeBSpline
+from .chunked import evaluate_in_chunks
+from .fit import fit_bspline
 from .interpolate import bezier, se3_decoupled, se3_geodesic, slerp
 from .park_ravani import ParkRavani
 from .shoemake import BezierSpline, Squad
@@ -16,6 +18,8 @@ __all__ = [
     "ParkRavani",
     "Squad",
     "bezier",
+    "evaluate_in_chunks",
+    "fit_bspline",
     "se3_decoupled",
     "se3_geodesic",
     "slerp",

@@ -73,3 +73,27 @@ def test_split_smoothing_rejects_bad_arguments():
         smoothing.smooth_blocked(traj, np.ones(4) / 4, 4)
     with pytest.raises(ValueError, match="halo"):
         smoothing.smooth_sharded(traj[:1], smoothing.binomial_kernel(5), mesh, "t")
+
+
+def test_spline_evaluation_in_chunks_is_equal_and_bounded():
+    import splines
+
+    keys = lie.SO3.exp(jnp.asarray(np.random.default_rng(1).normal(size=(40, 3))))
+    spline = splines.CumulativeBSpline(keys, 0.0, 0.1)
+    t = jnp.linspace(0.0, 3.7, 1000).reshape(10, 100)
+    ref = spline.evaluate(t)
+    out = splines.evaluate_in_chunks(spline.evaluate, t, chunk_size=64)
+    assert out.batch_shape == (10, 100)
+    np.testing.assert_allclose(out.wxyz, ref.wxyz, rtol=0, atol=1e-14)
+    w = splines.evaluate_in_chunks(spline.angular_velocity, t, chunk_size=64)
+    np.testing.assert_allclose(w, spline.angular_velocity(t), rtol=0, atol=1e-12)
+    # XLA's buffer accounting at 2^20 float32 times: one chunk's temporaries.
+    n = 1 << 20
+    keys32 = lie.SO3(keys.wxyz.astype(jnp.float32))
+    ts = jax.ShapeDtypeStruct((n,), jnp.float32)
+    sp32 = splines.CumulativeBSpline(keys32, 0.0, 0.1)
+    full = jax.jit(lambda s: sp32.evaluate(s).wxyz).lower(ts).compile().memory_analysis()
+    chunked = jax.jit(lambda s: splines.evaluate_in_chunks(sp32.evaluate, s, 1 << 14).wxyz)
+    stats = chunked.lower(ts).compile().memory_analysis()
+    output_bytes = n * 4 * 4
+    assert stats.temp_size_in_bytes < 0.5 * output_bytes < full.temp_size_in_bytes, (stats, full)

@@ -47,8 +47,9 @@ def _poses(n: int, se3: bool):
 def main():
     """Builds the input, reports its size, runs the chosen case once, reports the output."""
     p = argparse.ArgumentParser()
-    p.add_argument("case", choices=["smooth", "smooth_se3", "smooth_blocked", "spline",
-                                    "spline_map", "none"])
+    p.add_argument(
+        "case", choices=["smooth", "smooth_se3", "smooth_blocked", "spline", "spline_map", "none"]
+    )
     p.add_argument("--block", type=int, default=1 << 16)
     p.add_argument("--n", type=int, default=10_000_000)
     p.add_argument("--taps", type=int, default=5)
@@ -61,14 +62,15 @@ def main():
         if a.case == "spline":
             run = jax.jit(lambda t: spline.evaluate(t).wxyz)
         else:
-            run = jax.jit(lambda t: jax.lax.map(lambda s: spline.evaluate(s).wxyz, t,
-                                                batch_size=a.block))
+            # splines.evaluate_in_chunks = jax.lax.map(..., batch_size=a.block)
+            run = jax.jit(lambda t: splines.evaluate_in_chunks(spline.evaluate, t, a.block).wxyz)
     else:
         x = _poses(a.n, a.case == "smooth_se3")
         kernel = smoothing.binomial_kernel(a.taps, dtype=jnp.float32)
         if a.case == "smooth_blocked":
-            run = jax.jit(lambda r: jax.tree_util.tree_leaves(
-                smoothing.smooth_blocked(r, kernel, a.block)))
+            run = jax.jit(
+                lambda r: jax.tree_util.tree_leaves(smoothing.smooth_blocked(r, kernel, a.block))
+            )
         else:
             run = jax.jit(lambda r: jax.tree_util.tree_leaves(smoothing.smooth(r, kernel)))
     jax.block_until_ready(x)
@@ -77,8 +79,10 @@ def main():
         stats = run.lower(x).compile().memory_analysis()
         print(f"XLA temp buffers: {stats.temp_size_in_bytes / 1e6:.1f} MB")
     before = rss_mb()
-    print(f"case={a.case} n={a.n} input={in_mb:.1f} MB rss_before={before:.1f} MB "
-          f"peak_before={peak_mb():.1f} MB")
+    print(
+        f"case={a.case} n={a.n} input={in_mb:.1f} MB rss_before={before:.1f} MB "
+        f"peak_before={peak_mb():.1f} MB"
+    )
     if a.case == "none":
         return
     t0 = time.perf_counter()
@@ -86,8 +90,10 @@ def main():
     seconds = time.perf_counter() - t0
     out_mb = sum(leaf.nbytes for leaf in jax.tree_util.tree_leaves(out)) / 1e6
     peak = peak_mb()
-    print(f"output={out_mb:.1f} MB peak={peak:.1f} MB op_peak=peak-rss_before="
-          f"{peak - before:.1f} MB = {(peak - before) / in_mb:.2f}x input; {seconds:.2f} s")
+    print(
+        f"output={out_mb:.1f} MB peak={peak:.1f} MB op_peak=peak-rss_before="
+        f"{peak - before:.1f} MB = {(peak - before) / in_mb:.2f}x input; {seconds:.2f} s"
+    )
 
 
 if __name__ == "__main__":
