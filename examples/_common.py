@@ -99,6 +99,15 @@ def figure_path(out: str, name: str) -> Path:
     return path / name
 
 
+def save_figure(fig, out: str, name: str) -> str:
+    """Saves `fig` as out/name, closes it, prints and returns the path."""
+    path = figure_path(out, name)
+    fig.savefig(path, dpi=110)
+    pyplot().close(fig)
+    print(f"\nfigure: {path}")
+    return str(path)
+
+
 def pyplot():
     """matplotlib's pyplot with a non-interactive backend."""
     os.environ.setdefault("MPLBACKEND", "Agg")

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from _common import EMBEDDED, add_noise, base_parser, figure_path, print_table, pyplot, rmse, timed
+from _common import EMBEDDED, add_noise, base_parser, print_table, pyplot, rmse, save_figure, timed
 
 import smoothing
 from lie.io import load_tum
@@ -138,11 +138,7 @@ def main(argv=None) -> dict:
     )
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    path = figure_path(args.out, "fit_spline.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    print(f"\nfigure: {path}")
-    results["figure"] = str(path)
+    results["figure"] = save_figure(fig, args.out, "fit_spline.png")
     return results
 
 

@@ -30,11 +30,11 @@ from _common import (
     add_noise,
     as_jax_times,
     base_parser,
-    figure_path,
     non_negative,
     print_table,
     pyplot,
     rmse,
+    save_figure,
     timed,
 )
 
@@ -177,11 +177,7 @@ def main(argv=None) -> dict:
     ax2.set(xlabel="time [s]", ylabel="rotation error [deg]", title="Rotation error over time")
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    path = figure_path(args.out, "smooth_trajectory.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    print(f"\nfigure: {path}")
-    results["figure"] = str(path)
+    results["figure"] = save_figure(fig, args.out, "smooth_trajectory.png")
     return results
 
 

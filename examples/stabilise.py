@@ -19,7 +19,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import base_parser, figure_path, non_negative, print_table, pyplot
+from _common import base_parser, non_negative, print_table, pyplot, save_figure
 
 import smoothing
 from lie import SO3, geodesic_distance
@@ -115,15 +115,12 @@ def main(argv=None) -> dict:
         xlabel="frame", ylabel="correction angle [deg]", title="Per-frame correcting rotation C_k"
     )
     fig.tight_layout()
-    path = figure_path(args.out, "stabilise.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    print(f"\nfigure: {path}")
+    path = save_figure(fig, args.out, "stabilise.png")
     return {
         "jitter_before": j_before,
         "jitter_after": j_after,
         "warp_error_px": warp_error,
-        "figure": str(path),
+        "figure": path,
     }
 
 

@@ -17,7 +17,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import EMBEDDED, base_parser, figure_path, print_table, pyplot, timed
+from _common import EMBEDDED, base_parser, print_table, pyplot, save_figure, timed
 
 import splines
 from lie import SO3, geodesic_distance
@@ -138,11 +138,7 @@ def main(argv=None) -> dict:
     )
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = figure_path(args.out, "upsample.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    print(f"\nfigure: {path}")
-    results["figure"] = str(path)
+    results["figure"] = save_figure(fig, args.out, "upsample.png")
     return results
 
 

@@ -13,6 +13,11 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+# The shared kernels come from lie (re-exported under the names this package uses).
+from lie.quaternion import canonical as canonical
+from lie.quaternion import conjugate as qconj  # noqa: F401
+from lie.quaternion import multiply as qmul  # noqa: F401
+
 
 def small_threshold(dtype) -> float:
     """Threshold on θ² (or ‖v‖²) below which the Taylor branches are used.
@@ -21,31 +26,6 @@ def small_threshold(dtype) -> float:
     to working precision, and the exact formula starts losing digits below it.
     """
     return 1e-10 if jnp.finfo(dtype).bits >= 64 else 1e-5
-
-
-def qmul(p, q):
-    """Hamilton product p ⊗ q of (*, 4) wxyz arrays (broadcasting leading axes)."""
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
-
-
-def qconj(q):
-    """Conjugate (= inverse for unit quaternions) of a (*, 4) wxyz array."""
-    return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
-
-
-def canonical(q):
-    """Pick the sign with w ≥ 0 (DESIGN.md §1: every output quaternion is canonical)."""
-    return jnp.where(q[..., :1] < 0, -q, q)
 
 
 def normalize(q):
