@@ -172,12 +172,6 @@ def coeff_t_minus_sin(theta2: Array) -> Array:
     return taylor_or_exact(theta2, c, lambda t, t2: (t - jnp.sin(t)) / (t2 * t))
 
 
-def coeff_sin_over_t(theta2: Array) -> Array:
-    """sin θ / θ = Σ (−1)ᵏ θ²ᵏ/(2k+1)!; shape (*batch,)."""
-    c = [(-1) ** k / _f(2 * k + 1) for k in range(_N_TERMS)]
-    return taylor_or_exact(theta2, c, lambda t, t2: jnp.sin(t) / t)
-
-
 def coeff_se3_q2(theta2: Array) -> Array:
     """(θ² + 2 cos θ − 2)/(2θ⁴) = Σ (−1)ʲ θ²ʲ/(2j+4)!  (Barfoot's Q, second coefficient)."""
     c = [(-1) ** j / _f(2 * j + 4) for j in range(_N_TERMS)]
@@ -318,10 +312,3 @@ def atan2_reduce(y: Array, x: Array) -> tuple[Array, Array, Array]:
     z = (num - c * den) / (den + c * num)
     base = jnp.where(upper, 3 * math.pi / 16, math.pi / 16)
     return z, base, flip
-
-
-def atan2_first_quadrant(y: Array, x: Array) -> Array:
-    """atan2(y, x) for y ≥ 0, x ≥ 0 (not both 0), by multiply-adds and one division."""
-    z, base, flip = atan2_reduce(y, x)
-    a = base + z * atan_over_z(z * z)
-    return jnp.where(flip, 0.5 * math.pi - a, a)

@@ -34,7 +34,7 @@ def nearest_rotation_matrix(m: Array) -> Array:
 
 
 @nearest_rotation_matrix.defjvp
-def _special_polar_jvp(primals, tangents):
+def _nearest_rotation_matrix_jvp(primals, tangents):
     # jax's SVD derivative divides by σ_i² − σ_j², which is 0 for a set of identical
     # rotations (M = cR has three equal singular values). The projection itself only
     # depends on σ_i + σ_j: with R stationary for tr(RᵀM), RᵀM = VΛVᵀ symmetric,
