@@ -20,7 +20,8 @@ Two ways to choose the coefficients:
   ṗ_i(1) = h_i J_r(r_i)⁻¹ ω_{i+1}, and ω̇ must be continuous at every interior key, plus
   either natural ends (ω̇ = 0 at both ends) or clamped ends (given ω at both ends). These are
   3N nonlinear equations, quadratic in the ω_k, with a block-tridiagonal Jacobian. They
-  are solved by a damped Newton iteration from ω = 0: each step is one O(N) block solve
+  are solved by a damped Newton iteration from ω = 0 (with a continuation in the key steps
+  when it stalls, docs/design.md §4.4): each step is one O(N) block solve
   (block Thomas elimination in short chunks in parallel, then the Schur-complement
   system on the chunk separators, partitioned the same way; `jax.lax.scan`), and since
   the equations are quadratic the merit along the Newton step is a quartic in the step
@@ -317,45 +318,115 @@ def _scale(w: Array, sys: _System) -> Array:
 
 
 # Line-search weights α ∈ [1e-6, 1] (geometric): F is quadratic, so along the Newton step Δ
-# (F + JΔ = 0) F(ω + αΔ) = (1 − α)F(ω) + α²F(ω + Δ), and the merit ½‖F(ω + αΔ)/ν‖² (rows
-# divided by their velocity scale ν, `_scale`) is a quartic in α, minimised over the grid.
+# (F + JΔ = 0) F(ω + αΔ) = (1 − α)F(ω) + α²F(ω + Δ), and the merit ½‖F(ω + αΔ)/ν‖² is a
+# quartic in α, minimised over the grid. Row k is divided by ν_k = the key's velocity scale
+# (`_scale`) plus half the size of its quadratic term at ω: rows where the quadratic term
+# dominates (next to much shorter segments) then weigh by their relative residual and no
+# longer force tiny steps on the whole sequence.
 _ALPHAS = tuple(float(x) for x in np.geomspace(1e-6, 1.0, 64))
+_QUADRATIC_WEIGHT = 0.5
+
+#: Steps of the direct attempt at the full problem before the continuation takes over, the
+#: steps allowed at each intermediate continuation stage, the relative update that ends an
+#: intermediate stage, and the smallest continuation increment before the solve gives up.
+_DIRECT_STEPS = 64
+_STAGE_STEPS = 12
+_STAGE_TOL = 1e-2
+_MIN_INCREMENT = 1e-4
+
+
+def _quadratic_size(w: Array, sys: _System) -> Array:
+    """‖row k's quadratic term‖∞ at ω (0 at the first key and at clamped ends), (S + 1,)."""
+    r, h = sys.r, sys.h[:, None]
+    quad = sys.w_end[1:, None] * h * kin.jr_derivative_apply(r, kin.jr_inv_apply(r, w[1:]))
+    size = jnp.concatenate([jnp.zeros((1,), w.dtype), jnp.max(jnp.abs(quad), axis=-1)])
+    return size if sys.ends is None else size.at[-1].set(0.0)
+
+
+def _scaled(sys: _System, s: Array) -> _System:
+    """The system with every key step (and clamped end velocity) multiplied by s."""
+    r = sys.r * s
+    jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)
+    ends = None if sys.ends is None else sys.ends * s
+    return sys._replace(r=r, jr=jr, jr_inv=jr_inv, ends=ends)
 
 
 def _newton(sys: _System, tol: float, max_steps: int):
-    """Damped Newton iteration from ω = 0: (ω, steps, converged, worst key)."""
+    """Damped Newton iteration from ω = 0, with a continuation when it stalls.
+
+    First up to `_DIRECT_STEPS` damped Newton steps on F(ω) = 0 (most sequences converge in
+    a handful). If that attempt has not converged, the solve restarts from the solved
+    problem with key steps s·r_i, s = 0 (ω = 0), and moves s to 1: each stage takes up to
+    `_STAGE_STEPS` damped Newton steps from the previous stage's knot velocities times the
+    ratio of the s values, to a loose tolerance; an increment that converges is doubled for
+    the next stage, one that does not is quartered and retried. At s = 1 the stage runs to
+    ``tol``. Every Newton step counts towards `max_steps`.
+
+    Returns:
+        (ω, steps, converged, worst key).
+    """
     n = sys.r.shape[0] + 1
     dtype = sys.r.dtype
     alphas = jnp.asarray(_ALPHAS, dtype)
+    one = jnp.asarray(1.0, dtype)
+    zero_w = jnp.zeros((n, 3), dtype)
 
     def cond(state):
-        k, _, _, done, _ = state
+        k, done = state[0], state[-2]
         return (k < max_steps) & ~done
 
     def body(state):
-        k, w, f, _, _ = state
-        step = _block_solve(*_jacobian(w, sys), -f)
-        f_full = _residual(w + step, sys)
-        nu = _scale(w, sys)[:, None]
+        k, k_stage, s_good, s_try, ds, w_good, w, _, _ = state
+        sub = _scaled(sys, s_try)
+        f = _residual(w, sub)
+        step = _block_solve(*_jacobian(w, sub), -f)
+        f_full = _residual(w + step, sub)
+        scale = _scale(w, sub)
+        nu = (scale + _QUADRATIC_WEIGHT * _quadratic_size(w, sub))[:, None]
         fs, gs = f / nu, f_full / nu
         a, b, c = jnp.sum(fs * fs), jnp.sum(fs * gs), jnp.sum(gs * gs)
-        s = 1.0 - alphas
-        merit = s * s * a + 2.0 * s * alphas**2 * b + alphas**4 * c
-        alpha = alphas[jnp.argmin(merit)]
-        small = jnp.max(jnp.abs(step), axis=-1) <= tol * _scale(w, sys)
+        t = 1.0 - alphas
+        alpha = alphas[jnp.argmin(t * t * a + 2.0 * t * alphas**2 * b + alphas**4 * c)]
+        ratio = jnp.max(jnp.abs(step), axis=-1) / scale
+        ratio = jnp.where(jnp.isfinite(ratio), ratio, jnp.inf)
+        final = s_try == 1.0
         finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(f_full))
-        converged = jnp.all(small) & finite
-        alpha = jnp.where(converged, 1.0, alpha)
-        w_new = w + alpha * step
-        f_new = jnp.where(alpha == 1.0, f_full, (1.0 - alpha) * f + alpha**2 * f_full)
-        ratio = jnp.max(jnp.abs(step), axis=-1) / (tol * _scale(w, sys))
-        worst = jnp.argmax(jnp.where(jnp.isfinite(ratio), ratio, jnp.inf))
-        return k + 1, w_new, f_new, converged | ~finite, jnp.where(converged, -1, worst)
+        solved = (jnp.max(ratio) <= jnp.where(final, tol, _STAGE_TOL)) & finite
+        w_next = w + jnp.where(solved, 1.0, alpha) * step
+        budget = jnp.where(s_good == 0.0, _DIRECT_STEPS, _STAGE_STEPS)
+        failed = ~solved & (~finite | (k_stage + 1 >= budget))
+        converged = solved & final
+        # Next stage after a solved one (increment doubled), or a retry after a failed one
+        # (increment quartered); the start is the last solved ω scaled by the s ratio.
+        s_good_new = jnp.where(solved, s_try, s_good)
+        w_good_new = jnp.where(solved, w_next, w_good)
+        ds_new = jnp.where(solved, 2.0 * ds, jnp.where(failed, 0.25 * ds, ds))
+        ds_new = jnp.where(solved | failed, jnp.minimum(ds_new, one), ds_new)
+        s_next = jnp.minimum(s_good_new + ds_new, one)
+        restart = (solved & ~final) | failed
+        start = jnp.where(s_good_new > 0.0, w_good_new * (s_next / s_good_new), zero_w)
+        w_new = jnp.where(restart, start, w_next)
+        s_try_new = jnp.where(restart, s_next, s_try)
+        k_stage_new = jnp.where(restart, 0, k_stage + 1)
+        gave_up = failed & (ds_new < _MIN_INCREMENT)
+        worst = jnp.where(converged, -1, jnp.argmax(ratio))
+        done = converged | gave_up
+        w_out = jnp.where(converged, w_next, w_new)
+        return (k + 1, k_stage_new, s_good_new, s_try_new, ds_new, w_good_new, w_out, done, worst)
 
-    w0 = jnp.zeros((n, 3), dtype)
-    state = (jnp.asarray(0), w0, _residual(w0, sys), jnp.asarray(False), jnp.asarray(0))
-    k, w, _, done, worst = jax.lax.while_loop(cond, body, state)
-    ok = done & (worst < 0) & jnp.all(jnp.isfinite(w))
+    state = (
+        jnp.asarray(0),
+        jnp.asarray(0),
+        jnp.asarray(0.0, dtype),
+        one,
+        one,
+        zero_w,
+        zero_w,
+        jnp.asarray(False),
+        jnp.asarray(0),
+    )
+    k, _, s_good, _, _, _, w, _, worst = jax.lax.while_loop(cond, body, state)
+    ok = (s_good == 1.0) & (worst < 0) & jnp.all(jnp.isfinite(w))
     return w, k, ok, worst
 
 
@@ -438,7 +509,7 @@ def park_ravani_coefficients(
     ends: Array | None,
     method: str = "global",
     tol: float | None = None,
-    max_steps: int = 32,
+    max_steps: int = 256,
     solver: Any = None,
 ):
     """Park–Ravani coefficients of batched key sequences.
@@ -451,7 +522,7 @@ def park_ravani_coefficients(
         method: ``"global"`` or ``"recursive"``.
         tol: global only; relative tolerance on the Newton update of the knot velocities
             (default ``lie.tolerance(dtype, "newton")``).
-        max_steps: global only; the iteration limit.
+        max_steps: global only; the limit on Newton steps (continuation included).
         solver: global only; None (damped Newton) or an optimistix root finder.
 
     Returns:
@@ -542,7 +613,9 @@ class ParkRavani(AbstractKnotSpline):
     - ``"global"`` (default): C² at every interior key, natural (zero angular acceleration)
       or clamped (given angular velocities) ends; bounded on long sequences. Solved with
       a damped Newton iteration on the C² conditions (block-tridiagonal Jacobian, one
-      O(N) block solve per step; a handful of steps for any key step below π).
+      O(N) block solve per step; a handful of steps for any key step below π on evenly
+      spaced keys, more on very unevenly spaced ones, where a continuation takes over if
+      the direct iteration stalls).
       With ``end_velocities=(r_0/h_0, r_{N−1}/h_{N−1})`` it is the spline scipy's
       `RotationSpline` computes.
     - ``"recursive"``: the published forward recursion via `jax.lax.scan` from a given
@@ -564,10 +637,10 @@ class ParkRavani(AbstractKnotSpline):
         tol: global only; the solve stops when every key's Newton update is below
             ``tol · (‖ω_k‖∞ + ‖r‖∞/h of its segments)`` (default
             ``lie.tolerance(dtype, "newton")``: 1e-10 in float64, 1e-5 in float32).
-        max_steps: global only; maximum iterations (default 32). A solve that does not
-            converge raises a `ValueError` naming the key with the largest remaining
-            update (concrete input); under `jit` that sequence's knot velocities and
-            values are NaN and `converged` is False.
+        max_steps: global only; maximum Newton steps, continuation included (default 256).
+            A solve that does not converge raises a `ValueError` naming the key with the
+            largest remaining update (concrete input); under `jit` that sequence's knot
+            velocities and values are NaN and `converged` is False.
         solver: global only; None (default) for the damped Newton iteration, or any
             optimistix root finder applied to the same equations F(ω) = 0 (rows scaled
             as in docs/design.md §4.4).
@@ -611,7 +684,7 @@ class ParkRavani(AbstractKnotSpline):
         initial_velocity: ArrayLike | None = None,
         initial_acceleration: ArrayLike | None = None,
         tol: float | None = None,
-        max_steps: int = 32,
+        max_steps: int = 256,
         solver: Any = None,
         extrapolate: str = "nan",
     ):

@@ -33,21 +33,31 @@ def _family(batch, n=40, lo=0.3, hi=3.0, ratio=1.0, seed=0):
     return times, q
 
 
+def _c2_jumps(s, times):
+    """|ω̇(t_k⁻) − ω̇(t_k⁺)| at the interior keys relative to the largest |ω̇|, from the
+    cubic coefficients (independent of the solver): the C² conditions the solve enforces."""
+    a, b, c = (np.asarray(x, np.float64) for x in (s.a, s.b, s.c))
+    h = np.diff(np.asarray(times, np.float64))[:, None]
+    # End of each segment (τ = 1) in its own τ units, then per second.
+    _, dw_end = lie.kinematics.exp_rates(
+        jnp.asarray(a + b + c), jnp.asarray(3 * a + 2 * b + c), jnp.asarray(6 * a + 2 * b)
+    )
+    left = np.asarray(dw_end)[:-1] / h[:-1] ** 2
+    right = 2 * b[1:] / h[1:] ** 2  # at τ = 0: p = 0, so ω̇ = p̈/h²
+    size = max(np.abs(left).max(), np.abs(right).max())
+    return np.abs(left - right).max() / size
+
+
 @pytest.mark.parametrize(
     ("dtype", "ratio", "most"),
     [
         (np.float64, 1.0, 8),
-        (np.float64, 1e3, 10),
-        pytest.param(
-            np.float64,
-            1e6,
-            20,
-            marks=pytest.mark.xfail(
-                strict=True, raises=ValueError, reason="stalls on some spacings (report)"
-            ),
-        ),
+        (np.float64, 1e3, 12),
+        (np.float64, 1e6, 128),
         (np.float32, 1.0, 8),
-        (np.float32, 1e3, 10),
+        (np.float32, 1e3, 12),
+        # float32 keys with spacings over 1e6 span ~1e7 s: their offsets cannot keep the
+        # 1 s spacings, and the constructor refuses them (tests/test_splines_contract.py).
     ],
 )
 def test_reference_family_converges(dtype, ratio, most):
@@ -60,44 +70,38 @@ def test_reference_family_converges(dtype, ratio, most):
     np.testing.assert_array_less(
         qdist(s.evaluate(times).wxyz, q).max(), 1e-10 if dtype == np.float64 else 1e-5
     )
+    if dtype == np.float64:
+        for i in range(len(q)):
+            assert (
+                _c2_jumps(splines.ParkRavani(times[i], lie.SO3(jnp.asarray(q[i]))), times[i]) < 1e-9
+            )
 
 
-def test_gaps_stall_loudly():
-    # Known limitation: next to a 1e3 s gap the quadratic term dominates and the damped
-    # Newton iteration stalls; the failure is a ValueError naming a key, never silent.
-    rng = np.random.default_rng(3)
-    h = np.asarray([1.0, 1e-6, 1.0, 1e3, 1.0, 1e-6, 1e3, 1.0])
-    times = np.concatenate([[0.0], np.cumsum(h)])
-    keys = lie.SO3.exp(jnp.asarray(np.cumsum(rng.normal(size=(9, 3)) * 0.5, axis=0)))
-    with pytest.raises(ValueError, match=r"rotations\[\d+\]"):
-        splines.ParkRavani(times, keys)
-
-
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="stalls next to the 1e3 s gap")
 def test_gaps_of_a_microsecond_and_a_kilosecond():
+    # Next to the 1e-6 s segments the knot velocities are ~1e6 rad/s, and the 1 s and
+    # 1e3 s segments beside them wind through many turns: the quadratic term dominates
+    # those rows. The row weighting of the line search handles it (39 steps here).
     rng = np.random.default_rng(3)
     h = np.asarray([1.0, 1e-6, 1.0, 1e3, 1.0, 1e-6, 1e3, 1.0])
     times = np.concatenate([[0.0], np.cumsum(h)])
     keys = lie.SO3.exp(jnp.asarray(np.cumsum(rng.normal(size=(9, 3)) * 0.5, axis=0)))
     s = splines.ParkRavani(times, keys)
-    assert bool(s.converged) and int(s.num_steps) <= 20
+    assert bool(s.converged) and int(s.num_steps) <= 64
     assert np.all(np.isfinite(np.asarray(s.knot_velocities)))
-    # C² at every interior key: ω̇ from either side agree (relative to its size).
-    dw = np.asarray(s.angular_acceleration(times[1:-1]))
-    a = np.asarray(s.a)
-    b = np.asarray(s.b)
-    hh = h[:, None]
-    left = (
-        np.asarray(
-            lie.kinematics.exp_rates(
-                jnp.asarray(a + b + np.asarray(s.c))[:-1],
-                jnp.asarray(3 * a + 2 * b + np.asarray(s.c))[:-1],
-                jnp.asarray(6 * a + 2 * b)[:-1],
-            )[1]
-        )
-        / hh[:-1] ** 2
-    )
-    np.testing.assert_allclose(left, dw, rtol=1e-6, atol=1e-6 * np.abs(dw).max())
+    assert _c2_jumps(s, times) < 1e-9
+    assert qdist(s.evaluate(times).wxyz, keys.wxyz).max() <= 1e-9
+
+
+def test_a_stalled_newton_iteration_is_finished_by_the_continuation():
+    # Damped Newton from ω = 0 stalls at a local minimum of its merit on this sequence
+    # (spacing ratio 100, key steps 2.5–3.1 rad); the continuation in the key steps solves it.
+    times, q = _family(6, ratio=100.0, lo=2.5, hi=3.1, seed=105)
+    times, keys = times[4], lie.SO3(jnp.asarray(q[4]))
+    s = splines.ParkRavani(times, keys)
+    assert bool(s.converged)
+    assert 64 < int(s.num_steps) <= 256  # the direct attempt's 64 steps, then the stages
+    assert _c2_jumps(s, times) < 1e-9
+    assert qdist(s.evaluate(times).wxyz, keys.wxyz).max() <= 1e-9
 
 
 @pytest.mark.parametrize("angle", [3.1, np.pi - 1e-6])
