@@ -168,6 +168,10 @@ def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
 #: for one chunk or many, so chunks are short and the separator system recurses).
 _CHUNK = 16
 
+#: Up to this many rows one block Thomas elimination is used (a smaller program: compiles
+#: about a third faster, and a sequential scan of this length costs well under 1 ms).
+_DIRECT_ROWS = 128
+
 
 def _chunk(n: int) -> int:
     """Rows per chunk of the partitioned solve (all rows in one chunk for small n)."""
@@ -178,8 +182,9 @@ def _block_solve(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
     """Solves a block-tridiagonal system with 3×3 blocks; O(n) work, O(log n) scans.
 
     Row k reads lower[k] x_{k−1} + diag[k] x_k + upper[k] x_{k+1} = rhs[k] (lower[0] and
-    upper[n − 1] must be zero). The rows are split into P chunks of m rows with one
-    separator row after each chunk; the chunks are eliminated in parallel (block Thomas,
+    upper[n − 1] must be zero). Up to `_DIRECT_ROWS` rows: one block Thomas elimination.
+    Otherwise the rows are split into P chunks of m rows with one separator row after each
+    chunk; the chunks are eliminated in parallel (block Thomas,
     `_thomas`), which leaves a block-tridiagonal system in the separators (their Schur
     complement, diagonally dominant when the matrix is), solved the same way (recursively
     while it has more than `_CHUNK` rows, then by block Thomas).
@@ -192,6 +197,9 @@ def _block_solve(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
         x, shape (n, 3).
     """
     n = diag.shape[0]
+    if n <= _DIRECT_ROWS:
+        one = _thomas(lower[:, None], diag[:, None], upper[:, None], rhs[:, None, :, None])
+        return one[:, 0, :, 0]
     m = _chunk(n)
     p = -(-(n + 1) // (m + 1))
     pad = p * (m + 1) - n

@@ -112,8 +112,11 @@ def test_steps_close_to_pi(angle):
     assert qdist(s.evaluate(times[0]).wxyz, q[0]).max() <= 1e-9
 
 
-def test_scipy_rotation_spline_to_1e10():
-    times, q = _family(1, n=40, lo=0.1, hi=1.0, ratio=3.0, seed=8)
+@pytest.mark.parametrize("n", [40, 400])
+def test_scipy_rotation_spline_to_1e10(n):
+    # 40 keys: one block Thomas elimination; 400: the partitioned block solve, whose
+    # separator system is partitioned again.
+    times, q = _family(1, n=n, lo=0.1, hi=1.0, ratio=3.0, seed=8)
     times, q = times[0], q[0]
     keys = lie.SO3(jnp.asarray(q))
     rq = quat_log = lie.quaternion.log_relative(keys.wxyz[:-1], keys.wxyz[1:])
