@@ -6,7 +6,12 @@ spaced uniformly in [0.5, 1.5] s, float64) prints: the Newton iterations, the fi
 call of the jitted build (compilation included), the warm build (median of repeats), and
 scipy's RotationSpline build on the same keys (median), with the load average.
 
-Run:  PYTHONPATH=. python examples/benchmarks/bench_park_ravani.py [--quick]
+With --family: the Newton steps on the reference family instead (40 keys, random axes,
+key steps uniform in [lo, hi] rad, spacings log-uniform over [1, ratio] s; 48 sequences
+per row, float64 and float32): median, 90th percentile and largest step count, and how many
+sequences converged.
+
+Run:  PYTHONPATH=. python examples/benchmarks/bench_park_ravani.py [--quick] [--family]
 """
 
 from __future__ import annotations
@@ -42,6 +47,57 @@ def _keys(n, seed=0):
     return times, Rotation.from_quat(q)
 
 
+def _family(batch, n, lo, hi, ratio, seed):
+    """Keys with random axes and steps in [lo, hi] rad; spacings log-uniform in [1, ratio]."""
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=(batch, n - 1, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    steps = (axes * rng.uniform(lo, hi, (batch, n - 1, 1))).reshape(-1, 3)
+    rel = Rotation.from_rotvec(steps)
+    q = np.empty((batch, n, 4))
+    for b in range(batch):
+        cur = Rotation.identity()
+        q[b, 0] = cur.as_quat()
+        for i in range(n - 1):
+            cur = cur * rel[b * (n - 1) + i]
+            q[b, i + 1] = cur.as_quat()
+    h = np.exp(rng.uniform(0.0, np.log(ratio), (batch, n - 1)))
+    times = np.concatenate([np.zeros((batch, 1)), np.cumsum(h, axis=-1)], axis=-1)
+    return times, np.roll(q, 1, axis=-1)
+
+
+def _family_table():
+    rows = [
+        (1.0, 0.3, 3.0),
+        (1.0, 3.1, 3.1),
+        (1.0, np.pi - 1e-6, np.pi - 1e-6),
+        (1e3, 0.3, 3.0),
+        (1e6, 0.3, 3.0),
+        (1e2, 2.5, 3.1),
+        (1e6, 3.0, 3.14),
+    ]
+    print(
+        "\n| dtype | spacing ratio | key steps [rad] | sequences | converged | median | p90 | max |"
+    )
+    print("|---|---:|---|---:|---:|---:|---:|---:|")
+    for dtype in (np.float64, np.float32):
+        for ratio, lo, hi in rows:
+            if dtype == np.float32 and ratio > 1e3:
+                continue  # float32 offsets cannot keep 1 s spacings over ~1e7 s (refused)
+            steps, ok = [], 0
+            for seed in range(8):
+                times, q = _family(6, 40, lo, hi, ratio, seed)
+                s = splines.ParkRavani(times, lie.SO3(jnp.asarray(q, dtype)))
+                steps += np.asarray(s.num_steps).tolist()
+                ok += int(np.sum(np.asarray(s.converged)))
+            st = np.asarray(steps)
+            print(
+                f"| {np.dtype(dtype).name} | {ratio:.0e} | {lo:.4g}–{hi:.4g} | {st.size} | {ok} "
+                f"| {np.median(st):.0f} | {np.percentile(st, 90):.0f} | {st.max()} |",
+                flush=True,
+            )
+
+
 def _median(f, repeats):
     out = []
     for _ in range(repeats):
@@ -55,7 +111,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10² and 10³ keys only")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--family", action="store_true", help="steps on the reference family")
     args = parser.parse_args()
+    if args.family:
+        print(f"load average before: {os.getloadavg()}")
+        _family_table()
+        print(f"\nload average after: {os.getloadavg()}")
+        return
     sizes = (100, 1000) if args.quick else (100, 1000, 10_000, 100_000)
     print(f"load average before: {os.getloadavg()}")
     print(
