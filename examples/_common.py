@@ -3,15 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import os
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+#: XLA's classic CPU code generator: on jaxlib 0.10 it compiles the examples' programs
+#: about twice as fast as the default fusion emitters (the main job: 26 → 19 s at load 3.5,
+#: BENCHMARKS.md §0), with the same results.
+FAST_CPU_COMPILE = "--xla_cpu_use_fusion_emitters=false"
 
-from lie import SE3, SO3
+
+def _prefer_fast_cpu_compilation() -> None:
+    """Adds `FAST_CPU_COMPILE` to XLA_FLAGS before JAX starts its backend, on the jaxlib
+    versions it was measured with (0.10.x; XLA refuses flags it does not know), unless the
+    user already chose a value or set LIETRAJ_XLA_DEFAULTS=1."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_use_fusion_emitters" in flags or os.environ.get("LIETRAJ_XLA_DEFAULTS") == "1":
+        return
+    try:
+        version = importlib.metadata.version("jaxlib")
+    except importlib.metadata.PackageNotFoundError:
+        return
+    if version.startswith("0.10."):
+        os.environ["XLA_FLAGS"] = (flags + " " + FAST_CPU_COMPILE).strip()
+
+
+_prefer_fast_cpu_compilation()
+
+import jax  # noqa: E402  (after XLA_FLAGS: the backend reads them when it starts)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from lie import SE3, SO3  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 EMBEDDED = HERE / "data" / "freiburg1_xyz-groundtruth.txt"
