@@ -196,10 +196,11 @@ def translation_mean(t: Array | None, w: Array, bad: Array) -> Array | None:
 # Iterative means: the start and the tolerances.
 
 
-def check_init(init: Any, q: Array) -> tuple[str, Array | None]:
-    """(init_mode, q_init or None) from the public `init` argument of an iterative mean."""
+def check_init(init: Any, q: Array, default: str = "quaternion") -> tuple[str, Array | None]:
+    """(init_mode, q_init or None) from the public `init` argument of an iterative mean
+    (None: the `default` start, ``"quaternion"`` or ``"chordal"``)."""
     if init is None:
-        return "quaternion", None
+        return default, None
     if isinstance(init, str):
         if init not in ("quaternion", "chordal"):
             raise ValueError(f"`init` must be 'quaternion', 'chordal' or an SO3, got {init!r}")
@@ -260,11 +261,18 @@ class Problem(NamedTuple):
 
 
 def prepare_iterative(
-    R: Any, weights: Any, init: Any, max_steps: Any, rtol: Any, atol: Any, min_steps: int = 1
+    R: Any,
+    weights: Any,
+    init: Any,
+    max_steps: Any,
+    rtol: Any,
+    atol: Any,
+    min_steps: int = 1,
+    default_init: str = "quaternion",
 ) -> Problem:
     """`prepare` plus the start, step limit and tolerances of an iterative average."""
     q, t, cls, w = prepare(R, weights)
-    init_mode, q_init = check_init(init, q)
+    init_mode, q_init = check_init(init, q, default_init)
     steps = check_positive_int(max_steps, "max_steps", minimum=min_steps)
     rtol, atol = solver_tolerances(q.dtype, rtol, atol)
     return Problem(q, t, cls, w, init_mode, q_init, steps, rtol, atol)

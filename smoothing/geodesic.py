@@ -1,4 +1,5 @@
-"""The geodesic (Karcher / maximum-likelihood) mean: Gauss–Newton, and Manton's iteration.
+"""The geodesic (Karcher / maximum-likelihood) mean: Newton's method (or any optimistix
+solver), and Manton's iteration.
 
 Conventions: Hamilton quaternions, scalar first (``wxyz``), w ≥ 0 on output; rotation
 vectors ω with ‖ω‖ = angle; right perturbation R·exp(δ). Every average reduces over the
@@ -10,7 +11,7 @@ Thm. 4); see docs/design.md §5.
 
 Per-sample work is written on the four quaternion components as separate (N,) arrays
 (`relative_logs`): elementwise code over them and plain sums fuse into one pass over the
-data on the CPU, so that a Gauss–Newton step costs about one chordal pass plus a log.
+data on the CPU, so that a Newton step costs about one chordal pass plus a log.
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
@@ -30,8 +31,16 @@ import lie
 from lie import kinematics as kin
 from lie import quaternion as quat
 
-from ._input import finish, mask_bad_weights, nan_where, prepare_iterative, translation_mean
+from ._input import (
+    finish,
+    mask_bad_weights,
+    nan_where,
+    prepare_iterative,
+    translation_mean,
+    unit,
+)
 from ._reduce import fused_sums
+from ._solve import finite_rows, implicit, solve_sym3, step_is_small
 from .closed_form import chordal_mean_wxyz, quaternion_mean_wxyz
 
 __all__ = ["geodesic_mean", "manton_mean"]
@@ -72,9 +81,109 @@ def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Arra
     return quat.normalize(q_init)
 
 
-def finite_rows(x: Array) -> Array:
-    """(*b,) True where the row x[..., :] of x (*b, d) is finite in every component."""
-    return jnp.all(jnp.isfinite(x), axis=-1)
+# ---------------------------------------------------------------------------------------
+# The default solver: Riemannian Newton with a descent safeguard, in one while_loop.
+
+def newton_pass(x: Array, q: Array, w: Array) -> tuple[Array, Array]:
+    """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step (B, 3) there,
+    for sets q (B, N, 4) with weights w (B, N): one fused pass over the data.
+
+    With ω_k = log(xᵀR_k), the gradient of f = ½ Σ w_k θ_k² along x·exp(δ) is −Σ w_k ω_k
+    and its Riemannian Hessian is H = Σ w_k (I + c_k K_k²) = Σ w_k [(1 − c_k θ_k²) I +
+    c_k ω_k ω_kᵀ], K_k = [ω_k]×, c = (1 − (θ/2)cot(θ/2))/θ² (the symmetric part of J_l⁻¹,
+    docs/design.md §5.2). The step is δ = H⁻¹ Σ w_k ω_k. H's eigenvalues per sample are 1
+    along ω_k and (θ_k/2)cot(θ_k/2) ∈ (0, 1] across it, so H is positive definite and δ a
+    descent direction.
+    """
+    r = relative_logs(x, q)
+    # (θ/2)cot(θ/2) = s·w/2 (tan(θ/2) = ‖v‖/w, s = θ/‖v‖). c's cancellation error ε/θ²
+    # costs O(ε) in H (it enters as cθ² and cωωᵀ), and its limit 1/12 serves below the
+    # small-angle threshold. Double where: the unused branch stays finite.
+    small = r.theta2 < lie.tolerance(q.dtype, "small_angle")
+    t2_safe = jnp.where(small, jnp.ones_like(r.theta2), r.theta2)
+    c = jnp.where(small, 1.0 / 12.0, (1.0 - 0.5 * r.factor * r.w) / t2_safe)
+    wc = w * c
+    diag, hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost = fused_sums(
+        w - wc * r.theta2,
+        wc * r.x * r.x,
+        wc * r.x * r.y,
+        wc * r.x * r.z,
+        wc * r.y * r.y,
+        wc * r.y * r.z,
+        wc * r.z * r.z,
+        w * r.x,
+        w * r.y,
+        w * r.z,
+        w * r.theta2,
+    )
+    return cost, solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz)
+
+
+def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
+    """Newton's method for the geodesic means of sets q (B, N, 4), w (B, N) from x0 (B, 4).
+
+    Each iteration evaluates `newton_pass` once, at a trial point (the first is x0). A
+    trial is accepted when its cost does not exceed the current estimate's (up to
+    rounding): it becomes the estimate x, with its Newton step δ, and the next trial is
+    x·exp(δ). A refused trial halves the step from x. A set stops, converged, once an
+    accepted point's step is below the tolerance (`step_is_small`); its result is that
+    point moved by its step. A set whose cost or step is not finite stops, not converged;
+    sets flagged in `skip` (B,) are not iterated.
+
+    Returns:
+        (means (B, 4), passes over the data per set (B,), converged (B,)).
+    """
+    eps = jnp.finfo(q.dtype).eps
+    batch = x0.shape[:-1]
+
+    def cond(state):
+        i, *_, active, _ = state
+        return (i < max_steps) & jnp.any(active)
+
+    def body(state):
+        i, trial, x, f, d, y, alpha, steps, active, done = state
+        ft, dt = newton_pass(trial, q, w)
+        ok = jnp.isfinite(ft) & finite_rows(dt)
+        # The two costs are sums of N terms: allow a few hundred ulps of rounding.
+        accept = active & ok & (ft <= f + 256 * eps * f)
+        take = accept[..., None]
+        y = jnp.where(take, y + alpha[..., None] * d, y)
+        x = jnp.where(take, trial, x)
+        f = jnp.where(accept, ft, f)
+        d = jnp.where(take, dt, d)
+        now = accept & step_is_small(dt, y, rtol, atol)
+        alpha = jnp.where(accept, jnp.ones_like(alpha), 0.5 * alpha)
+        active_next = active & ok & ~now
+        # The next trial; for a set that has just converged, its result.
+        moved = quat.multiply(x, quat.exp(alpha[..., None] * d))
+        trial = jnp.where((active_next | now)[..., None], moved, trial)
+        steps = steps + active.astype(steps.dtype)
+        return i + 1, trial, x, f, d, y, alpha, steps, active_next, done | now
+
+    # f = ∞ and δ = 0: the first trial is x0, accepted if its cost and step are finite.
+    zero = jnp.zeros((*batch, 3), q.dtype)
+    inf = jnp.full(batch, jnp.inf, q.dtype)
+    steps0 = jnp.zeros(batch, jnp.int32)
+    state = (
+        jnp.asarray(0),
+        x0,
+        x0,
+        inf,
+        zero,
+        zero,
+        jnp.ones_like(inf),
+        steps0,
+        ~skip,
+        skip & False,
+    )
+    _, trial, x, *_, steps, _, done = jax.lax.while_loop(cond, body, state)
+    return quat.canonical(unit(jnp.where(done[..., None], trial, x))), steps, done
+
+
+def geodesic_stationarity(m: Array, q: Array, w: Array, params: tuple) -> Array:
+    """Σ w_k log(mᵀR_k) (B, 3): zero at the geodesic mean (`implicit`'s Φ)."""
+    r = relative_logs(m, q)
+    return jnp.stack(fused_sums(w * r.x, w * r.y, w * r.z), axis=-1)
 
 
 def _reduced_step_impl(delta, q0, q, w):
@@ -112,22 +221,8 @@ def _reduced_step_impl(delta, q0, q, w):
         w * r.y,
         w * r.z,
     )
-    x = _solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz)
+    x = solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz)
     return -kin.jr_inv_apply(delta, x)
-
-
-def _solve_sym3(a, b, c, d, e, f, gx, gy, gz):
-    """H⁻¹g for the symmetric 3×3 H = [[a, b, c], [b, d, e], [c, e, f]] by its adjugate,
-    written out (a few fused scalar operations; a batched `jnp.linalg.solve` of 3×3 systems
-    is a pivoted LU, a larger program and slower for one small system). H here is the
-    positive definite Gauss–Newton matrix, close to (Σ w_k) I near the mean."""
-    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
-    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * A + b * B + c * C
-    return (
-        jnp.stack([A * gx + B * gy + C * gz, B * gx + D * gy + E * gz, C * gx + E * gy + F * gz])
-        / det
-    )
 
 
 @jax.custom_jvp
@@ -160,8 +255,8 @@ def _full_residual(delta, args):
     return sw[:, None] * jnp.stack([r.x, r.y, r.z], axis=-1)
 
 
-def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced, with_cost):
-    """One set: q0 (4,), q (N, 4), w (N,) -> (mean (4,), info dict)."""
+def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
+    """One set with an optimistix solver: q0 (4,), q (N, 4), w (N,) -> (mean (4,), info)."""
     sol: optx.Solution[Array, Any] = optx.least_squares(
         _reduced_fn if reduced else _full_residual,
         solver,
@@ -176,10 +271,6 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced, with_c
         "num_steps": sol.stats["num_steps"],
         "converged": (sol.result == optx.RESULTS.successful) & finite_rows(mean),
     }
-    if with_cost:  # one more pass over the data: only when asked for
-        (cost,) = fused_sums(w * relative_logs(mean, q).theta2)
-        info["cost"] = cost
-        info["converged"] = info["converged"] & jnp.isfinite(cost)
     return mean, info
 
 
@@ -188,26 +279,35 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced, with_c
 # optimistix solver can be passed without a hand-written "hashable or not" fallback.
 @eqx.filter_jit
 def _geodesic_kernel(q, w, t, q_init, cfg):
-    init_mode, solver, max_steps, adjoint, throw, structured, return_info = cfg
+    init_mode, solver, max_steps, rtol, atol, adjoint, throw, structured, return_info = cfg
     w, scale, bad = mask_bad_weights(w)
-    reduced = structured and isinstance(solver, optx.GaussNewton)
     # R₀ is held fixed under differentiation: the mean does not depend on it, and the
-    # implicit adjoint differentiates the stationarity condition at the solution.
+    # gradients differentiate the stationarity condition at the solution.
     q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
     batch = q.shape[:-2]
     n = q.shape[-2]
-    mean, info = jax.vmap(
-        lambda a, b, c: _geodesic_solve(
-            a, b, c, solver, max_steps, adjoint, throw, reduced, return_info
-        )
-    )(q0.reshape(-1, 4), q.reshape(-1, n, 4), w.reshape(-1, n))
+    qf, wf, bf = q.reshape(-1, n, 4), w.reshape(-1, n), bad.reshape(-1)
+    if solver is None:
+        m, steps, ok = newton_steps(qf, wf, q0.reshape(-1, 4), bf, max_steps, rtol, atol)
+        if throw:
+            m = eqx.error_if(m, ~(ok | bf), "geodesic_mean: Newton's method did not converge")
+        mean = implicit(geodesic_stationarity, jax.lax.stop_gradient(m), qf, wf, ())
+        info = {"num_steps": steps, "converged": ok & finite_rows(mean)}
+    else:
+        reduced = structured and isinstance(solver, optx.GaussNewton)
+        mean, info = jax.vmap(
+            lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
+        )(q0.reshape(-1, 4), qf, wf)
     info = {k: v.reshape(batch) for k, v in info.items()}
+    mean = mean.reshape((*batch, 4))
     info["converged"] = info["converged"] & ~bad
     if return_info:
-        # Reported for the weights as given (the solve used them divided by `scale`).
-        info["cost"] = jnp.where(bad, jnp.nan, scale * info["cost"])
+        # One more pass over the data, only when asked for; reported for the weights as
+        # given (the solve used them divided by `scale`).
+        (cost,) = fused_sums(w * relative_logs(mean, q).theta2)
+        info["cost"] = jnp.where(bad, jnp.nan, scale * cost)
         info["converged"] = info["converged"] & jnp.isfinite(info["cost"])
-    return nan_where(bad, mean.reshape((*batch, 4))), translation_mean(t, w, bad), info
+    return nan_where(bad, mean), translation_mean(t, w, bad), info
 
 
 def geodesic_mean(
@@ -226,61 +326,82 @@ def geodesic_mean(
 ) -> G | tuple[G, dict[str, Array]]:
     """Geodesic (Karcher / maximum-likelihood) mean: argmin_R Σ w_k θ(R, R_k)².
 
-    Solved with ``optimistix.least_squares`` over a tangent step δ around R₀ = `init`, with
-    residuals r_k(δ) = √w_k · log((R₀ exp δ)ᵀ R_k). The mean is unique (and the solve
-    converges from the default start) when the data lie inside a geodesic ball of radius
-    π/2; for wider sets it is a local minimiser near `init`.
+    The mean is unique (and the solve converges from the default start) when the data lie
+    inside a geodesic ball of radius π/2; for wider sets it is a local minimiser near
+    `init`.
 
-    With a Gauss–Newton solver (the default ``optimistix.GaussNewton``) the solver is
-    given an equivalent 3-residual problem: ρ(δ) = −J_r(δ)⁻¹ H⁻¹ Σ w_k ω_k with declared
-    Jacobian I, whose Gauss–Newton iterates are exactly those of the N residuals (the
-    residual Jacobian has analytic −√w_k J_l⁻¹(ω_k) J_r(δ) blocks, so the normal equations
-    are 3×3). Any other optimistix least-squares solver or minimiser (e.g.
-    ``LevenbergMarquardt``, ``BFGS``) gets the N residuals r_k. Gauss–Newton converges
-    linearly here, at a rate of about E[θ²]/10 per step: at an RMS spread of 0.3 rad, four
-    steps from the quaternion mean reach 1e-10 rad.
+    **Default solver** (``solver=None``): Newton's method on SO(3) from R₀ = `init`, in
+    one ``lax.while_loop``. Each iteration is one fused pass over the data at the current
+    estimate R: the logs ω_k = log(RᵀR_k), the cost Σ w_k θ_k², the gradient Σ w_k ω_k
+    and the exact Riemannian Hessian H = Σ w_k [(1 − c_k θ_k²) I + c_k ω_k ω_kᵀ],
+    c = (1 − (θ/2)cot(θ/2))/θ², which is positive definite for θ_k < π; the step is
+    R ← R exp(H⁻¹ Σ w_k ω_k). A step that would increase the cost is halved until it
+    does not. Newton converges quadratically: from the chordal mean at an RMS spread of
+    0.3 rad one update reaches about 1e-12 rad, and the second pass confirms it (the solve
+    stops when a step is below the tolerance, and applies that last step).
 
-    Gradients (w.r.t. the rotations and the weights) use implicit differentiation
-    (``optimistix.ImplicitAdjoint``) of the stationarity condition Σ w_k ω_k = 0.
+    **optimistix solvers** (``solver=`` an optimistix least-squares solver or minimiser):
+    ``optimistix.least_squares`` over a tangent step δ around R₀ with residuals r_k(δ) =
+    √w_k · log((R₀ exp δ)ᵀ R_k). A Gauss–Newton solver (``optimistix.GaussNewton``) is
+    given an equivalent 3-residual problem: ρ(δ) = −J_r(δ)⁻¹ H_GN⁻¹ Σ w_k ω_k with
+    declared Jacobian I, whose Gauss–Newton iterates are exactly those of the N residuals
+    (the residual Jacobian has analytic −√w_k J_l⁻¹(ω_k) J_r(δ) blocks, so the normal
+    equations are 3×3). Any other solver (e.g. ``LevenbergMarquardt``, ``BFGS``) gets
+    the N residuals r_k. Gauss–Newton converges linearly here, at a rate of about E[θ²]/10
+    per step: at an RMS spread of 0.3 rad, four steps from the quaternion mean reach
+    1e-10 rad.
+
+    Gradients (w.r.t. the rotations and the weights) use implicit differentiation of the
+    stationarity condition Σ w_k ω_k = 0 at the solution (with the default solver a
+    ``jax.custom_jvp``, forward and reverse mode; with optimistix its `adjoint`).
 
     Arguments:
         R: an `SO3` of batch shape (*b, N), or an `SE3`.
         weights: non-negative weights of shape (*b, N), default uniform.
-        solver: an optimistix least-squares solver or minimiser; default
-            ``optimistix.GaussNewton(rtol, atol)``.
-        init: the start R₀: ``"quaternion"`` (default), ``"chordal"``, or an `SO3` of batch
+        solver: None (default: Newton's method, above), or an optimistix least-squares
+            solver or minimiser, e.g. ``optimistix.GaussNewton(rtol, atol)``.
+        init: the start R₀: ``"chordal"`` (default), ``"quaternion"``, or an `SO3` of batch
             shape (*b,). It is held fixed under differentiation (the mean does not depend
             on it).
-        max_steps: the solver's step limit (optimistix counts the evaluation at the start:
-            ``max_steps=k`` applies at most k − 1 updates).
+        max_steps: the step limit, counting the evaluation at the start (as optimistix
+            does): ``max_steps=k`` applies at most k − 1 updates.
         rtol, atol: tolerances of the default solver (default
-            ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32; the solve
-            stops once the last step is below them, and the error then is about E[θ²]/10
-            times smaller).
-        adjoint: optimistix adjoint, default ``optimistix.ImplicitAdjoint()``.
-        throw: passed to optimistix: raise if the solve fails (e.g. runs out of steps).
+            ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32); the
+            solve stops once every component of the step is below atol + rtol·|y|, y the
+            sum of the steps taken from R₀. An optimistix solver has its own tolerances.
+        adjoint: optimistix adjoint of an optimistix solver, default
+            ``optimistix.ImplicitAdjoint()``. The default solver differentiates implicitly
+            and accepts only None or ``optimistix.ImplicitAdjoint()``.
+        throw: raise if the solve fails (does not converge within `max_steps`, or is not
+            finite); under ``jit`` a runtime error (``equinox.error_if``, or optimistix's).
             Default False: check ``info["converged"]`` instead.
         return_info: also return a dict of arrays of shape (*b,): ``num_steps`` (the
-            optimistix step count, which includes the final step that detects
-            convergence), ``converged`` (bool; False whenever the mean or the cost is not
+            evaluations, i.e. passes over the data, including the one at the start and
+            the final one that detects convergence; for an optimistix solver its step
+            count), ``converged`` (bool; False whenever the mean or the cost is not
             finite, e.g. for bad weights under ``jit``) and ``cost`` (Σ w_k θ_k² at the
             result).
-        structured: with a Gauss–Newton solver, use the equivalent 3-residual problem
-            (default True); False hands optimistix the N residuals r_k (same iterates,
-            autodiff Jacobian and a QR solve: slower, kept for comparison).
+        structured: with an optimistix Gauss–Newton solver, use the equivalent
+            3-residual problem (default True); False hands optimistix the N residuals r_k
+            (same iterates, autodiff Jacobian and a QR solve: slower, kept for
+            comparison). Ignored by the default solver.
 
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
-    p = prepare_iterative(R, weights, init, max_steps, rtol, atol)
+    p = prepare_iterative(R, weights, init, max_steps, rtol, atol, default_init="chordal")
     if solver is None:
-        # np.float64 (not a Python float): optimistix keeps its error estimate in float64
-        # under x64, and a weakly typed tolerance would make it float32 for float32 y.
-        solver = optx.GaussNewton(rtol=np.float64(p.rtol), atol=np.float64(p.atol))
-    if adjoint is None:
+        if adjoint is not None and not isinstance(adjoint, optx.ImplicitAdjoint):
+            raise ValueError(
+                "`adjoint` applies to optimistix solvers: the default Newton solver always "
+                "differentiates implicitly; pass e.g. solver=optimistix.GaussNewton(rtol, atol)"
+            )
+        adjoint = None
+    elif adjoint is None:
         adjoint = optx.ImplicitAdjoint()
-    cfg = (p.init_mode, solver, p.max_steps, adjoint, bool(throw), bool(structured))
-    mean, t_mean, info = _geodesic_kernel(p.q, p.w, p.t, p.q_init, (*cfg, bool(return_info)))
+    flags = (bool(throw), bool(structured), bool(return_info))
+    cfg = (p.init_mode, solver, p.max_steps, p.rtol, p.atol, adjoint, *flags)
+    mean, t_mean, info = _geodesic_kernel(p.q, p.w, p.t, p.q_init, cfg)
     return finish(p.cls, mean, t_mean, info, return_info)
 
 

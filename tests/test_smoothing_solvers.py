@@ -22,17 +22,45 @@ def so3(q, dtype=np.float64):
 
 
 def test_gauss_newton_reaches_1e10_in_four_steps_at_0p3_rad():
-    # RMS spread 0.3 rad, from the default start (the quaternion mean). With the step
-    # tolerance at 1e-15 the solver cannot stop early, and max_steps=5 allows exactly four
-    # Gauss–Newton updates (optimistix counts the evaluation at the start).
+    # RMS spread 0.3 rad, from the quaternion mean, with optimistix's Gauss–Newton. With the
+    # step tolerance at 1e-15 the solver cannot stop early, and max_steps=5 allows exactly
+    # four Gauss–Newton updates (optimistix counts the evaluation at the start).
     q = sample_sets(20, (3, 200), 0.3)
-    m, info = smoothing.geodesic_mean(so3(q), max_steps=5, rtol=1e-15, atol=1e-15, return_info=True)
+    gn = optx.GaussNewton(rtol=1e-15, atol=1e-15)
+    m, info = smoothing.geodesic_mean(
+        so3(q), solver=gn, init="quaternion", max_steps=5, return_info=True
+    )
     assert np.all(np.asarray(info["num_steps"]) == 5)
     start = np.asarray(smoothing.quaternion_mean(so3(q)).wxyz)
     for i in range(3):
         ref = irls_np(q[i])
         assert angle_np(np.asarray(m.wxyz[i]), ref) < 1e-10
         assert angle_np(start[i], ref) > 1e-6  # it had work to do
+
+
+def test_newton_converges_quadratically_in_two_passes_at_0p3_rad():
+    # The default solver from the default start (the chordal mean): one Newton update
+    # reaches the tolerance and the second pass over the data confirms it (num_steps
+    # counts the passes). With the tolerance at 0 it cannot stop: max_steps=k applies k − 1
+    # updates, and each squares the error (measured constant 1e-5 to 1e-3 here, ≤ 1 asked).
+    q = sample_sets(20, (3, 200), 0.3)
+    ref = np.stack([irls_np(q[i]) for i in range(3)])
+    m, info = smoothing.geodesic_mean(so3(q), return_info=True)
+    assert np.all(np.asarray(info["num_steps"]) == 2)
+    assert np.all(np.asarray(info["converged"]))
+    assert np.all(angle_np(np.asarray(m.wxyz), ref) < 1e-12)
+    errors = []
+    for k in (1, 2, 3):
+        mk, info_k = smoothing.geodesic_mean(
+            so3(q), max_steps=k, rtol=0.0, atol=0.0, return_info=True
+        )
+        assert not np.any(np.asarray(info_k["converged"]))  # it never says so falsely
+        errors.append(angle_np(np.asarray(mk.wxyz), ref))
+    start = np.asarray(smoothing.chordal_mean(so3(q)).wxyz)
+    np.testing.assert_allclose(errors[0], angle_np(start, ref), atol=1e-15)  # one pass: x0
+    assert np.all(errors[0] > 1e-5)  # it had work to do
+    assert np.all(errors[1] <= errors[0] ** 2)
+    assert np.all(errors[2] < 1e-14)
 
 
 def test_geodesic_mean_is_stationary_and_beats_the_cheap_means():
