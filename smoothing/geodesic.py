@@ -37,7 +37,6 @@ from ._input import (
     nan_where,
     prepare_iterative,
     translation_mean,
-    unit,
 )
 from ._reduce import fused_sums
 from ._solve import finite_rows, implicit, solve_sym3, step_is_small
@@ -83,6 +82,7 @@ def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Arra
 
 # ---------------------------------------------------------------------------------------
 # The default solver: Riemannian Newton with a descent safeguard, in one while_loop.
+
 
 def newton_pass(x: Array, q: Array, w: Array) -> tuple[Array, Array]:
     """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step (B, 3) there,
@@ -133,7 +133,9 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
     Returns:
         (means (B, 4), passes over the data per set (B,), converged (B,)).
     """
-    eps = jnp.finfo(q.dtype).eps
+    # The two costs are sums of N terms: a trial may exceed the current cost by a few
+    # hundred ulps of rounding and still count as no increase.
+    slack = 1.0 + 256 * jnp.finfo(q.dtype).eps
     batch = x0.shape[:-1]
 
     def cond(state):
@@ -143,22 +145,22 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
     def body(state):
         i, trial, x, f, d, y, alpha, steps, active, done = state
         ft, dt = newton_pass(trial, q, w)
-        ok = jnp.isfinite(ft) & finite_rows(dt)
-        # The two costs are sums of N terms: allow a few hundred ulps of rounding.
-        accept = active & ok & (ft <= f + 256 * eps * f)
+        # NaN or ±inf anywhere in the cost or the step makes this sum non-finite.
+        ok = jnp.isfinite(ft + dt[..., 0] + dt[..., 1] + dt[..., 2])
+        accept = active & ok & (ft <= slack * f)
         take = accept[..., None]
         y = jnp.where(take, y + alpha[..., None] * d, y)
         x = jnp.where(take, trial, x)
         f = jnp.where(accept, ft, f)
         d = jnp.where(take, dt, d)
-        now = accept & step_is_small(dt, y, rtol, atol)
         alpha = jnp.where(accept, jnp.ones_like(alpha), 0.5 * alpha)
-        active_next = active & ok & ~now
+        now = accept & step_is_small(dt, y, rtol, atol)
+        steps = steps + active.astype(steps.dtype)
+        active = active & ok & ~now
         # The next trial; for a set that has just converged, its result.
         moved = quat.multiply(x, quat.exp(alpha[..., None] * d))
-        trial = jnp.where((active_next | now)[..., None], moved, trial)
-        steps = steps + active.astype(steps.dtype)
-        return i + 1, trial, x, f, d, y, alpha, steps, active_next, done | now
+        trial = jnp.where((active | now)[..., None], moved, trial)
+        return i + 1, trial, x, f, d, y, alpha, steps, active, done | now
 
     # f = ∞ and δ = 0: the first trial is x0, accepted if its cost and step are finite.
     zero = jnp.zeros((*batch, 3), q.dtype)
@@ -177,7 +179,8 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
         skip & False,
     )
     _, trial, x, *_, steps, _, done = jax.lax.while_loop(cond, body, state)
-    return quat.canonical(unit(jnp.where(done[..., None], trial, x))), steps, done
+    # Products of unit quaternions: unit to rounding, no renormalisation needed.
+    return quat.canonical(jnp.where(done[..., None], trial, x)), steps, done
 
 
 def geodesic_stationarity(m: Array, q: Array, w: Array, params: tuple) -> Array:

@@ -5,8 +5,9 @@ averages reduce over the **last batch axis**; right perturbation R·exp(δ).
 
 argmin_R Σ w_k ρ(θ(R, R_k)) is found by iteratively reweighted least squares (Hartley et
 al. 2013, "Rotation averaging", §6 and Alg. 3): each iteration is a Manton step with the
-weights w_k ψ(θ_k)/θ_k, written as an ``optimistix.fixed_point`` in a chart around the
-start, so that gradients come from implicit differentiation.
+weights w_k ψ(θ_k)/θ_k (one fused pass over the data), in one ``lax.while_loop`` over the
+whole batch; gradients come from implicit differentiation of the stationarity condition
+Σ w_k ψ(θ_k)/θ_k ω_k = 0.
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
@@ -19,11 +20,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float
 
 import lie
-from lie import kinematics as kin
 from lie import quaternion as quat
 
 from ._input import (
@@ -33,9 +32,11 @@ from ._input import (
     prepare_iterative,
     report_if,
     translation_mean,
+    unit,
 )
 from ._reduce import fused_sums
-from .geodesic import finite_rows, relative_logs, start_wxyz
+from ._solve import finite_rows, implicit, step_is_small
+from .geodesic import relative_logs, start_wxyz
 
 __all__ = ["robust_mean"]
 
@@ -44,20 +45,61 @@ G = TypeVar("G", bound=lie.Group)
 _LOSSES = ("huber", "l1")
 
 
-def _irls_step(delta, args):
-    """One IRLS / Weiszfeld step in chart coordinates around R₀ (one set)."""
-    q0, q, w, threshold, eps, is_l1 = args
-    r = relative_logs(quat.multiply(q0, quat.exp(delta)), q)
-    # Double-where: θ = ‖ω‖ has an infinite derivative at 0.
-    pos = r.theta2 > eps * eps
-    theta = jnp.where(pos, jnp.sqrt(jnp.where(pos, r.theta2, jnp.ones_like(r.theta2))), eps)
-    # IRLS weights ψ(θ)/θ (Hartley et al. 2013, §6): Huber min(1, c/θ), L1 1/θ (Weiszfeld).
-    # Divided by eps (the largest possible 1/θ): u ≤ w, so the sums cannot overflow.
-    psi = jnp.where(is_l1, eps / theta, jnp.minimum(1.0, threshold / theta))
-    u = w * psi
-    sx, sy, sz, total = fused_sums(u * r.x, u * r.y, u * r.z, u)
-    step = jnp.stack([sx, sy, sz]) / total
-    return delta + kin.jr_inv_apply(delta, step)
+def _irls_weights(theta2: Array, threshold: Array, l1: Array, eps: Array) -> Array:
+    """The IRLS weights ψ(θ)/θ (Hartley et al. 2013, §6) of squared distances θ² (*b, N):
+    Huber min(1, c/θ), or L1 1/θ (Weiszfeld) where `l1` (0 or 1, a float) is 1.
+
+    Distances below eps are clamped to eps; the L1 weights are multiplied by eps (the
+    largest possible 1/θ), so every weight is ≤ 1 and no sum can overflow.
+    """
+    # Double where: θ = ‖ω‖ has an infinite derivative at 0.
+    pos = theta2 > eps * eps
+    theta = jnp.where(pos, jnp.sqrt(jnp.where(pos, theta2, jnp.ones_like(theta2))), eps)
+    return jnp.where(l1 > 0, eps / theta, jnp.minimum(1.0, threshold / theta))
+
+
+def robust_stationarity(m: Array, q: Array, w: Array, params: tuple) -> Array:
+    """Σ w_k ψ(θ_k)/θ_k · log(mᵀR_k) (B, 3): zero at the robust mean (`implicit`'s Φ)."""
+    r = relative_logs(m, q)
+    u = w * _irls_weights(r.theta2, *params)
+    return jnp.stack(fused_sums(u * r.x, u * r.y, u * r.z), axis=-1)
+
+
+def irls_steps(q, w, x0, skip, params, max_steps: int, rtol: float, atol: float):
+    """IRLS for sets q (B, N, 4), w (B, N) from x0 (B, 4): R ← R exp(Σ u_k ω_k / Σ u_k),
+    u_k = w_k ψ(θ_k)/θ_k, one fused pass over the data per iteration, in a
+    ``lax.while_loop``. A set stops, converged, once its step is below the tolerance
+    (`step_is_small`; the step is applied); a set whose step is not finite stops, not
+    converged; sets flagged in `skip` (B,) are not iterated.
+
+    Returns:
+        (means (B, 4), passes over the data per set (B,), converged (B,)).
+    """
+    batch = x0.shape[:-1]
+
+    def cond(state):
+        i, *_, active, _ = state
+        return (i < max_steps) & jnp.any(active)
+
+    def body(state):
+        i, x, y, steps, active, done = state
+        r = relative_logs(x, q)
+        u = w * _irls_weights(r.theta2, *params)
+        sx, sy, sz, total = fused_sums(u * r.x, u * r.y, u * r.z, u)
+        step = jnp.stack([sx, sy, sz], axis=-1) / total[..., None]
+        ok = finite_rows(step)
+        move = (active & ok)[..., None]
+        x = jnp.where(move, quat.multiply(x, quat.exp(step)), x)
+        y = jnp.where(move, y + step, y)
+        now = active & ok & step_is_small(step, y, rtol, atol)
+        steps = steps + active.astype(steps.dtype)
+        return i + 1, x, y, steps, active & ok & ~now, done | now
+
+    zero = jnp.zeros((*batch, 3), q.dtype)
+    steps0 = jnp.zeros(batch, jnp.int32)
+    state = (jnp.asarray(0), x0, zero, steps0, ~skip, skip & False)
+    _, x, _, steps, _, done = jax.lax.while_loop(cond, body, state)
+    return quat.canonical(unit(x)), steps, done
 
 
 # The one compiled entry point of this module (`equinox.filter_jit`: arrays traced, the
@@ -71,26 +113,17 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     threshold = jnp.where(bad_threshold, jnp.ones_like(threshold), threshold)
     # The distance clamp ε of the IRLS weights: 1e-6 rad in float64, 1e-3 in float32.
     eps = jnp.asarray(1e3 * lie.tolerance(q.dtype, "solve"), q.dtype)
+    params = (threshold, is_l1.astype(q.dtype), eps)
     q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
     batch = q.shape[:-2]
     n = q.shape[-2]
-    solver: optx.FixedPointIteration[Array, Any]
-    solver = optx.FixedPointIteration(rtol=np.float64(rtol), atol=np.float64(atol))
-
-    def one(a, b, c):
-        sol: optx.Solution[Array, Any] = optx.fixed_point(
-            _irls_step,
-            solver,
-            jnp.zeros((3,), q.dtype),
-            args=(a, b, c, threshold, eps, is_l1),
-            max_steps=max_steps,
-            throw=throw,
-        )
-        mean = quat.canonical(quat.multiply(a, quat.exp(sol.value)))
-        ok = (sol.result == optx.RESULTS.successful) & finite_rows(mean)
-        return mean, sol.stats["num_steps"], ok
-
-    mean, steps, ok = jax.vmap(one)(q0.reshape(-1, 4), q.reshape(-1, n, 4), w.reshape(-1, n))
+    qf, wf, bf = q.reshape(-1, n, 4), w.reshape(-1, n), bad.reshape(-1)
+    m, steps, ok = irls_steps(qf, wf, q0.reshape(-1, 4), bf, params, max_steps, rtol, atol)
+    if throw:
+        m = eqx.error_if(m, ~(ok | bf), "robust_mean: the IRLS iteration did not converge")
+    # Gradients: implicit differentiation of the stationarity condition at the mean.
+    mean = implicit(robust_stationarity, jax.lax.stop_gradient(m), qf, wf, params)
+    ok = ok & finite_rows(mean)
     info = {"num_steps": steps.reshape(batch), "converged": ok.reshape(batch) & ~bad}
     return nan_where(bad, mean.reshape((*batch, 4))), translation_mean(t, w, bad), info
 
@@ -127,8 +160,12 @@ def robust_mean(
     ``loss="huber"``: ρ(θ) = θ²/2 for θ ≤ c, c(θ − c/2) beyond (c = `threshold`, radians).
     ``loss="l1"``: ρ(θ) = θ, the geodesic median, by the Weiszfeld algorithm on SO(3)
     (Hartley et al. 2013, Alg. 3). Each iteration takes a weighted Manton step with the
-    IRLS weights w_k ψ(θ_k)/θ_k. The iteration is an ``optimistix.fixed_point`` in a chart
-    around `init`, so gradients come from implicit differentiation (``ImplicitAdjoint``).
+    IRLS weights w_k ψ(θ_k)/θ_k, R ← R exp(Σ u_k ω_k / Σ u_k), one fused pass over the
+    data, in one ``lax.while_loop``; the iteration stops when every component of a step is
+    below atol + rtol·|y| (y the sum of the steps from `init`; the step is applied).
+    Gradients (w.r.t. the rotations, the weights and the threshold) come from implicit
+    differentiation of the stationarity condition Σ w_k ψ(θ_k)/θ_k ω_k = 0 (a
+    ``jax.custom_jvp``: forward and reverse mode).
     The translations of an `SE3` input are averaged with the given (not the IRLS) weights.
     Distances below a small ε (1e-6 rad in float64, 1e-3 in float32) are clamped to ε in
     the IRLS weights, so a mean that lands on a data point stays finite.
@@ -142,11 +179,14 @@ def robust_mean(
             ``ValueError``; a traced one gives NaN means (and is reported by name with
             validation on).
         init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
-        max_steps: the iteration limit.
-        rtol, atol: fixed-point tolerances (default ``lie.tolerance(dtype, "solve")``).
-        throw: raise if the iteration does not converge (default False).
-        return_info: also return a dict with ``num_steps`` and ``converged`` (False
-            whenever the mean is not finite), each (*b,).
+        max_steps: the iteration limit (passes over the data).
+        rtol, atol: step tolerances (default ``lie.tolerance(dtype, "solve")``: 1e-9 in
+            float64, 1e-6 in float32).
+        throw: raise if the iteration does not converge within `max_steps` (under
+            ``jit`` a runtime error, ``equinox.error_if``); default False.
+        return_info: also return a dict with ``num_steps`` (the iterations, i.e. passes
+            over the data) and ``converged`` (False whenever the mean is not finite),
+            each (*b,).
 
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
