@@ -33,7 +33,7 @@ from ._reduce import fused_sums
 __all__ = ["chordal_mean", "quaternion_mean"]
 
 # 2⁴ = 16 power steps on a set's Markley matrix, by repeated squaring.
-_SQUARINGS = 4
+QUATERNION_SQUARINGS = 4
 
 # The 10 distinct entries (i ≤ j) of the symmetric 4×4 matrix q qᵀ, in this order.
 PAIRS = tuple((i, j) for i in range(4) for j in range(i, 4))
@@ -106,14 +106,22 @@ def quaternion_mean_wxyz(q: Array, w: Array) -> Array:
     The reference hemisphere is the dominant eigenvector of Markley's matrix (see
     `dominant_quaternion`); aligning to one sample instead fails at large spread.
     """
-    ref = dominant_quaternion(second_moments(q, w), 0, _SQUARINGS)
+    ref = dominant_quaternion(second_moments(q, w), 0, QUATERNION_SQUARINGS)
+    return quat.normalize(aligned_sum(q, w, ref))
+
+
+def aligned_sum(q: Array, w: Array, ref: Array) -> Array:
+    """Σ_k w_k s_k q_k/‖q_k‖ (*b, 4), not normalised, s_k = ±1 the sign that puts q_k in
+    the hemisphere of ref (*b, 4) (any scale); q (*b, N, 4), w (*b, N). One pass.
+
+    """
     c = [q[..., i] for i in range(4)]
     r = [ref[..., None, i] for i in range(4)]
     d = c[0] * r[0] + c[1] * r[1] + c[2] * r[2] + c[3] * r[3]
     ws = jnp.where(d < 0, -w, w) * jax.lax.rsqrt(
         c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
     )
-    return quat.normalize(jnp.stack(fused_sums(*(ws * ci for ci in c)), axis=-1))
+    return jnp.stack(fused_sums(*(ws * ci for ci in c)), axis=-1)
 
 
 def matrix_sum(m: Array) -> Array:

@@ -37,10 +37,17 @@ from ._input import (
     nan_where,
     prepare_iterative,
     translation_mean,
+    unit,
 )
 from ._reduce import fused_sums
 from ._solve import finite_rows, implicit, solve_sym3, step_is_small
-from .closed_form import chordal_mean_wxyz, quaternion_mean_wxyz
+from .closed_form import (
+    QUATERNION_SQUARINGS,
+    aligned_sum,
+    chordal_mean_wxyz,
+    dominant_quaternion,
+    second_moments,
+)
 
 __all__ = ["geodesic_mean", "manton_mean"]
 
@@ -71,9 +78,16 @@ def relative_logs(centre: Array, q: Array) -> RelativeLogs:
 
 
 def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Array:
-    """The start R₀ (*b, 4): the quaternion or chordal mean, or the given rotations."""
+    """The start R₀ (*b, 4), unit but not made canonical: the quaternion or chordal mean,
+    or the given rotations."""
     if init_mode == "quaternion":
-        return quaternion_mean_wxyz(q, w)
+        # `quaternion_mean_wxyz` without its final `quat.normalize` (robust at any scale, a
+        # larger program). The aligned sum has norm ≤ Σw ≤ N (weights ≤ 1 after
+        # `mask_bad_weights`), and its component along the reference e (S's dominant
+        # eigenvector, S = Σ w q qᵀ) is Σ w|q·e| ≥ Σ w(q·e)² = eᵀSe ≥ tr(S)/4 = Σw/4:
+        # `unit` suffices.
+        ref = dominant_quaternion(second_moments(q, w), 0, QUATERNION_SQUARINGS)
+        return unit(aligned_sum(q, w, ref))
     if init_mode == "chordal":
         return chordal_mean_wxyz(q, w)
     assert q_init is not None
@@ -84,9 +98,10 @@ def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Arra
 # The default solver: Riemannian Newton with a descent safeguard, in one while_loop.
 
 
-def newton_pass(x: Array, q: Array, w: Array) -> tuple[Array, Array]:
+def newton_pass(x: Array, q: Array, w: Array, w_sum: Array) -> tuple[Array, Array]:
     """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step (B, 3) there,
-    for sets q (B, N, 4) with weights w (B, N): one fused pass over the data.
+    for sets q (B, N, 4) with weights w (B, N) summing to w_sum (B,): one fused pass over
+    the data.
 
     With ω_k = log(xᵀR_k), the gradient of f = ½ Σ w_k θ_k² along x·exp(δ) is −Σ w_k ω_k
     and its Riemannian Hessian is H = Σ w_k (I + c_k K_k²) = Σ w_k [(1 − c_k θ_k²) I +
@@ -103,8 +118,7 @@ def newton_pass(x: Array, q: Array, w: Array) -> tuple[Array, Array]:
     t2_safe = jnp.where(small, jnp.ones_like(r.theta2), r.theta2)
     c = jnp.where(small, 1.0 / 12.0, (1.0 - 0.5 * r.factor * r.w) / t2_safe)
     wc = w * c
-    diag, hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost = fused_sums(
-        w - wc * r.theta2,
+    hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost = fused_sums(
         wc * r.x * r.x,
         wc * r.x * r.y,
         wc * r.x * r.z,
@@ -116,6 +130,7 @@ def newton_pass(x: Array, q: Array, w: Array) -> tuple[Array, Array]:
         w * r.z,
         w * r.theta2,
     )
+    diag = w_sum - (hxx + hyy + hzz)  # Σ w_k (1 − c_k θ_k²), as θ² = x² + y² + z²
     return cost, solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz)
 
 
@@ -137,6 +152,7 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
     # hundred ulps of rounding and still count as no increase.
     slack = 1.0 + 256 * jnp.finfo(q.dtype).eps
     batch = x0.shape[:-1]
+    w_sum = jnp.sum(w, axis=-1)
 
     def cond(state):
         i, *_, active, _ = state
@@ -144,7 +160,7 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
 
     def body(state):
         i, trial, x, f, d, y, alpha, steps, active, done = state
-        ft, dt = newton_pass(trial, q, w)
+        ft, dt = newton_pass(trial, q, w, w_sum)
         # NaN or ±inf anywhere in the cost or the step makes this sum non-finite.
         ok = jnp.isfinite(ft + dt[..., 0] + dt[..., 1] + dt[..., 2])
         accept = active & ok & (ft <= slack * f)
@@ -392,7 +408,7 @@ def geodesic_mean(
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
-    p = prepare_iterative(R, weights, init, max_steps, rtol, atol, default_init="chordal")
+    p = prepare_iterative(R, weights, init, max_steps, rtol, atol, default_init="quaternion")
     if solver is None:
         if adjoint is not None and not isinstance(adjoint, optx.ImplicitAdjoint):
             raise ValueError(
