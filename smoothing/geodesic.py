@@ -355,8 +355,8 @@ def geodesic_mean(
     and the exact Riemannian Hessian H = Σ w_k [(1 − c_k θ_k²) I + c_k ω_k ω_kᵀ],
     c = (1 − (θ/2)cot(θ/2))/θ², which is positive definite for θ_k < π; the step is
     R ← R exp(H⁻¹ Σ w_k ω_k). A step that would increase the cost is halved until it
-    does not. Newton converges quadratically: from the chordal mean at an RMS spread of
-    0.3 rad one update reaches about 1e-12 rad, and the second pass confirms it (the solve
+    does not. Newton converges quadratically: from the quaternion mean at an RMS spread of
+    0.3 rad one update reaches about 1e-13 rad, and the second pass confirms it (the solve
     stops when a step is below the tolerance, and applies that last step).
 
     **optimistix solvers** (``solver=`` an optimistix least-squares solver or minimiser):
@@ -379,7 +379,7 @@ def geodesic_mean(
         weights: non-negative weights of shape (*b, N), default uniform.
         solver: None (default: Newton's method, above), or an optimistix least-squares
             solver or minimiser, e.g. ``optimistix.GaussNewton(rtol, atol)``.
-        init: the start R₀: ``"chordal"`` (default), ``"quaternion"``, or an `SO3` of batch
+        init: the start R₀: ``"quaternion"`` (default), ``"chordal"``, or an `SO3` of batch
             shape (*b,). It is held fixed under differentiation (the mean does not depend
             on it).
         max_steps: the step limit, counting the evaluation at the start (as optimistix

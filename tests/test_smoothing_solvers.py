@@ -39,7 +39,7 @@ def test_gauss_newton_reaches_1e10_in_four_steps_at_0p3_rad():
 
 
 def test_newton_converges_quadratically_in_two_passes_at_0p3_rad():
-    # The default solver from the default start (the chordal mean): one Newton update
+    # The default solver from the default start (the quaternion mean): one Newton update
     # reaches the tolerance and the second pass over the data confirms it (num_steps
     # counts the passes). With the tolerance at 0 it cannot stop: max_steps=k applies k − 1
     # updates, and each squares the error (measured constant 1e-5 to 1e-3 here, ≤ 1 asked).
@@ -56,7 +56,7 @@ def test_newton_converges_quadratically_in_two_passes_at_0p3_rad():
         )
         assert not np.any(np.asarray(info_k["converged"]))  # it never says so falsely
         errors.append(angle_np(np.asarray(mk.wxyz), ref))
-    start = np.asarray(smoothing.chordal_mean(so3(q)).wxyz)
+    start = np.asarray(smoothing.quaternion_mean(so3(q)).wxyz)
     np.testing.assert_allclose(errors[0], angle_np(start, ref), atol=1e-15)  # one pass: x0
     assert np.all(errors[0] > 1e-5)  # it had work to do
     assert np.all(errors[1] <= errors[0] ** 2)
