@@ -37,22 +37,23 @@ def finite_rows(x: Array) -> Array:
     return jnp.all(jnp.isfinite(x), axis=-1)
 
 
-def solve_sym3(a, b, c, d, e, f, gx, gy, gz) -> Array:
-    """H⁻¹g (*, 3) for the symmetric 3×3 H = [[a, b, c], [b, d, e], [c, e, f]] and g, all
-    given by their entries (arrays of shape (*,)), by the adjugate, written out.
+def solve_sym3(a, b, c, d, e, f, gx, gy, gz) -> tuple[Array, Array, Array]:
+    """The components of H⁻¹g for the symmetric 3×3 H = [[a, b, c], [b, d, e], [c, e, f]]
+    and g, all given by their entries (arrays of shape (*,)), by the adjugate, written out.
 
     A few fused scalar operations per set, where a batched `jnp.linalg.solve` of 3×3
-    systems is a pivoted LU (a larger program, slower for one small system). The callers'
-    H are positive definite, close to (Σ w_k) I near a mean.
+    systems is a pivoted LU (a larger program, slower for one small system). Returned as
+    three arrays, not stacked: XLA's CPU backend emits a stack of computed operands as a
+    concatenation that evaluates each operand's whole expression per element (a large
+    program). The callers' H are positive definite, close to (Σ w_k) I near a mean.
     """
     A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
     D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * A + b * B + c * C
+    inv_det = 1.0 / (a * A + b * B + c * C)
     return (
-        jnp.stack(
-            [A * gx + B * gy + C * gz, B * gx + D * gy + E * gz, C * gx + E * gy + F * gz], -1
-        )
-        / det[..., None]
+        (A * gx + B * gy + C * gz) * inv_det,
+        (B * gx + D * gy + E * gz) * inv_det,
+        (C * gx + E * gy + F * gz) * inv_det,
     )
 
 
@@ -65,11 +66,12 @@ def solve3(m: Array, g: Array) -> Array:
     return (c0 * g[..., :1] + c1 * g[..., 1:2] + c2 * g[..., 2:]) / det
 
 
-def step_is_small(step: Array, offset: Array, rtol: float, atol: float) -> Array:
-    """(*b,) True where every component of the step (*b, 3) is below atol + rtol·|y|, y
-    (*b, 3) the sum of the steps taken from the start (optimistix's Cauchy test in the
-    step, in the max norm). A NaN step is not small."""
-    return jnp.all(jnp.abs(step) < atol + rtol * jnp.abs(offset), axis=-1)
+def step_is_small(step: tuple, offset: tuple, rtol: float, atol: float) -> Array:
+    """(*b,) True where every component of the step (three arrays (*b,)) is below
+    atol + rtol·|y|, y (three arrays) the sum of the steps taken from the start
+    (optimistix's Cauchy test in the step, in the max norm). A NaN step is not small."""
+    small = [jnp.abs(s) < atol + rtol * jnp.abs(y) for s, y in zip(step, offset, strict=True)]
+    return small[0] & small[1] & small[2]
 
 
 # Φ(m (B, 4), q (B, N, 4), w (B, N), params) -> (B, 3): the stationarity condition.

@@ -98,8 +98,9 @@ def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Arra
 # The default solver: Riemannian Newton with a descent safeguard, in one while_loop.
 
 
-def newton_pass(x: Array, q: Array, w: Array, w_sum: Array) -> tuple[Array, Array]:
-    """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step (B, 3) there,
+def newton_pass(x: Array, q: Array, w: Array, w_sum: Array) -> tuple[Array, tuple]:
+    """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step there (its
+    three components, each (B,)),
     for sets q (B, N, 4) with weights w (B, N) summing to w_sum (B,): one fused pass over
     the data.
 
@@ -162,24 +163,23 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
         i, trial, x, f, d, y, alpha, steps, active, done = state
         ft, dt = newton_pass(trial, q, w, w_sum)
         # NaN or ±inf anywhere in the cost or the step makes this sum non-finite.
-        ok = jnp.isfinite(ft + dt[..., 0] + dt[..., 1] + dt[..., 2])
+        ok = jnp.isfinite(ft + dt[0] + dt[1] + dt[2])
         accept = active & ok & (ft <= slack * f)
-        take = accept[..., None]
-        y = jnp.where(take, y + alpha[..., None] * d, y)
-        x = jnp.where(take, trial, x)
+        y = tuple(jnp.where(accept, yi + alpha * di, yi) for yi, di in zip(y, d, strict=True))
+        x = jnp.where(accept[..., None], trial, x)
         f = jnp.where(accept, ft, f)
-        d = jnp.where(take, dt, d)
+        d = tuple(jnp.where(accept, a, b) for a, b in zip(dt, d, strict=True))
         alpha = jnp.where(accept, jnp.ones_like(alpha), 0.5 * alpha)
         now = accept & step_is_small(dt, y, rtol, atol)
         steps = steps + active.astype(steps.dtype)
         active = active & ok & ~now
         # The next trial; for a set that has just converged, its result.
-        moved = quat.multiply(x, quat.exp(alpha[..., None] * d))
+        moved = quat.multiply(x, quat.exp(jnp.stack([alpha * di for di in d], axis=-1)))
         trial = jnp.where((active | now)[..., None], moved, trial)
         return i + 1, trial, x, f, d, y, alpha, steps, active, done | now
 
     # f = ∞ and δ = 0: the first trial is x0, accepted if its cost and step are finite.
-    zero = jnp.zeros((*batch, 3), q.dtype)
+    zero = (jnp.zeros(batch, q.dtype),) * 3
     inf = jnp.full(batch, jnp.inf, q.dtype)
     steps0 = jnp.zeros(batch, jnp.int32)
     state = (
@@ -240,7 +240,7 @@ def _reduced_step_impl(delta, q0, q, w):
         w * r.y,
         w * r.z,
     )
-    x = solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz)
+    x = jnp.stack(solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz))
     return -kin.jr_inv_apply(delta, x)
 
 

@@ -32,7 +32,6 @@ from ._input import (
     prepare_iterative,
     report_if,
     translation_mean,
-    unit,
 )
 from ._reduce import fused_sums
 from ._solve import finite_rows, implicit, step_is_small
@@ -86,20 +85,22 @@ def irls_steps(q, w, x0, skip, params, max_steps: int, rtol: float, atol: float)
         r = relative_logs(x, q)
         u = w * _irls_weights(r.theta2, *params)
         sx, sy, sz, total = fused_sums(u * r.x, u * r.y, u * r.z, u)
-        step = jnp.stack([sx, sy, sz], axis=-1) / total[..., None]
-        ok = finite_rows(step)
-        move = (active & ok)[..., None]
-        x = jnp.where(move, quat.multiply(x, quat.exp(step)), x)
-        y = jnp.where(move, y + step, y)
-        now = active & ok & step_is_small(step, y, rtol, atol)
+        inv = 1.0 / total
+        step = (sx * inv, sy * inv, sz * inv)
+        # NaN or ±inf in any component makes this sum non-finite.
+        move = active & jnp.isfinite(step[0] + step[1] + step[2])
+        x = jnp.where(move[..., None], quat.multiply(x, quat.exp(jnp.stack(step, -1))), x)
+        y = tuple(jnp.where(move, yi + si, yi) for yi, si in zip(y, step, strict=True))
+        now = move & step_is_small(step, y, rtol, atol)
         steps = steps + active.astype(steps.dtype)
-        return i + 1, x, y, steps, active & ok & ~now, done | now
+        return i + 1, x, y, steps, move & ~now, done | now
 
-    zero = jnp.zeros((*batch, 3), q.dtype)
+    zero = (jnp.zeros(batch, q.dtype),) * 3
     steps0 = jnp.zeros(batch, jnp.int32)
     state = (jnp.asarray(0), x0, zero, steps0, ~skip, skip & False)
     _, x, _, steps, _, done = jax.lax.while_loop(cond, body, state)
-    return quat.canonical(unit(x)), steps, done
+    # Products of unit quaternions: unit to rounding, no renormalisation needed.
+    return quat.canonical(x), steps, done
 
 
 # The one compiled entry point of this module (`equinox.filter_jit`: arrays traced, the

@@ -1,8 +1,8 @@
 """Benchmark: rotation averages and trajectory smoothing (smoothing/), one run, CPU.
 
 Part 1, averages of one set of N rotations (N = 100 and 10⁴; float32 and float64; RMS
-spread 0.3 rad): quaternion, chordal, geodesic (optimistix Gauss-Newton on the structured
-3-residual problem, and on the plain N residuals for comparison), robust (Huber IRLS),
+spread 0.3 rad): quaternion, chordal, geodesic (the default Newton solver, and optimistix
+Gauss-Newton on the structured 3-residual problem for comparison), robust (Huber IRLS),
 Manton's fixed point, and scipy's ``Rotation.mean`` (Markley; float64 only). Every jax
 function is jit-compiled and timed after a warm-up call; the geodesic/chordal ratio is
 taken within the same run.
@@ -33,6 +33,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from scipy.spatial.transform import Rotation
 
 import lie
@@ -71,13 +72,15 @@ def wxyz(x):
 
 
 def bench_means(sizes, repeats):
+    def gauss_newton(r):  # the previous default solver (float64 tolerances: optimistix's)
+        tol = np.float64(lie.tolerance(r.dtype, "solve"))
+        return smoothing.geodesic_mean(r, solver=optx.GaussNewton(rtol=tol, atol=tol))
+
     fns = {
         "quaternion": jax.jit(lambda r: wxyz(smoothing.quaternion_mean(r))),
         "chordal": jax.jit(lambda r: wxyz(smoothing.chordal_mean(r))),
-        "geodesic (GN, structured)": jax.jit(lambda r: wxyz(smoothing.geodesic_mean(r))),
-        "geodesic (GN, N residuals)": jax.jit(
-            lambda r: wxyz(smoothing.geodesic_mean(r, structured=False))
-        ),
+        "geodesic (Newton, default)": jax.jit(lambda r: wxyz(smoothing.geodesic_mean(r))),
+        "geodesic (optimistix GN)": jax.jit(lambda r: wxyz(gauss_newton(r))),
         "robust (Huber IRLS)": jax.jit(lambda r: wxyz(smoothing.robust_mean(r))),
         "Manton iteration": jax.jit(lambda r: wxyz(smoothing.manton_mean(r))),
     }
@@ -90,7 +93,11 @@ def bench_means(sizes, repeats):
             if dtype == jnp.float64:
                 times["scipy Rotation.mean"] = timeit(rot.mean, repeats=repeats)
             _, info = smoothing.geodesic_mean(r, return_info=True)
-            steps = int(info["num_steps"])
+            tol = np.float64(lie.tolerance(r.dtype, "solve"))
+            _, gn_info = smoothing.geodesic_mean(
+                r, solver=optx.GaussNewton(rtol=tol, atol=tol), return_info=True
+            )
+            steps = (int(info["num_steps"]), int(gn_info["num_steps"]))
             rows.append((n, jnp.dtype(dtype).name, times, steps))
     return rows
 
@@ -99,13 +106,23 @@ def print_means(rows):
     names = list(rows[0][2]) + (["scipy Rotation.mean"] if "scipy" not in rows[0][2] else [])
     names = list(dict.fromkeys(names))
     print("\n### Averages of N rotations (RMS spread 0.3 rad), µs per call\n")
-    head = "| N | dtype | " + " | ".join(names) + " | geodesic / chordal | GN steps |"
+    head = (
+        "| N | dtype | "
+        + " | ".join(names)
+        + " | geodesic / chordal | chordal / scipy | Newton passes | GN steps |"
+    )
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
-    for n, dtype, times, steps in rows:
+    for n, dtype, times, (newton, gn) in rows:
         cells = [f"{1e6 * times[k]:.0f}" if k in times else "–" for k in names]
-        ratio = times["geodesic (GN, structured)"] / times["chordal"]
-        print(f"| {n} | {dtype} | " + " | ".join(cells) + f" | {ratio:.1f}× | {steps} |")
+        ratio = times["geodesic (Newton, default)"] / times["chordal"]
+        scipy = times.get("scipy Rotation.mean")
+        vs_scipy = f"{times['chordal'] / scipy:.2f}×" if scipy else "–"
+        print(
+            f"| {n} | {dtype} | "
+            + " | ".join(cells)
+            + f" | {ratio:.1f}× | {vs_scipy} | {newton} | {gn} |"
+        )
 
 
 def scipy_smooth_loop(quat_xyzw, kernel, count):
