@@ -114,7 +114,9 @@ def prepare_weights(weights: Any, batch_shape: tuple[int, ...], dtype, name: str
     if batch_shape[-1] == 0:
         raise ValueError(f"cannot average an empty set (batch shape {batch_shape})")
     if weights is None:
-        return jnp.ones(batch_shape, dtype)
+        # numpy, not jnp: an eager jnp.ones is a compiled program of its own (a first call
+        # pays for its compilation); the means compile the arrays they are given anyway.
+        return np.ones(batch_shape, np.dtype(dtype))
     w = jnp.asarray(weights)
     if w.dtype.kind not in "biuf":
         raise ValueError(f"`{name}` must be real, got dtype {w.dtype}")
