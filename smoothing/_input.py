@@ -114,7 +114,9 @@ def prepare_weights(weights: Any, batch_shape: tuple[int, ...], dtype, name: str
     if batch_shape[-1] == 0:
         raise ValueError(f"cannot average an empty set (batch shape {batch_shape})")
     if weights is None:
-        return jnp.ones(batch_shape, dtype)
+        # numpy, not jnp: an eager jnp.ones is a compiled program of its own (a first call
+        # pays for its compilation); the means compile the arrays they are given anyway.
+        return np.ones(batch_shape, np.dtype(dtype))
     w = jnp.asarray(weights)
     if w.dtype.kind not in "biuf":
         raise ValueError(f"`{name}` must be real, got dtype {w.dtype}")
@@ -196,10 +198,11 @@ def translation_mean(t: Array | None, w: Array, bad: Array) -> Array | None:
 # Iterative means: the start and the tolerances.
 
 
-def check_init(init: Any, q: Array) -> tuple[str, Array | None]:
-    """(init_mode, q_init or None) from the public `init` argument of an iterative mean."""
+def check_init(init: Any, q: Array, default: str = "quaternion") -> tuple[str, Array | None]:
+    """(init_mode, q_init or None) from the public `init` argument of an iterative mean
+    (None: the `default` start, ``"quaternion"`` or ``"chordal"``)."""
     if init is None:
-        return "quaternion", None
+        return default, None
     if isinstance(init, str):
         if init not in ("quaternion", "chordal"):
             raise ValueError(f"`init` must be 'quaternion', 'chordal' or an SO3, got {init!r}")
@@ -260,11 +263,18 @@ class Problem(NamedTuple):
 
 
 def prepare_iterative(
-    R: Any, weights: Any, init: Any, max_steps: Any, rtol: Any, atol: Any, min_steps: int = 1
+    R: Any,
+    weights: Any,
+    init: Any,
+    max_steps: Any,
+    rtol: Any,
+    atol: Any,
+    min_steps: int = 1,
+    default_init: str = "quaternion",
 ) -> Problem:
     """`prepare` plus the start, step limit and tolerances of an iterative average."""
     q, t, cls, w = prepare(R, weights)
-    init_mode, q_init = check_init(init, q)
+    init_mode, q_init = check_init(init, q, default_init)
     steps = check_positive_int(max_steps, "max_steps", minimum=min_steps)
     rtol, atol = solver_tolerances(q.dtype, rtol, atol)
     return Problem(q, t, cls, w, init_mode, q_init, steps, rtol, atol)
