@@ -2,11 +2,19 @@
 
 Budget (the suite is dominated by XLA compile time on a small machine):
 
-- XLA compiles at backend optimisation level 0 (``XLA_FLAGS``, set here before jax starts
-  its backend): the tests check values, not speed (benchmarks run at the default level).
+- XLA compiles at backend optimisation level 0 and emits fused loops with its classic
+  (elemental) CPU emitter instead of the MLIR fusion emitters (``XLA_FLAGS``, set here
+  before jax starts its backend, and inherited by the examples' and workers' subprocesses):
+  the tests check values, not speed (benchmarks run at the default settings). The classic
+  emitter compiles this suite's programs in about half the CPU time; results may differ
+  from the default build's in the last bit, so no test compares two different compiled
+  programs bit for bit.
 - The persistent compilation cache is off, so a run measures the cold suite.
-- Two pytest-xdist workers with ``--dist loadgroup``: tests marked
-  ``pytest.mark.xdist_group(name)`` run on one worker and share its compiled programs.
+- Two pytest-xdist workers with ``--dist loadgroup``, and every test module is a group of
+  its own (unless its tests name a group with ``pytest.mark.xdist_group(name)``, which
+  several modules share): the tests of one group run on one worker and share its compiled
+  programs, module-level caches and eager dispatch. Distributing single tests instead
+  compiles the shared programs on both workers (measured: 15 % more compilations).
   ``-n N``, ``-n 0``, ``--dist`` and ``--tx`` on the command line take precedence.
 - hypothesis: 25 examples unless a test says fewer, derandomised, no deadline.
 
@@ -24,7 +32,7 @@ import pytest
 # Import the packages of this checkout (not whatever an editable install points at).
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-XLA_FLAGS = "--xla_backend_optimization_level=0"
+XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 N_WORKERS = 2
 DIST = "loadgroup"
 
@@ -54,10 +62,15 @@ def pytest_cmdline_main(config):
     """Defaults xdist to `N_WORKERS` workers, and to `DIST` whenever it distributes.
 
     Runs before xdist's own hook (both are tryfirst; this initial conftest registers
-    later, so it is called first) and only in the controlling process: workers get their
-    options from it.
+    later, so it is called first). In a worker it only switches on sending group names.
     """
-    if hasattr(config, "workerinput") or not config.pluginmanager.hasplugin("xdist"):
+    if hasattr(config, "workerinput"):
+        # A worker parses the command line again, without the options set here: it sends
+        # its tests' group names to the scheduler only if told (`pytest_configure_node`).
+        if config.workerinput.get("lietraj_loadgroup"):
+            config.option.loadgroup = True
+        return
+    if not config.pluginmanager.hasplugin("xdist"):
         return
     option = config.option
     if option.tx or config.getoption("usepdb", False):
@@ -66,3 +79,16 @@ def pytest_cmdline_main(config):
         option.numprocesses = N_WORKERS
     if option.numprocesses != 0 and option.dist == "no":
         option.dist = DIST
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """Tells each xdist worker whether the run distributes by group (see above)."""
+    node.workerinput["lietraj_loadgroup"] = node.config.option.dist == "loadgroup"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Puts every test without an ``xdist_group`` mark in its module's group (see above)."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))

@@ -304,7 +304,8 @@ def test_return_info_of_the_iterative_methods():
     assert all(v.shape == (2, T) for v in info.values())
     assert bool(np.all(np.asarray(info["converged"])))
     same = smoothing.smooth(r, K5, method="geodesic", mode="shrink")
-    np.testing.assert_array_equal(np.asarray(out.wxyz), np.asarray(same.wxyz))
+    # The same values (two compiled programs: equal up to the last bit's rounding).
+    np.testing.assert_allclose(np.asarray(out.wxyz), np.asarray(same.wxyz), rtol=0, atol=4e-16)
     _, info = smoothing.smooth(r, K5, method="robust", mode="shrink", return_info=True)
     assert info["converged"].shape == (2, T)
     with pytest.raises(ValueError, match="return_info"):
