@@ -546,3 +546,17 @@ def _spline_programs():
 # Jitted once for the whole suite (the spline is a pytree argument): one compiled program
 # per spline kind, dtype and shape of t.
 spline_everything, spline_values = _spline_programs()
+
+# The number of times every float64 `spline_everything_at` call evaluates (padded): one
+# compiled program per spline kind, shared by the contract and the kind-specific tests.
+SPLINE_TIMES = 64
+
+
+def spline_everything_at(spline, t):
+    """[q, q̇, ω, ω̇] (numpy) of `spline_everything` at times t (T,) with T ≤ `SPLINE_TIMES`,
+    evaluated at t padded with t[0] to `SPLINE_TIMES` times and cut back to T."""
+    t = np.asarray(t, np.float64)
+    if len(t) > SPLINE_TIMES:
+        raise ValueError(f"at most {SPLINE_TIMES} times, got {len(t)}")
+    padded = np.concatenate([t, np.full(SPLINE_TIMES - len(t), t[0])])
+    return [np.asarray(x)[: len(t)] for x in spline_everything(spline, padded)]

@@ -288,9 +288,11 @@ def _lbfgs(cost, init):
     # L-BFGS remembers differences of parameters: it gets the running sum of the tangent
     # steps as its "parameters" (the steps are in each point's own right-perturbation
     # frame, transported unchanged), and its line search evaluates cost(x ⊕ (p − pₖ)).
+    # A backtracking line search: the same optimum as optax's default zoom search, whose
+    # program compiles about 2.5× longer.
     import optax
 
-    opt = optax.lbfgs()
+    opt = optax.lbfgs(linesearch=optax.scale_by_backtracking_linesearch(max_backtracking_steps=20))
 
     def step(carry, _):
         params, flat, state = carry

@@ -6,7 +6,9 @@ and the time range, batched keys and times, splines built inside `vmap`, gradien
 respect to the keys and the key times, and epoch-scale times in float32.
 
 Each check compiles one program per kind (the spline is a pytree argument), and results
-are shared between tests through module-level caches.
+are shared between tests through module-level caches. The float64 evaluation
+(`spline_everything_at`) is the same compiled program as in test_splines_kinds.py: both
+modules run on one xdist worker.
 """
 
 import jax
@@ -18,13 +20,15 @@ from harness import (
     body_rate_np,
     qdist,
     relative_rotvec_np,
-    spline_everything,
+    spline_everything_at,
     spline_keys,
     spline_values,
 )
 
 import lie
 import splines
+
+pytestmark = pytest.mark.xdist_group("splines")
 
 EPOCH = 1.3e9  # seconds: epoch-scale times
 EPS = 1e-7  # half-width of the knot neighbourhoods for the continuity checks
@@ -71,13 +75,6 @@ class Query:
         return self.slices[name]
 
 
-def _reference(spline, query, t):
-    """`spline_everything` at times t (≤ len(query.t)), padded to the query's shape so that the
-    compiled program of the kind is reused."""
-    padded = np.concatenate([t, query.t[len(t) :]])
-    return [np.asarray(x)[: len(t)] for x in spline_everything(spline, jnp.asarray(padded))]
-
-
 _CACHE = {}
 
 
@@ -87,7 +84,7 @@ def _results(kind):
         times, keys = _times_keys(kind)
         s = kind.build(times, keys)
         query = Query(kind, times)
-        out = [np.asarray(x) for x in spline_everything(s, jnp.asarray(query.t))]
+        out = spline_everything_at(s, query.t)
         _CACHE[kind.name] = (times, keys, s, query, out)
     return _CACHE[kind.name]
 
@@ -231,9 +228,8 @@ def test_batched_keys_and_times(kind, shared):
     t = lo + (hi - lo) * np.random.default_rng(4).uniform(size=(*BATCH, 5))
     q, w = (np.asarray(x) for x in _batched(s, jnp.asarray(t)))
     assert q.shape == (*BATCH, 5, 4) and w.shape == (*BATCH, 5, 3)
-    query = _results(kind)[3]
     for i in np.ndindex(BATCH):
-        ref_q, _, ref_w, _ = _reference(kind.build(tb[i], keys[i]), query, t[i])
+        ref_q, _, ref_w, _ = spline_everything_at(kind.build(tb[i], keys[i]), t[i])
         assert qdist(q[i], ref_q).max() <= 1e-12
         np.testing.assert_allclose(w[i], ref_w, atol=1e-11)
 

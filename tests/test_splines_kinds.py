@@ -1,6 +1,8 @@
 """What is particular to each spline kind: independent references (scipy's RotationSpline,
 CubicSpline and BSpline), the recursion's instability, SE(3) B-splines, q / −q keys and bad
-input. The contract every kind shares is in test_splines_contract.py."""
+input. The contract every kind shares is in test_splines_contract.py, which runs on the
+same xdist worker: the float64 evaluations (`spline_everything_at`) are its compiled
+programs."""
 
 import equinox as eqx
 import jax
@@ -8,13 +10,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
-from harness import SPLINE_KINDS, qdist, spline_everything, spline_keys, spline_values
+from harness import SPLINE_KINDS, qdist, spline_everything_at, spline_keys
 from scipy.interpolate import BSpline, CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 from scipy.spatial.transform import Slerp as ScipySlerp
 
 import lie
 import splines
+
+pytestmark = pytest.mark.xdist_group("splines")
 
 KINDS = {k.name: k for k in SPLINE_KINDS}
 TIMES, KEYS = spline_keys(7)
@@ -28,7 +32,9 @@ def _scipy_spline(times, keys):
 
 
 def _values(spline, t=Q):
-    return [np.asarray(x) for x in spline_values(spline, jnp.asarray(t))]
+    """Rotation, ω and ω̇ (numpy) at times t."""
+    q, _, w, dw = spline_everything_at(spline, t)
+    return q, w, dw
 
 
 # ---------------------------------------------------------------------------------------
@@ -249,14 +255,14 @@ def test_slerp_se3_is_the_screw_motion_between_poses():
 
 @pytest.mark.parametrize("kind", [k for k in SPLINE_KINDS if k.interpolating], ids=repr)
 def test_sign_flipped_and_duplicate_keys(kind):
-    base = [np.asarray(x) for x in spline_everything(kind.build(TIMES, KEYS), jnp.asarray(Q))]
+    base = spline_everything_at(kind.build(TIMES, KEYS), Q)
     flipped = kind.build(TIMES, lie.SO3(-KEYS.wxyz))
-    q = np.asarray(spline_everything(flipped, jnp.asarray(Q))[0])
+    q = spline_everything_at(flipped, Q)[0]
     assert qdist(q, base[0]).max() <= 1e-12
     # A key repeated as −q at the next time: a standstill segment, still finite and exact.
     dup = np.asarray(KEYS.wxyz).copy()
     dup[3] = -dup[2]
-    out = [np.asarray(x) for x in spline_everything(kind.build(TIMES, lie.SO3(dup)), Q)]
+    out = spline_everything_at(kind.build(TIMES, lie.SO3(dup)), Q)
     assert all(np.all(np.isfinite(x)) for x in out)
     assert qdist(out[0][12:19], dup).max() <= 1e-10
 
