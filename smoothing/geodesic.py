@@ -99,10 +99,9 @@ def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Arra
 
 
 def newton_pass(x: Array, q: Array, w: Array, w_sum: Array) -> tuple[Array, tuple]:
-    """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step there (its
-    three components, each (B,)),
-    for sets q (B, N, 4) with weights w (B, N) summing to w_sum (B,): one fused pass over
-    the data.
+    """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step there (three
+    components, each (B,)), for sets q (B, N, 4) with weights w (B, N) summing to w_sum
+    (B,): one fused pass over the data.
 
     With ω_k = log(xᵀR_k), the gradient of f = ½ Σ w_k θ_k² along x·exp(δ) is −Σ w_k ω_k
     and its Riemannian Hessian is H = Σ w_k (I + c_k K_k²) = Σ w_k [(1 − c_k θ_k²) I +
