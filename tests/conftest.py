@@ -4,17 +4,18 @@ Budget (the suite is dominated by XLA compile time on a small machine):
 
 - XLA compiles at backend optimisation level 0 and emits fused loops with its classic
   (elemental) CPU emitter instead of the MLIR fusion emitters (``XLA_FLAGS``, set here
-  before jax starts its backend, and inherited by the examples' and workers' subprocesses):
-  the tests check values, not speed (benchmarks run at the default settings). The classic
-  emitter compiles this suite's programs in about half the CPU time; results may differ
-  from the default build's in the last bit, so no test compares two different compiled
-  programs bit for bit.
+  before jax starts its backend and inherited by subprocesses such as the sharding
+  worker): the tests check values, not speed (benchmarks run at the default settings).
+  The classic emitter compiles this suite's programs in about half the CPU time. Two
+  different compiled programs may then differ in the last bit: compare them to the
+  rounding, not bit for bit.
 - The persistent compilation cache is off, so a run measures the cold suite.
 - Two pytest-xdist workers with ``--dist loadgroup``, and every test module is a group of
   its own (unless its tests name a group with ``pytest.mark.xdist_group(name)``, which
   several modules share): the tests of one group run on one worker and share its compiled
   programs, module-level caches and eager dispatch. Distributing single tests instead
-  compiles the shared programs on both workers (measured: 15 % more compilations).
+  compiles the shared programs on both workers (measured on three spline and smoothing
+  modules: 18 % more compilations).
   ``-n N``, ``-n 0``, ``--dist`` and ``--tx`` on the command line take precedence.
 - hypothesis: 25 examples unless a test says fewer, derandomised, no deadline.
 
