@@ -24,6 +24,7 @@ rank promotion raises, so silent broadcasting between arrays of different rank i
 failure; warnings are errors (``filterwarnings`` in pyproject.toml).
 """
 
+import importlib.metadata
 import os
 import sys
 from pathlib import Path
@@ -33,7 +34,11 @@ import pytest
 # Import the packages of this checkout (not whatever an editable install points at).
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+XLA_FLAGS = "--xla_backend_optimization_level=0"
+# The classic CPU emitter's flag exists in the jaxlib versions this was measured with; XLA
+# aborts on flags it does not know, so other versions keep their default emitter.
+if importlib.metadata.version("jaxlib").startswith("0.10."):
+    XLA_FLAGS += " --xla_cpu_use_fusion_emitters=false"
 N_WORKERS = 2
 DIST = "loadgroup"
 
