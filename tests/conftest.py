@@ -88,6 +88,11 @@ def pytest_configure_node(node):
     node.workerinput["lietraj_loadgroup"] = node.config.option.dist == "loadgroup"
 
 
+def pytest_configure(config):
+    # xdist registers its mark itself; without xdist (``-p no:xdist``) the marks stay known.
+    config.addinivalue_line("markers", "xdist_group(name): run these tests on one worker")
+
+
 def pytest_collection_modifyitems(config, items):
     """Puts every test without an ``xdist_group`` mark in its module's group (see above)."""
     for item in items:
