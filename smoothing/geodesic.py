@@ -65,6 +65,15 @@ class RelativeLogs(NamedTuple):
     factor: Array  # s_k = θ_k / ‖v_k‖, so that ω_k = s_k v_k
 
 
+def _jl_inv_coefficient(r, dtype):
+    """c(θ) = (1 − (θ/2)cot(θ/2))/θ² of J_l⁻¹ = I − ½K + cK² per sample, from the
+    relative logs' quaternion parts (θ/2)cot(θ/2) = factor·w; its limit 1/12 below the
+    small-angle threshold (double where: the unused branch stays finite)."""
+    small = r.theta2 < lie.tolerance(dtype, "small_angle")
+    t2_safe = jnp.where(small, jnp.ones_like(r.theta2), r.theta2)
+    return jnp.where(small, 1.0 / 12.0, (1.0 - 0.5 * r.factor * r.w) / t2_safe)
+
+
 def relative_logs(centre: Array, q: Array) -> RelativeLogs:
     """log(centre⁻¹ q_k) for centres (*b, 4) and quaternions q (*b, N, 4) of any non-zero
     norm (the log is scale invariant), as component arrays (*b, N)."""
@@ -114,9 +123,7 @@ def newton_pass(x: Array, q: Array, w: Array, w_sum: Array) -> tuple[Array, tupl
     # (θ/2)cot(θ/2) = s·w/2 (tan(θ/2) = ‖v‖/w, s = θ/‖v‖). c's cancellation error ε/θ²
     # costs O(ε) in H (it enters as cθ² and cωωᵀ), and its limit 1/12 serves below the
     # small-angle threshold. Double where: the unused branch stays finite.
-    small = r.theta2 < lie.tolerance(q.dtype, "small_angle")
-    t2_safe = jnp.where(small, jnp.ones_like(r.theta2), r.theta2)
-    c = jnp.where(small, 1.0 / 12.0, (1.0 - 0.5 * r.factor * r.w) / t2_safe)
+    c = _jl_inv_coefficient(r, q.dtype)
     wc = w * c
     hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost = fused_sums(
         wc * r.x * r.x,
@@ -223,9 +230,7 @@ def _reduced_step_impl(delta, q0, q, w):
     # through βθ² and βωωᵀ, so its cancellation error ε/θ² near 0 costs O(ε) in H and the
     # limit 1/12 serves below the small-angle threshold.
     # Double-where: keep the unused branch finite so that its gradient is not NaN.
-    small = r.theta2 < lie.tolerance(q.dtype, "small_angle")
-    t2_safe = jnp.where(small, jnp.ones_like(r.theta2), r.theta2)
-    c = jnp.where(small, 1.0 / 12.0, (1.0 - 0.5 * r.factor * r.w) / t2_safe)
+    c = _jl_inv_coefficient(r, q.dtype)
     wb = w * (2.0 * c - c * c * r.theta2 - 0.25)
     diag, hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz = fused_sums(
         w - wb * r.theta2,

@@ -265,7 +265,13 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
 
 
 def _residual(w: Array, sys: _System) -> Array:
-    """The scaled C² conditions F(ω), shape (S + 1, 3); F is quadratic in ω.
+    """The scaled C² conditions F(ω), shape (S + 1, 3) (see `_residual_terms`)."""
+    return _residual_terms(w, sys)[0]
+
+
+def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
+    """The scaled C² conditions F(ω), shape (S + 1, 3), and ‖row k's quadratic term‖∞
+    (S + 1,) (0 at the first key and at clamped ends); F is quadratic in ω.
 
     Segment i contributes 4ω_i + 2J_r(r_i)⁻¹ω_{i+1} − 6r_i/h_i (−2b_i/h_i, ω̇ at its start)
     to row i and 2J_r(r_i)ω_i + 4ω_{i+1} − 6r_i/h_i + h_i C(r_i, J_r(r_i)⁻¹ω_{i+1})
@@ -276,15 +282,18 @@ def _residual(w: Array, sys: _System) -> Array:
     secant = 6.0 * r / h
     start = 4.0 * w[:-1] + 2.0 * x - secant
     end = 2.0 * kin.jr_apply(r, w[:-1]) + 4.0 * w[1:] - secant
-    end = end + h * kin.jr_derivative_apply(r, x)
+    quad = h * kin.jr_derivative_apply(r, x)
+    end = end + quad
     z = jnp.zeros((1, 3), w.dtype)
     out = sys.w_start[:, None] * jnp.concatenate([start, z])
     out = out + sys.w_end[:, None] * jnp.concatenate([z, end])
+    size = jnp.concatenate([z[:, 0], jnp.max(jnp.abs(sys.w_end[1:, None] * quad), axis=-1)])
     if sys.ends is not None:
         out = jnp.concatenate(
             [4.0 * (w[:1] - sys.ends[:1]), out[1:-1], 4.0 * (w[-1:] - sys.ends[1:])]
         )
-    return out
+        size = size.at[-1].set(0.0)
+    return out, size
 
 
 def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
@@ -343,14 +352,6 @@ _STAGE_TOL = 1e-2
 _MIN_INCREMENT = 1e-4
 
 
-def _quadratic_size(w: Array, sys: _System) -> Array:
-    """‖row k's quadratic term‖∞ at ω (0 at the first key and at clamped ends), (S + 1,)."""
-    r, h = sys.r, sys.h[:, None]
-    quad = sys.w_end[1:, None] * h * kin.jr_derivative_apply(r, kin.jr_inv_apply(r, w[1:]))
-    size = jnp.concatenate([jnp.zeros((1,), w.dtype), jnp.max(jnp.abs(quad), axis=-1)])
-    return size if sys.ends is None else size.at[-1].set(0.0)
-
-
 def _scaled(sys: _System, s: Array) -> _System:
     """The system with every key step (and clamped end velocity) multiplied by s."""
     r = sys.r * s
@@ -386,11 +387,11 @@ def _newton(sys: _System, tol: float, max_steps: int):
     def body(state):
         k, k_stage, s_good, s_try, ds, w_good, w, _, _ = state
         sub = _scaled(sys, s_try)
-        f = _residual(w, sub)
+        f, quad = _residual_terms(w, sub)
         step = _block_solve(*_jacobian(w, sub), -f)
         f_full = _residual(w + step, sub)
         scale = _scale(w, sub)
-        nu = (scale + _QUADRATIC_WEIGHT * _quadratic_size(w, sub))[:, None]
+        nu = (scale + _QUADRATIC_WEIGHT * quad)[:, None]
         fs, gs = f / nu, f_full / nu
         a, b, c = jnp.sum(fs * fs), jnp.sum(fs * gs), jnp.sum(gs * gs)
         t = 1.0 - alphas
