@@ -86,19 +86,25 @@ def non_negative(name: str, value: float) -> float:
     return value
 
 
-def add_noise(poses: SE3, key, rot_sigma_rad: float, trans_sigma: float) -> SE3:
+def add_noise(poses: SE3, seed, rot_sigma_rad: float, trans_sigma: float) -> SE3:
     """Right-multiplies exp(σ_R ε) with ε ~ N(0, I₃) and adds σ_t N(0, I₃) to positions.
 
-    σ_R is the standard deviation per axis, so the RMS rotation error is √3 σ_R.
+    σ_R is the standard deviation per axis, so the RMS rotation error is √3 σ_R. `seed` is
+    an int or a `numpy.random.Generator`: the normals are drawn on the host by numpy (no
+    sampler to compile), and the perturbation is one compiled program.
     """
     non_negative("the rotation noise sigma", rot_sigma_rad)
     non_negative("the translation noise sigma", trans_sigma)
-    k1, k2 = jax.random.split(key)
-    shape = (*poses.batch_shape, 3)
-    eps_r = jax.random.normal(k1, shape, poses.dtype)
-    eps_t = jax.random.normal(k2, shape, poses.dtype)
-    rot = poses.rotation @ SO3.exp(rot_sigma_rad * eps_r)
-    return SE3(rot, poses.translation + trans_sigma * eps_t)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    dtype = np.dtype(poses.dtype)
+    eps = rng.standard_normal((2, *poses.batch_shape, 3)).astype(dtype)
+    return _perturb(poses, eps, dtype.type(rot_sigma_rad), dtype.type(trans_sigma))
+
+
+@jax.jit
+def _perturb(poses: SE3, eps, rot_sigma_rad, trans_sigma) -> SE3:
+    rot = poses.rotation @ SO3.exp(rot_sigma_rad * eps[0])
+    return SE3(rot, poses.translation + trans_sigma * eps[1])
 
 
 def rmse(estimate, reference) -> tuple[float, float, np.ndarray]:

@@ -73,7 +73,7 @@ def synthetic_estimate(ref: Trajectory, args) -> Trajectory:
     """Every third reference pose, noisy, in another frame, with a clock offset."""
     sub = ref[::3]
     sig_r = np.deg2rad(args.noise_deg)
-    noisy = add_noise(sub.poses, jax.random.PRNGKey(args.seed), sig_r, args.noise_cm / 100)
+    noisy = add_noise(sub.poses, args.seed, sig_r, args.noise_cm / 100)
     frame = Sim3(SO3.exp(jnp.array([0.1, -0.3, 1.2])), jnp.array([0.5, -2.0, 0.3]))
     return Trajectory(sub.timestamps + args.shift, frame.apply_to(noisy))
 

@@ -64,7 +64,7 @@ def main(argv=None) -> dict:
     t = t_all[idx]
     truth = traj.poses[jnp.asarray(idx)]
     sig_r, sig_t = np.deg2rad(args.rot_sigma_deg), args.trans_sigma_cm / 100
-    noisy = add_noise(truth, jax.random.PRNGKey(args.seed), sig_r, sig_t)
+    noisy = add_noise(truth, rng, sig_r, sig_t)
     gaps = np.diff(t)
     print(
         f"{t.size} samples over {t[-1] - t[0]:.1f} s, spacing {1e3 * gaps.min():.0f}–"

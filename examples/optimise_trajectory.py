@@ -146,14 +146,12 @@ def main(argv=None) -> dict:
     idx, t, t_all = make_samples(traj, args, rng)
     truth = traj.poses[jnp.asarray(idx)]
     sig_r, sig_t = np.deg2rad(args.rot_sigma_deg), args.trans_sigma_cm / 100
-    keys = jax.random.split(jax.random.PRNGKey(args.seed), args.seeds)
     n = t.size
     outlier = rng.uniform(size=(args.seeds, n)) < args.outliers
     noisy_list = []
     for s in range(args.seeds):
-        k1, k2 = jax.random.split(keys[s])
-        normal = add_noise(truth, k1, sig_r, sig_t)
-        wild = add_noise(truth, k2, 15 * sig_r, 15 * sig_t)
+        normal = add_noise(truth, rng, sig_r, sig_t)
+        wild = add_noise(truth, rng, 15 * sig_r, 15 * sig_t)
         noisy_list.append(
             jax.tree_util.tree_map(
                 lambda a, b, o=outlier[s]: jnp.where(o[:, None], b, a), normal, wild

@@ -129,7 +129,7 @@ def main(argv=None) -> dict:
         truth = ref.poses[:n]
         sig_r = np.deg2rad(args.rot_sigma_deg)
         sig_t = args.trans_sigma_cm / 100
-        noisy = add_noise(truth, jax.random.PRNGKey(args.seed), sig_r, sig_t)
+        noisy = add_noise(truth, args.seed, sig_r, sig_t)
         truth_at = truth
         pick = np.arange(n)
         label = f"noise σ = {args.rot_sigma_deg}°, {args.trans_sigma_cm} cm per axis"

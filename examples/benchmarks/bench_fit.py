@@ -66,7 +66,7 @@ def child(case: str) -> None:
     ref = load_tum(EMBEDDED)
     n = spec["n"] or len(ref)
     t = ref.timestamps[:n]
-    noisy = add_noise(ref.poses[:n], jax.random.PRNGKey(0), np.deg2rad(1.0), 0.01)
+    noisy = add_noise(ref.poses[:n], 0, np.deg2rad(1.0), 0.01)
     poses = noisy if spec["se3"] else noisy.rotation
     jax.block_until_ready(poses)
 

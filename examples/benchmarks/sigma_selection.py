@@ -44,9 +44,8 @@ def main(argv=None) -> dict:
     if args.est is None:
         t, truth = ref.timestamps, ref.poses
         noisy = add_noise(
-            truth, jax.random.PRNGKey(args.seed), np.deg2rad(args.rot_sigma_deg),
-            args.trans_sigma_cm / 100,
-        )  # fmt: skip
+            truth, args.seed, np.deg2rad(args.rot_sigma_deg), args.trans_sigma_cm / 100
+        )
         pick = np.arange(len(t))
         what = f"{args.ref} + noise {args.rot_sigma_deg}°, {args.trans_sigma_cm} cm per axis"
     else:
