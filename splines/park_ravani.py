@@ -112,35 +112,75 @@ def _hermite(r: Array, h: Array, w: Array):
 
 
 def _mm(a: Array, b: Array) -> Array:
-    """Batched small matrix product (*, i, j) @ (*, j, k), written as one fusible sum."""
-    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+    """Batched small matrix product (*, i, j) @ (*, j, k), written out over j (XLA's CPU
+    backend turns a reduction over a tiny axis into a slow library call: 10× here)."""
+    out = a[..., :, 0, None] * b[..., None, 0, :]
+    for j in range(1, a.shape[-1]):
+        out = out + a[..., :, j, None] * b[..., None, j, :]
+    return out
 
 
-def _inv3(a: Array) -> Array:
-    """Inverse of 3×3 matrices (*, 3, 3) by the adjugate (the blocks are well conditioned)."""
+def _mv(a: Array, x: Array) -> Array:
+    """Batched matrix-vector product (*, i, j) @ (*, j), written out over j."""
+    out = a[..., :, 0] * x[..., None, 0]
+    for j in range(1, a.shape[-1]):
+        out = out + a[..., :, j] * x[..., None, j]
+    return out
+
+
+def _quadratic_tensor(r: Array) -> Array:
+    """T (S, 3, 3, 3), symmetric in its last two axes, with C(r_i, x)_a = Σ_jk T_iajk x_j x_k.
+
+    C(p, ·) (`lie.kinematics.jr_derivative_apply`) is a quadratic form in its second
+    argument, so it is fixed by its values at e_j and e_j + e_k (polarisation); computed once
+    per key sequence, the Newton steps then evaluate C and ∂C/∂x without trigonometry.
+    """
+    e = jnp.eye(3, dtype=r.dtype)
+    pairs = ((0, 1), (0, 2), (1, 2))
+    xs = jnp.concatenate([e, jnp.stack([e[j] + e[k] for j, k in pairs])])
+    c = kin.jr_derivative_apply(r[:, None, :], jnp.broadcast_to(xs, (r.shape[0], 6, 3)))
+    t: list[list[Any]] = [[c[:, j] if j == k else None for k in range(3)] for j in range(3)]
+    for m, (j, k) in enumerate(pairs):
+        t[j][k] = t[k][j] = 0.5 * (c[:, 3 + m] - c[:, j] - c[:, k])
+    return jnp.stack([jnp.stack(row, axis=-1) for row in t], axis=-2)
+
+
+def _mm_t(a: Array, b: Array) -> Array:
+    """Small matrix products with the batch axes last: (i, j, *B) @ (j, k, *B) → (i, k, *B).
+
+    The block solve keeps its 3×3 blocks in this layout, so that every operation runs over
+    contiguous batch vectors (with 3 × 3 as the last axes XLA's CPU code vectorises over
+    axes of length 3: about 1.5× slower here)."""
+    out = a[:, 0, None] * b[None, 0]
+    for j in range(1, a.shape[1]):
+        out = out + a[:, j, None] * b[None, j]
+    return out
+
+
+def _inv3_t(a: Array) -> Array:
+    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned)."""
     c = [
         [
-            a[..., (i + 1) % 3, (j + 1) % 3] * a[..., (i + 2) % 3, (j + 2) % 3]
-            - a[..., (i + 1) % 3, (j + 2) % 3] * a[..., (i + 2) % 3, (j + 1) % 3]
+            a[(i + 1) % 3, (j + 1) % 3] * a[(i + 2) % 3, (j + 2) % 3]
+            - a[(i + 1) % 3, (j + 2) % 3] * a[(i + 2) % 3, (j + 1) % 3]
             for j in range(3)
         ]
         for i in range(3)
     ]
-    det = a[..., 0, 0] * c[0][0] + a[..., 0, 1] * c[0][1] + a[..., 0, 2] * c[0][2]
-    adj = jnp.stack([jnp.stack([c[0][i], c[1][i], c[2][i]], axis=-1) for i in range(3)], -2)
-    return adj / det[..., None, None]
+    inv_det = 1.0 / (a[0, 0] * c[0][0] + a[0, 1] * c[0][1] + a[0, 2] * c[0][2])
+    return jnp.stack([jnp.stack([c[j][i] * inv_det for j in range(3)]) for i in range(3)])
 
 
 def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
-    """Block Thomas elimination along axis 0, vectorised over axis 1.
+    """Block Thomas elimination along axis 0, vectorised over the last axis.
 
     Arguments:
-        lower, diag, upper: blocks (m, P, 3, 3) of P independent block-tridiagonal
+        lower, diag, upper: blocks (m, 3, 3, P) of P independent block-tridiagonal
             systems (lower[0] and upper[m − 1] are ignored).
-        rhs: right-hand sides (m, P, 3, k).
+        rhs: right-hand sides (m, 3, k, P).
 
     Returns:
-        The solutions, shape (m, P, 3, k).
+        The solutions, shape (m, 3, k, P).
     """
     zero_x = jnp.zeros(diag.shape[1:], diag.dtype)
     zero_y = jnp.zeros(rhs.shape[1:], rhs.dtype)
@@ -148,8 +188,8 @@ def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
     def forward(carry, row):
         x_prev, y_prev = carry
         low, d, up, b = row
-        inv = _inv3(d - _mm(low, x_prev))
-        x, y = _mm(inv, up), _mm(inv, b - _mm(low, y_prev))
+        inv = _inv3_t(d - _mm_t(low, x_prev))
+        x, y = _mm_t(inv, up), _mm_t(inv, b - _mm_t(low, y_prev))
         return (x, y), (x, y)
 
     lower = lower.at[0].set(0.0)
@@ -157,7 +197,7 @@ def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
 
     def backward(nxt, row):
         xk, yk = row
-        out = yk - _mm(xk, nxt)
+        out = yk - _mm_t(xk, nxt)
         return out, out
 
     _, sol = jax.lax.scan(backward, zero_y, (x, y), reverse=True)
@@ -173,21 +213,11 @@ _CHUNK = 16
 _DIRECT_ROWS = 128
 
 
-def _chunk(n: int) -> int:
-    """Rows per chunk of the partitioned solve (all rows in one chunk for small n)."""
-    return n if n <= _CHUNK else _CHUNK
-
-
 def _block_solve(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
     """Solves a block-tridiagonal system with 3×3 blocks; O(n) work, O(log n) scans.
 
     Row k reads lower[k] x_{k−1} + diag[k] x_k + upper[k] x_{k+1} = rhs[k] (lower[0] and
-    upper[n − 1] must be zero). Up to `_DIRECT_ROWS` rows: one block Thomas elimination.
-    Otherwise the rows are split into P chunks of m rows with one separator row after each
-    chunk; the chunks are eliminated in parallel (block Thomas,
-    `_thomas`), which leaves a block-tridiagonal system in the separators (their Schur
-    complement, diagonally dominant when the matrix is), solved the same way (recursively
-    while it has more than `_CHUNK` rows, then by block Thomas).
+    upper[n − 1] must be zero). See `_block_solve_t`.
 
     Arguments:
         lower, diag, upper: (n, 3, 3) blocks.
@@ -196,48 +226,65 @@ def _block_solve(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
     Returns:
         x, shape (n, 3).
     """
-    n = diag.shape[0]
+    t = functools.partial(jnp.transpose, axes=(1, 2, 0))
+    return _block_solve_t(t(lower), t(diag), t(upper), rhs.T).T
+
+
+def _block_solve_t(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
+    """`_block_solve` with the row axis last: blocks (3, 3, n), rhs and x (3, n).
+
+    Up to `_DIRECT_ROWS` rows: one block Thomas elimination. Otherwise the rows are split
+    into P chunks of m rows with one separator row after each chunk; the chunks are
+    eliminated in parallel (block Thomas, `_thomas`), which leaves a block-tridiagonal
+    system in the separators (their Schur complement, diagonally dominant when the matrix
+    is), solved the same way (recursively).
+    """
+    n = diag.shape[-1]
+    dtype = diag.dtype
     if n <= _DIRECT_ROWS:
-        one = _thomas(lower[:, None], diag[:, None], upper[:, None], rhs[:, None, :, None])
-        return one[:, 0, :, 0]
-    m = _chunk(n)
+
+        def rows_one(x):  # (..., n) -> (n, ..., 1)
+            return jnp.moveaxis(x, -1, 0)[..., None]
+
+        one = _thomas(rows_one(lower), rows_one(diag), rows_one(upper), rows_one(rhs[:, None]))
+        return jnp.moveaxis(one[:, :, 0, 0], 0, -1)
+    m = _CHUNK
     p = -(-(n + 1) // (m + 1))
     pad = p * (m + 1) - n
-    dtype = diag.dtype
-    eye = jnp.broadcast_to(jnp.eye(3, dtype=dtype), (pad, 3, 3))
-    zero = jnp.zeros((pad, 3, 3), dtype)
 
-    def rows(x, fill):
-        return jnp.concatenate([x, fill]).reshape(p, m + 1, *x.shape[1:])
+    def rows(x, fill):  # (..., n) -> (m + 1, ..., P): row j(m + 1) + i at [i, ..., j]
+        x = jnp.concatenate([x, fill], axis=-1).reshape(*x.shape[:-1], p, m + 1)
+        return jnp.moveaxis(x, -1, 0)
 
+    zero = jnp.zeros((3, 3, pad), dtype)
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=dtype)[..., None], (3, 3, pad))
     low, d, up = rows(lower, zero), rows(diag, eye), rows(upper, zero)
-    b = rows(rhs, jnp.zeros((pad, 3), dtype))
-    # Chunks (P, m): right-hand sides [b, −lower at the first row, −upper at the last].
-    cl, cd, cu, cb = low[:, :m], d[:, :m], up[:, :m], b[:, :m]
-    spike_l = jnp.zeros((p, m, 3, 3), dtype).at[:, 0].set(-cl[:, 0])
-    spike_u = jnp.zeros((p, m, 3, 3), dtype).at[:, m - 1].set(-cu[:, m - 1])
-    local_rhs = jnp.concatenate([cb[..., None], spike_l, spike_u], axis=-1)
-    local = jnp.swapaxes(_thomas(*(jnp.swapaxes(x, 0, 1) for x in (cl, cd, cu, local_rhs))), 0, 1)
-    y, v, w = local[..., 0], local[..., 1:4], local[..., 4:7]  # (P, m, 3), (P, m, 3, 3) ×2
+    b = rows(rhs, jnp.zeros((3, pad), dtype))  # (m + 1, 3, P)
+    # Chunks (m, …, P): right-hand sides [b, −lower at the first row, −upper at the last].
+    cl, cd, cu, cb = low[:m], d[:m], up[:m], b[:m]
+    spike_l = jnp.zeros((m, 3, 3, p), dtype).at[0].set(-cl[0])
+    spike_u = jnp.zeros((m, 3, 3, p), dtype).at[m - 1].set(-cu[m - 1])
+    local = _thomas(cl, cd, cu, jnp.concatenate([cb[:, :, None], spike_l, spike_u], axis=2))
+    y, v, w = local[:, :, 0], local[:, :, 1:4], local[:, :, 4:7]  # (m, 3, P), (m, 3, 3, P)
     # Separator j (after chunk j) couples the last row of chunk j and the first of j + 1;
     # chunk j's rows are y + v x_{s(j−1)} + w x_{s(j)}.
-    sa, sd, sc, sb = low[:, m], d[:, m], up[:, m], b[:, m]
-    zero1 = jnp.zeros((1, 3, 3), dtype)
-    v_next = jnp.concatenate([v[1:, 0], zero1])
-    w_next = jnp.concatenate([w[1:, 0], zero1])
-    y_next = jnp.concatenate([y[1:, 0], jnp.zeros((1, 3), dtype)])
-    r_low = _mm(sa, v[:, m - 1])
-    r_diag = sd + _mm(sa, w[:, m - 1]) + _mm(sc, v_next)
-    r_up = _mm(sc, w_next)
-    r_rhs = sb - _mm(sa, y[:, m - 1, :, None])[..., 0] - _mm(sc, y_next[..., None])[..., 0]
-    if p > _CHUNK:
-        sep = _block_solve(r_low, r_diag, r_up, r_rhs)
-    else:
-        sep = _thomas(r_low[:, None], r_diag[:, None], r_up[:, None], r_rhs[:, None, :, None])
-        sep = sep[:, 0, :, 0]  # (P, 3)
-    sep_prev = jnp.concatenate([jnp.zeros((1, 3), dtype), sep[:-1]])
-    x = y + _mm(v, sep_prev[:, None, :, None])[..., 0] + _mm(w, sep[:, None, :, None])[..., 0]
-    return jnp.concatenate([x, sep[:, None]], axis=1).reshape(-1, 3)[:n]
+    sa, sd, sc, sb = low[m], d[m], up[m], b[m]
+
+    def after(x):  # x at chunk j + 1, zero after the last
+        return jnp.concatenate([x[..., 1:], jnp.zeros_like(x[..., :1])], axis=-1)
+
+    v_next, w_next, y_next = after(v[0]), after(w[0]), after(y[0])
+    r_low = _mm_t(sa, v[m - 1])
+    r_diag = sd + _mm_t(sa, w[m - 1]) + _mm_t(sc, v_next)
+    r_up = _mm_t(sc, w_next)
+    r_rhs = sb - _mm_t(sa, y[m - 1][:, None])[:, 0] - _mm_t(sc, y_next[:, None])[:, 0]
+    sep = _block_solve_t(r_low, r_diag, r_up, r_rhs)  # (3, P)
+    sep_prev = jnp.concatenate([jnp.zeros_like(sep[:, :1]), sep[:, :-1]], axis=-1)
+    x = y
+    for j in range(3):
+        x = x + v[:, :, j] * sep_prev[None, j : j + 1] + w[:, :, j] * sep[None, j : j + 1]
+    out = jnp.concatenate([x, sep[None]], axis=0)  # (m + 1, 3, P)
+    return jnp.moveaxis(out, 0, -1).reshape(3, -1)[:, :n]
 
 
 class _System(NamedTuple):
@@ -247,6 +294,7 @@ class _System(NamedTuple):
     h: Array  # (S,) segment lengths
     jr: Array  # (S, 3, 3) J_r(r_i)
     jr_inv: Array  # (S, 3, 3) J_r(r_i)⁻¹
+    quad: Array  # (S, 3, 3, 3) h_i T(r_i): h_i C(r_i, x) = Σ_jk quad_ajk x_j x_k
     w_start: Array  # (S + 1,) weight of the segment starting at key k in row k
     w_end: Array  # (S + 1,) weight of the segment ending at key k in row k
     ends: Array | None  # (2, 3) clamped end velocities, or None (natural ends)
@@ -261,7 +309,8 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
     w_start = jnp.concatenate([one, h[:-1] / total, 0.0 * one])
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
     jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)  # J_r(r) = J_l(−r)
-    return _System(r, h, jr, jr_inv, w_start, w_end, ends)
+    quad = h[:, None, None, None] * _quadratic_tensor(r)
+    return _System(r, h, jr, jr_inv, quad, w_start, w_end, ends)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -278,11 +327,11 @@ def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
     (ω̇ at its end) to row i + 1.
     """
     r, h = sys.r, sys.h[:, None]
-    x = kin.jr_inv_apply(r, w[1:])
+    x = _mv(sys.jr_inv, w[1:])
     secant = 6.0 * r / h
     start = 4.0 * w[:-1] + 2.0 * x - secant
-    end = 2.0 * kin.jr_apply(r, w[:-1]) + 4.0 * w[1:] - secant
-    quad = h * kin.jr_derivative_apply(r, x)
+    end = 2.0 * _mv(sys.jr, w[:-1]) + 4.0 * w[1:] - secant
+    quad = _mv(_contract(sys.quad, x), x)
     end = end + quad
     z = jnp.zeros((1, 3), w.dtype)
     out = sys.w_start[:, None] * jnp.concatenate([start, z])
@@ -298,12 +347,11 @@ def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
 
 def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
     """The blocks (lower, diag, upper) of ∂F/∂ω, each (S + 1, 3, 3)."""
-    r, h = sys.r, sys.h[:, None, None]
-    x = kin.jr_inv_apply(r, w[1:])
-    dc = jax.vmap(jax.jacfwd(kin.jr_derivative_apply, argnums=1))(r, x)
+    x = _mv(sys.jr_inv, w[1:])
+    dc = 2.0 * _contract(sys.quad, x)  # h ∂C/∂x
     zero = jnp.zeros((1, 3, 3), w.dtype)
     eye = jnp.eye(3, dtype=w.dtype)
-    quad = jnp.concatenate([zero, h * _mm(dc, sys.jr_inv)])
+    quad = jnp.concatenate([zero, _mm(dc, sys.jr_inv)])
     lower = sys.w_end[:, None, None] * jnp.concatenate([zero, 2.0 * sys.jr])
     diag = 4.0 * eye[None] + sys.w_end[:, None, None] * quad
     upper = sys.w_start[:, None, None] * jnp.concatenate([2.0 * sys.jr_inv, zero])
@@ -313,6 +361,14 @@ def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
         diag = jnp.concatenate([four, diag[1:-1], four])
         upper = jnp.concatenate([zero, upper[1:-1], zero])
     return lower, diag, upper
+
+
+def _contract(t: Array, x: Array) -> Array:
+    """Σ_k t_ajk x_k, shape (S, 3, 3), for t (S, 3, 3, 3) and x (S, 3)."""
+    out = t[..., 0] * x[:, None, None, 0]
+    for k in (1, 2):
+        out = out + t[..., k] * x[:, None, None, k]
+    return out
 
 
 def _transpose(lower: Array, diag: Array, upper: Array) -> tuple[Array, Array, Array]:
@@ -356,8 +412,9 @@ def _scaled(sys: _System, s: Array) -> _System:
     """The system with every key step (and clamped end velocity) multiplied by s."""
     r = sys.r * s
     jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)
+    quad = sys.h[:, None, None, None] * _quadratic_tensor(r)
     ends = None if sys.ends is None else sys.ends * s
-    return sys._replace(r=r, jr=jr, jr_inv=jr_inv, ends=ends)
+    return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends)
 
 
 def _newton(sys: _System, tol: float, max_steps: int):
@@ -386,7 +443,8 @@ def _newton(sys: _System, tol: float, max_steps: int):
 
     def body(state):
         k, k_stage, s_good, s_try, ds, w_good, w, _, _ = state
-        sub = _scaled(sys, s_try)
+        # At s = 1 (the direct attempt, the last stage) the system needs no rebuilding.
+        sub = jax.lax.cond(s_try == 1.0, lambda: sys, lambda: _scaled(sys, s_try))
         f, quad = _residual_terms(w, sub)
         step = _block_solve(*_jacobian(w, sub), -f)
         f_full = _residual(w + step, sub)
