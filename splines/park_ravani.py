@@ -301,6 +301,11 @@ class _System(NamedTuple):
 
 
 def _system(r: Array, h: Array, ends: Array | None) -> _System:
+    """The system of `_base_system` with its J_r, J_r⁻¹ and quadratic tensor."""
+    return _scaled(_base_system(r, h, ends), 1.0)
+
+
+def _base_system(r: Array, h: Array, ends: Array | None) -> _System:
     """Row k of the scaled equations is row k of docs/design.md §4.4 times
     h_{k−1}h_k/(2(h_{k−1} + h_k)) (h_0/2 and h_{S−1}/2 at the ends): the diagonal blocks
     are 4I plus the quadratic term, and the rows are in units of angular velocity."""
@@ -308,9 +313,8 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
     total = h[:-1] + h[1:]
     w_start = jnp.concatenate([one, h[:-1] / total, 0.0 * one])
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
-    jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)  # J_r(r) = J_l(−r)
-    quad = h[:, None, None, None] * _quadratic_tensor(r)
-    return _System(r, h, jr, jr_inv, quad, w_start, w_end, ends)
+    zero = jnp.zeros((*r.shape, 3), r.dtype)  # J_r, J_r⁻¹, the tensor: see `_scaled`
+    return _System(r, h, zero, zero, jnp.zeros((*r.shape, 3, 3), r.dtype), w_start, w_end, ends)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -438,13 +442,13 @@ def _newton(sys: _System, tol: float, max_steps: int):
     zero_w = jnp.zeros((n, 3), dtype)
 
     def cond(state):
-        k, done = state[0], state[-2]
+        k, done = state[0], state[7]
         return (k < max_steps) & ~done
 
     def body(state):
-        k, k_stage, s_good, s_try, ds, w_good, w, _, _ = state
-        # At s = 1 (the direct attempt, the last stage) the system needs no rebuilding.
-        sub = jax.lax.cond(s_try == 1.0, lambda: sys, lambda: _scaled(sys, s_try))
+        k, k_stage, s_good, s_try, ds, w_good, w, _, _, s_built, built = state
+        # The system is rebuilt only when the continuation changes s (most solves: once).
+        sub = jax.lax.cond(s_try == s_built, lambda: built, lambda: _scaled(sys, s_try))
         f, quad = _residual_terms(w, sub)
         step = _block_solve(*_jacobian(w, sub), -f)
         f_full = _residual(w + step, sub)
@@ -479,7 +483,10 @@ def _newton(sys: _System, tol: float, max_steps: int):
         worst = jnp.where(converged, -1, jnp.argmax(ratio))
         done = converged | gave_up
         w_out = jnp.where(converged, w_next, w_new)
-        return (k + 1, k_stage_new, s_good_new, s_try_new, ds_new, w_good_new, w_out, done, worst)
+        return (
+            k + 1, k_stage_new, s_good_new, s_try_new, ds_new, w_good_new, w_out, done, worst,
+            s_try, sub,
+        )  # fmt: skip
 
     state = (
         jnp.asarray(0),
@@ -491,8 +498,10 @@ def _newton(sys: _System, tol: float, max_steps: int):
         zero_w,
         jnp.asarray(False),
         jnp.asarray(0),
+        jnp.asarray(-1.0, dtype),
+        sys,
     )
-    k, _, s_good, _, _, _, w, _, worst = jax.lax.while_loop(cond, body, state)
+    k, _, s_good, _, _, _, w, _, worst, _, _ = jax.lax.while_loop(cond, body, state)
     ok = (s_good == 1.0) & (worst < 0) & jnp.all(jnp.isfinite(w))
     return w, k, ok, worst
 
@@ -520,10 +529,10 @@ def _optimistix(sys: _System, tol: float, max_steps: int, solver):
 @functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
 def _knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
     """Knot velocities solving F(ω) = 0, and (steps, converged, worst key)."""
-    sys = _system(r, h, ends)
     if solver is None:
-        w, k, ok, worst = _newton(sys, tol, max_steps)
+        w, k, ok, worst = _newton(_base_system(r, h, ends), tol, max_steps)
     else:
+        sys = _system(r, h, ends)
         w, k, ok, worst = _optimistix(sys, tol, max_steps, solver)
     w = jnp.where(ok, w, jnp.nan)
     return w, (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
