@@ -22,6 +22,7 @@ from . import quaternion as quaternion
 from ._base import Group as Group
 from ._base import concatenate as concatenate
 from ._base import stack as stack
+from ._compile import compiler_options as compiler_options
 from ._numerics import tolerance as tolerance
 from ._polar import nearest_rotation_matrix as nearest_rotation_matrix
 from .manifold import rminus as rminus
@@ -50,6 +51,7 @@ __all__ = [
     "SO3",
     "Group",
     "checks",
+    "compiler_options",
     "concatenate",
     "euler",
     "geodesic_distance",

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import Any, NamedTuple, TypeVar, cast
@@ -86,16 +87,43 @@ S = TypeVar("S", bound="AbstractSpline")
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-def compiled(fn: F) -> F:
+def compiled(fn: F | None = None, *, solver: bool = False) -> Any:
     """Compiles `fn` once per argument structure (`equinox.filter_jit`): arrays are traced,
     everything else (methods, tolerances, solver objects) is static.
 
     The one compile wrapper of the package: the evaluation core and each kind's
     precomputation use it. Eagerly, JAX would otherwise dispatch and compile every
     primitive separately (seconds for a spline's first call); inside a caller's `jit` the
-    wrapped function inlines into the caller's program.
+    wrapped function inlines into the caller's program. ``solver=True`` (as a decorator
+    ``@compiled(solver=True)``) compiles with `lie.compiler_options` (chosen at the first
+    call, when the backend is known): for iterative programs, which compile about twice
+    as fast with them on the CPU; evaluation kernels keep XLA's defaults.
     """
-    return cast(F, eqx.filter_jit(fn))
+    if fn is None:
+        return functools.partial(compiled, solver=solver)
+    plain = eqx.filter_jit(fn)
+    if not solver:
+        return cast(F, plain)
+    variants: dict[tuple, Any] = {}
+
+    @functools.wraps(fn)
+    def call(*args: Any, **kwargs: Any) -> Any:
+        options = lie.compiler_options()
+        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
+        if not options or traced:  # inside a caller's trace: inline (options are top-level)
+            return plain(*args, **kwargs)
+        key = tuple(sorted(options.items()))
+        if key not in variants:
+            jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
+            variants[key] = jit(fn, compiler_options=options)
+        try:
+            return variants[key](*args, **kwargs)
+        except ValueError as e:  # concrete arguments inside a caller's jit
+            if "can only be passed to top-level" not in str(e):
+                raise
+            return plain(*args, **kwargs)
+
+    return cast(F, call)
 
 
 class Segment(NamedTuple):

@@ -29,7 +29,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -455,25 +455,18 @@ def _solve(q0, p0, data, settings, token, *, n_blocks: int, se3: bool, report: b
     return q, p, FitInfo(sol.num_steps, sol.converged, sol.cost)
 
 
-# XLA's CPU backend compiles this program about twice as fast with its classic fusion
-# emitters, and it runs as fast (examples/benchmarks/bench_fit.py); other backends ignore
-# the option. A jaxlib that no longer knows it compiles with its defaults.
-_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 _STATIC = ("n_blocks", "se3", "report")
-_solve_jit = [
-    jax.jit(_solve, static_argnames=_STATIC, compiler_options=_COMPILER_OPTIONS),
-    jax.jit(_solve, static_argnames=_STATIC),
-]
+_solve_jit: dict[tuple, Any] = {}
 
 
 def _run(*args, **static):
-    try:
-        return _solve_jit[0](*args, **static)
-    except jax.errors.JaxRuntimeError as e:
-        if "compile option" not in str(e) or len(_solve_jit) == 1:
-            raise
-        del _solve_jit[0]
-        return _solve_jit[0](*args, **static)
+    """`_solve`, compiled with `lie.compiler_options` (about half the compile time of this
+    program on the CPU, same run time: examples/benchmarks/bench_fit.py)."""
+    options = lie.compiler_options()
+    key = tuple(sorted(options.items()))
+    if key not in _solve_jit:
+        _solve_jit[key] = jax.jit(_solve, static_argnames=_STATIC, compiler_options=options or None)
+    return _solve_jit[key](*args, **static)
 
 
 def _device(x, dtype) -> Array:

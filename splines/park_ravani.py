@@ -412,7 +412,7 @@ _STAGE_TOL = 1e-2
 _MIN_INCREMENT = 1e-4
 
 
-def _scaled(sys: _System, s: Array) -> _System:
+def _scaled(sys: _System, s: Array | float) -> _System:
     """The system with every key step (and clamped end velocity) multiplied by s."""
     r = sys.r * s
     jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)
@@ -625,7 +625,7 @@ def park_ravani_coefficients(
     return jax.tree.map(lambda x: x.reshape(*batch, *x.shape[1:]), out)
 
 
-@compiled
+@compiled(solver=True)
 def _park_ravani_tables(knots, q, ends, method, tol, max_steps, solver):
     """a, b, c, the knot velocities, the solve's info and the rows [t_i, 1/h_i, q_i, a, b, c]."""
     a, b, c, w, info = park_ravani_coefficients(knots, q, ends, method, tol, max_steps, solver)
