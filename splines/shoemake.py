@@ -45,9 +45,12 @@ def _squad_points(knots: Array, q: Array):
     interior = (hr * v[..., :-1, :] + hl * v[..., 1:, :]) / (hl + hr)
     omega = jnp.concatenate([v[..., :1, :], interior, v[..., -1:, :]], axis=-2)
     # Intermediate points such that dS/dτ at τ = 0 (body) is h_n ω_n: from
-    # d/dτ Squad|₀ = r_n + 2 log(q_n⁻¹ a_n) (derivation in the class docstring).
-    a = quat.multiply(q[..., :-1, :], quat.exp(0.5 * (h * omega[..., :-1, :] - r)))
-    b = quat.multiply(q[..., 1:, :], quat.exp(0.5 * (r - h * omega[..., 1:, :])))
+    # d/dτ Squad|₀ = r_n + 2 log(q_n⁻¹ a_n) (derivation in the class docstring). The
+    # outgoing a_n and incoming b_{n+1} of each segment in one exp and one product.
+    half = 0.5 * jnp.stack([h * omega[..., :-1, :] - r, r - h * omega[..., 1:, :]], axis=-2)
+    ends = jnp.stack([q[..., :-1, :], q[..., 1:, :]], axis=-2)
+    ab = quat.multiply(ends, quat.exp(half))
+    a, b = ab[..., 0, :], ab[..., 1, :]
     return a, r, quat.log_relative(a, b)
 
 
@@ -115,39 +118,49 @@ def _squad_table(knots: Array, q: Array) -> Array:
     return segment_table(knots, q[..., :-1, :], a, r, m)
 
 
-def _bezier_control(q: Array) -> Array:
-    """Shoemake's (1985) cubic Bézier control points per segment: (*batch, N) keys →
-    (*batch, N − 1, 4, 4) rows [q_n, a_n, b_{n+1}, q_{n+1}]."""
-    dtype = q.dtype
+def _bezier_control(q: Array) -> tuple[Array, Array]:
+    """Shoemake's (1985) cubic Bézier control points per segment and de Casteljau's
+    first-level logs.
 
-    def part(p, r, w):
-        return slerp_wxyz(p, r, jnp.full(p.shape[:-1], w, dtype))
-
-    third = 1.0 / 3.0
-    if q.shape[-2] > 2:
-        prev, cur, nxt = q[..., :-2, :], q[..., 1:-1, :], q[..., 2:, :]
-        # Double(p, q) = q p⁻¹ q (the reflection 2(p·q)q − p); Bisect(p, q) = slerp(p, q, ½).
-        double = quat.multiply(quat.multiply(cur, quat.conjugate(prev)), cur)
-        a_mid = part(double, quat.log_relative(double, nxt), 0.5)
-        b_mid = quat.multiply(quat.multiply(cur, quat.conjugate(a_mid)), cur)
-        a_mid = part(cur, quat.log_relative(cur, a_mid), third)
-        b_mid = part(cur, quat.log_relative(cur, b_mid), third)
-    else:
-        a_mid = b_mid = jnp.zeros((*q.shape[:-2], 0, 4), dtype)
+    Keys q (*batch, N, 4) → control points (*batch, N − 1, 4, 4), rows [q_n, a_n, b_{n+1},
+    q_{n+1}], and the logs L_k = log(P_k⁻¹P_{k+1}) of consecutive control points,
+    (*batch, N − 1, 3, 3).
+    """
+    n = q.shape[-2]
     first, last = q[..., :1, :], q[..., -1:, :]
-    a0 = part(first, quat.log_relative(first, q[..., 1:2, :]), third)
-    bn = part(last, quat.log_relative(last, q[..., -2:-1, :]), third)
-    a = jnp.concatenate([a0, a_mid], axis=-2)  # outgoing, keys 0 … N−2
-    b = jnp.concatenate([b_mid, bn], axis=-2)  # incoming, keys 1 … N−1
-    return jnp.stack([q[..., :-1, :], a, b, q[..., 1:, :]], axis=-2)
+    # Each a_n and b_n is a third of the arc from q_n towards a target: the middle keys'
+    # targets come from Double(p, q) = q p⁻¹ q (the reflection 2(p·q)q − p) and
+    # Bisect(p, q) = slerp(p, q, ½); the end keys' targets are their neighbours.
+    origins, targets = [first, last], [q[..., 1:2, :], q[..., -2:-1, :]]
+    if n > 2:
+        prev, cur, nxt = q[..., :-2, :], q[..., 1:-1, :], q[..., 2:, :]
+        double = quat.multiply(quat.multiply(cur, quat.conjugate(prev)), cur)
+        half = jnp.full(double.shape[:-1], 0.5, q.dtype)
+        a_mid = slerp_wxyz(double, quat.log_relative(double, nxt), half)
+        b_mid = quat.multiply(quat.multiply(cur, quat.conjugate(a_mid)), cur)
+        origins, targets = [*origins, cur, cur], [*targets, a_mid, b_mid]
+    origin, target = jnp.concatenate(origins, axis=-2), jnp.concatenate(targets, axis=-2)
+    # One log and one exp for every a_n and b_n: p = o exp(⅓ r), r = log(o⁻¹ target).
+    r = quat.log_relative(origin, target)
+    third = jnp.full(origin.shape[:-1], 1.0 / 3.0, q.dtype)
+    p = slerp_wxyz(origin, r, third)
+    m = n - 2
+    a = jnp.concatenate([p[..., :1, :], p[..., 2 : 2 + m, :]], axis=-2)  # outgoing, 0 … N−2
+    b = jnp.concatenate([p[..., 2 + m :, :], p[..., 1:2, :]], axis=-2)  # incoming, 1 … N−1
+    # The outer level-1 logs are the thirds themselves: log(q_n⁻¹ a_n) = ⅓ r_a and
+    # log(b_{n+1}⁻¹ q_{n+1}) = −⅓ r_b (⅓ r is within the log's range); only the middle one
+    # log(a_n⁻¹ b_{n+1}) is computed.
+    ra = jnp.concatenate([r[..., :1, :], r[..., 2 : 2 + m, :]], axis=-2)
+    rb = jnp.concatenate([r[..., 2 + m :, :], r[..., 1:2, :]], axis=-2)
+    logs = jnp.stack([ra / 3.0, quat.log_relative(a, b), -rb / 3.0], axis=-2)
+    return jnp.stack([q[..., :-1, :], a, b, q[..., 1:, :]], axis=-2), logs
 
 
 @compiled
 def _bezier_tables(knots: Array, q: Array) -> tuple[Array, Array]:
     """Control points (*batch, N − 1, 4, 4) and the rows [t_i, 1/h_i, P₀, P₁, P₂, L₀, L₁,
     L₂] with the level-1 logs L_k = log(P_k⁻¹P_{k+1}) of de Casteljau's first level."""
-    ctrl = _bezier_control(q)
-    logs = quat.log_relative(ctrl[..., :-1, :], ctrl[..., 1:, :])
+    ctrl, logs = _bezier_control(q)
     batch = ctrl.shape[:-2]
     points = ctrl[..., :-1, :].reshape(*batch, 12)
     return ctrl, segment_table(knots, points, logs.reshape(*batch, 9))

@@ -12,12 +12,16 @@ Prints three tables:
    largest jump of ω at a key.
 
 Run:  PYTHONPATH=. python examples/benchmarks/bench_splines.py [--quick]
+      PYTHONPATH=. python examples/benchmarks/bench_splines.py --kinds squad bezier b-spline
+      (table 1 only, for the named interpolants; --n-eval and --repeats set its size)
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
+import unicodedata
 
 import jax
 import jax.numpy as jnp
@@ -59,18 +63,30 @@ def _piecewise_slerp(times, keys):
     return evaluate
 
 
-def bench_evaluation(n_keys, n_eval, repeats):
+KINDS = {
+    "Slerp (splines.Slerp)": lambda times, keys, n: splines.Slerp(times, keys),
+    "Squad": lambda times, keys, n: splines.Squad(times, keys),
+    "Bézier (Shoemake)": lambda times, keys, n: splines.BezierSpline(times, keys),
+    "Park–Ravani (global)": lambda times, keys, n: splines.ParkRavani(times, keys),
+    "cumulative B-spline": lambda times, keys, n: splines.CumulativeBSpline(
+        keys, times[0], (times[-1] - times[0]) / (n - 3)
+    ),
+}
+
+
+def _plain(name):
+    """A name in lower-case ASCII (so "bezier" selects "Bézier")."""
+    return unicodedata.normalize("NFKD", name).encode("ascii", "ignore").decode().lower()
+
+
+def bench_evaluation(n_keys, n_eval, repeats, kinds=None):
     times, keys = _keys(n_keys)
     t = jnp.asarray(np.sort(np.random.default_rng(1).uniform(times[0], times[-1], n_eval)))
     tj = jnp.asarray(times)
     spl = {
-        "Slerp (splines.Slerp)": splines.Slerp(times, keys),
-        "Squad": splines.Squad(times, keys),
-        "Bézier (Shoemake)": splines.BezierSpline(times, keys),
-        "Park–Ravani (global)": splines.ParkRavani(times, keys),
-        "cumulative B-spline": splines.CumulativeBSpline(
-            keys, times[0], (times[-1] - times[0]) / (n_keys - 3)
-        ),
+        name: make(times, keys, n_keys)
+        for name, make in KINDS.items()
+        if not kinds or any(_plain(k) in _plain(name) for k in kinds)
     }
     rows = []
 
@@ -82,9 +98,10 @@ def bench_evaluation(n_keys, n_eval, repeats):
         best = _best(lambda: jax.block_until_ready(jf(*args)), repeats)
         return best, compile_s
 
-    slerp_eval = _piecewise_slerp(tj, keys)
-    best, comp = timed("slerp", lambda tt: slerp_eval(tt).wxyz, t)
-    rows.append(("piecewise slerp", best, None, comp))
+    if not kinds:
+        slerp_eval = _piecewise_slerp(tj, keys)
+        best, comp = timed("slerp", lambda tt: slerp_eval(tt).wxyz, t)
+        rows.append(("piecewise slerp", best, None, comp))
     for name, s in spl.items():
         b0, c0 = timed(name, lambda sp, tt: sp.evaluate(tt).wxyz, s, t)
         b2, _ = timed(
@@ -123,6 +140,9 @@ def bench_evaluation(n_keys, n_eval, repeats):
             f"| {name} | {1e3 * t0:.1f} | {n_eval / t0 / 1e6:.1f} | {ref0 / t0:.1f}× | {c2} "
             f"| {s2} | {cs} |"
         )
+    print(f"\nload average: {os.getloadavg()[0]:.2f}")
+    if "Park–Ravani (global)" not in by_name or "Bézier (Shoemake)" not in by_name:
+        return rows
     pr, bz = by_name["Park–Ravani (global)"], by_name["Bézier (Shoemake)"]
     small = t[: max(n_eval // 100, 1000)]
     bez = spl["Bézier (Shoemake)"]
@@ -231,11 +251,24 @@ def bench_smoothness(n_keys, n_samples):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, a few seconds")
+    parser.add_argument(
+        "--kinds",
+        nargs="*",
+        help="evaluation table only, for the interpolants whose names contain one of these "
+        "substrings (e.g. --kinds squad bezier b-spline), next to scipy",
+    )
+    parser.add_argument("--n-eval", type=int, help="evaluation times (default 10⁶, --quick 10⁵)")
+    parser.add_argument("--repeats", type=int, help="timed calls per entry (best is printed)")
     args = parser.parse_args()
     n_eval = 10**5 if args.quick else 10**6
-    repeats = 2 if args.quick else 5
+    if args.n_eval:
+        n_eval = args.n_eval
+    repeats = args.repeats or (2 if args.quick else 5)
     sizes = (10**3, 10**4) if args.quick else (10**3, 10**5)
     print(f"jax {jax.__version__}, backend {jax.default_backend()}, devices {jax.devices()}")
+    if args.kinds:
+        bench_evaluation(100, n_eval, repeats, args.kinds)
+        return
     bench_evaluation(100, n_eval, repeats)
     bench_construction(sizes, repeats)
     bench_smoothness(20, 20001 if args.quick else 200001)
