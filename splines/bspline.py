@@ -196,34 +196,36 @@ class CumulativeBSpline(AbstractSpline):
         return table.reshape(-1, width)[i.reshape(-1)], tau, inv_h
 
     def _kernel(self, row: Array, tau: Array, order: int) -> Segment:
-        q = row[:, :4]
-        d = [row[:, 4 + 3 * j : 7 + 3 * j] for j in range(3)]
+        n = tau.shape[0]
+        d = row[:, 4:13].reshape(n, 3, 3)
         lam, dlam, ddlam = cumulative_basis(tau)
-        steps = [quat.exp(lam[:, j : j + 1] * d[j]) for j in range(3)]
-        for a in steps:
-            q = quat.multiply(q, a)
+        # The three factors A_j = exp(λ_j d_j) in one exp, then R_i A₁A₂A₃.
+        steps = quat.exp(lam[:, :, None] * d)
+        q = row[:, :4]
+        for j in range(3):
+            q = quat.multiply(q, steps[:, j])
         q = quat.canonical(q)
         trans = None
         linear: tuple[Array, ...] = ()
         if row.shape[-1] > 13:
-            p = row[:, 13:16]
-            dp = [row[:, 16 + 3 * j : 19 + 3 * j] for j in range(3)]
+            p, dp = row[:, 13:16], row[:, 16:25].reshape(n, 3, 3)
 
             def blend(weights):
                 # Σ_j w_j (p_{i+j} − p_{i+j−1}): the cumulative form of the R³ cubic B-spline.
-                return sum(weights[:, j : j + 1] * dp[j] for j in range(3))
+                return jnp.sum(weights[:, :, None] * dp, axis=1)
 
             trans = p + blend(lam)
             linear = (blend(dlam), blend(ddlam))[:order]
         if order == 0:
             return Segment(q, trans, (), linear)
-        w = jnp.zeros_like(d[0])
-        dw = jnp.zeros_like(d[0])
+        vel = dlam[:, :, None] * d
+        acc = ddlam[:, :, None] * d
+
+        w = dw = jnp.zeros_like(d[:, 0])
         for j in range(3):
             # Sommer et al. (2020), eq. 14: ω ← A_jᵀω + λ̇_j d_j; ω̇ ← A_jᵀω̇ + λ̈_j d_j + ω × λ̇_j d_j.
-            vel = dlam[:, j : j + 1] * d[j]
-            w = quat.rotate_inverse(steps[j], w) + vel
+            a = steps[:, j]
+            w = quat.rotate_inverse(a, w) + vel[:, j]
             if order == 2:
-                dw = quat.rotate_inverse(steps[j], dw) + ddlam[:, j : j + 1] * d[j]
-                dw = dw + jnp.cross(w, vel)
+                dw = quat.rotate_inverse(a, dw) + acc[:, j] + jnp.cross(w, vel[:, j])
         return Segment(q, trans, (w, dw)[:order], linear)
