@@ -212,7 +212,7 @@ class CumulativeBSpline(AbstractSpline):
 
             def blend(weights):
                 # Σ_j w_j (p_{i+j} − p_{i+j−1}): the cumulative form of the R³ cubic B-spline.
-                return jnp.sum(weights[:, :, None] * dp, axis=1)
+                return sum(weights[:, j : j + 1] * dp[:, j] for j in range(3))
 
             trans = p + blend(lam)
             linear = (blend(dlam), blend(ddlam))[:order]
