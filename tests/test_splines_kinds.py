@@ -4,6 +4,8 @@ input. The contract every kind shares is in test_splines_contract.py, which runs
 same xdist worker: the float64 evaluations (`spline_everything_at`) are its compiled
 programs."""
 
+import itertools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -197,6 +199,40 @@ def test_bspline_with_traced_grid():
 
 # ---------------------------------------------------------------------------------------
 # Keys as q or −q, repeated keys; pytree; bad input.
+
+
+# ---------------------------------------------------------------------------------------
+# Shoemake's Bézier spline.
+
+
+def test_bezier_is_shoemakes_construction():
+    """Control points by Double/Bisect and the curve by de Casteljau, both with scipy."""
+    s = splines.BezierSpline(TIMES, KEYS)
+    r = Rotation.from_quat(np.asarray(KEYS.as_xyzw()))
+
+    def slerp(p, q, u):
+        return p * Rotation.from_rotvec(u * (p.inv() * q).as_rotvec())
+
+    def double(p, q):
+        return q * p.inv() * q
+
+    n = len(r)
+    bisect = {k: slerp(double(r[k - 1], r[k]), r[k + 1], 0.5) for k in range(1, n - 1)}
+    a = [slerp(r[0], r[1], 1 / 3)] + [slerp(r[k], bisect[k], 1 / 3) for k in range(1, n - 1)]
+    b = [slerp(r[k], double(bisect[k], r[k]), 1 / 3) for k in range(1, n - 1)]
+    b.append(slerp(r[n - 1], r[n - 2], 1 / 3))
+    ctrl = [[r[i], a[i], b[i], r[i + 1]] for i in range(n - 1)]
+    ref = np.stack([[np.roll(c.as_quat(), 1) for c in seg] for seg in ctrl])
+    assert qdist(np.asarray(s.control.wxyz), ref).max() <= 1e-12
+    i = np.clip(np.searchsorted(TIMES, Q, side="right") - 1, 0, n - 2)
+    tau = (Q - TIMES[i]) / (TIMES[i + 1] - TIMES[i])
+    expected = []
+    for k, u in zip(i, tau, strict=True):
+        pts = ctrl[k]
+        while len(pts) > 1:
+            pts = [slerp(p, q, u) for p, q in itertools.pairwise(pts)]
+        expected.append(np.roll(pts[0].as_quat(), 1))
+    assert qdist(_values(s)[0], np.stack(expected)).max() <= 1e-12
 
 
 # ---------------------------------------------------------------------------------------
