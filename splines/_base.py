@@ -87,22 +87,23 @@ S = TypeVar("S", bound="AbstractSpline")
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-def compiled(fn: F | None = None, *, solver: bool = False) -> Any:
+def compiled(fn: F | None = None, *, build: bool = False) -> Any:
     """Compiles `fn` once per argument structure (`equinox.filter_jit`): arrays are traced,
     everything else (methods, tolerances, solver objects) is static.
 
     The one compile wrapper of the package: the evaluation core and each kind's
     precomputation use it. Eagerly, JAX would otherwise dispatch and compile every
     primitive separately (seconds for a spline's first call); inside a caller's `jit` the
-    wrapped function inlines into the caller's program. ``solver=True`` (as a decorator
-    ``@compiled(solver=True)``) compiles with `lie.compiler_options` (chosen at the first
-    call, when the backend is known): for iterative programs, which compile about twice
-    as fast with them on the CPU; evaluation kernels keep XLA's defaults.
+    wrapped function inlines into the caller's program. ``build=True`` (as a decorator
+    ``@compiled(build=True)``) compiles with `lie.compiler_options` (chosen at the first
+    call, when the backend is known): for the constructors' precomputations and solves,
+    which compile about twice as fast with them on the CPU and run as fast; evaluation
+    kernels keep XLA's defaults, which run them faster (docs/design.md §6.4).
     """
     if fn is None:
-        return functools.partial(compiled, solver=solver)
+        return functools.partial(compiled, build=build)
     plain = eqx.filter_jit(fn)
-    if not solver:
+    if not build:
         return cast(F, plain)
     variants: dict[tuple, Any] = {}
 

@@ -97,7 +97,7 @@ def _grid(t0: Any, dt: Any, batch: tuple[int, ...], span: int, dtype):
     return t_ref, jnp.asarray(off), end, dt_out
 
 
-@compiled
+@compiled(build=True)
 def _bspline_table(q: Array, p: Array | None) -> Array:
     """Rows [q_i, d_i, d_{i+1}, d_{i+2}(, p_i, Δp_i, Δp_{i+1}, Δp_{i+2})] per segment i of
     control points (*batch, M): (*batch, M − 3, 13 or 25)."""

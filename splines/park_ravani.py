@@ -625,7 +625,7 @@ def park_ravani_coefficients(
     return jax.tree.map(lambda x: x.reshape(*batch, *x.shape[1:]), out)
 
 
-@compiled(solver=True)
+@compiled(build=True)
 def _park_ravani_tables(knots, q, ends, method, tol, max_steps, solver):
     """a, b, c, the knot velocities, the solve's info and the rows [t_i, 1/h_i, q_i, a, b, c]."""
     a, b, c, w, info = park_ravani_coefficients(knots, q, ends, method, tol, max_steps, solver)

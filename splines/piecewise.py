@@ -41,7 +41,7 @@ def centre_array(centre: ArrayLike, batch: tuple[int, ...]) -> Array:
     return c
 
 
-@compiled
+@compiled(build=True)
 def _slerp_table(knots: Array, q: Array, p: Array | None, centre: Array | None) -> Array:
     """Rows [t_i, 1/h_i, q_i, ω_i(, p_i, v_i | c_i, c_{i+1} − c_i, c)] per segment:
     (*batch, N − 1, 9, 15 or 18)."""

@@ -76,7 +76,7 @@ def natural_cubic_coefficients(knots: Array, p: Array) -> tuple[Array, Array, Ar
     return tuple(x.reshape(*batch, *x.shape[1:]) for x in out)  # type: ignore[return-value]
 
 
-@compiled
+@compiled(build=True)
 def _se3_tables(knots, q, p, tol, max_steps):
     """Rotation coefficients, solve info and rows [t_i, 1/h_i, q_i, a, b, c, p_i, e, f, g]."""
     a, b, c, w, info = park_ravani_coefficients(knots, q, None, "global", tol, max_steps)

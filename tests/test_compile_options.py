@@ -42,7 +42,7 @@ def test_solver_wrapper_compiles_with_the_options(monkeypatch):
 
         return jax.lax.fori_loop(0, steps, body, jnp.ones_like(x))
 
-    fast = compiled(solver=True)(newton_sqrt)
+    fast = compiled(build=True)(newton_sqrt)
     plain = compiled(newton_sqrt)
     x = jnp.linspace(1.0, 9.0, 5)
     np.testing.assert_array_equal(fast(x, 30), plain(x, 30))
