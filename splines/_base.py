@@ -82,6 +82,14 @@ EXTRAPOLATE = ("nan", "clamp", "extrapolate")
 #: keys' dtype (0.1 %: 100 s of 100 Hz keys fit in float32, 1000 s do not).
 SPACING_RTOL = 1e-3
 
+#: Evaluations of at most this many points (batch rows × times) are one computation; larger
+#: ones loop over chunks of `CHUNK_POINTS` points, so that their peak memory is the output
+#: plus one chunk's temporaries (a direct evaluation holds several times its output: XLA
+#: materialises each intermediate, ~100 bytes per point, at the full length).
+DIRECT_POINTS = 1 << 18
+#: Points per chunk of a large evaluation (see `DIRECT_POINTS`).
+CHUNK_POINTS = 1 << 14
+
 S = TypeVar("S", bound="AbstractSpline")
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -403,8 +411,14 @@ class AbstractSpline(eqx.Module):
         object.__setattr__(out, "t_ref", 0.0)
         return out
 
-    def _points(self, s: Array, order: int, linear: bool):
-        """The compiled core: values (order 0) or one rate of offsets s, any shape."""
+    def _points(self, s: Array, order: int, linear: bool, chunking: tuple[int, int] | None):
+        """The compiled core: values (order 0) or one rate of offsets s, any shape.
+
+        Up to `chunking[0]` points (batch rows times times) are one computation; more run
+        in chunks of about `chunking[1]` points (see `_in_chunks`). None: the defaults
+        `DIRECT_POINTS` and `CHUNK_POINTS`.
+        """
+        direct, chunk = (DIRECT_POINTS, CHUNK_POINTS) if chunking is None else chunking
         batch = self.batch_shape
         if s.ndim == 0:
             out_shape = batch
@@ -421,6 +435,19 @@ class AbstractSpline(eqx.Module):
             b = jnp.broadcast_to(index, lead_shape).reshape(rows)
         lo, hi = self._bounds()
         lo, hi = row_values(lo, b, rows), row_values(hi, b, rows)
+
+        def points(s2, b, lo, hi):
+            return self._rows(s2, b, lo, hi, order, linear)
+
+        if rows * width <= direct:
+            outs = points(s2, b, lo, hi)
+        else:
+            outs = _in_chunks(points, s2, b, lo, hi, chunk)
+        return tuple(None if x is None else x.reshape(*out_shape, x.shape[-1]) for x in outs)
+
+    def _rows(self, s2: Array, b: Array | None, lo: Array, hi: Array, order: int, linear: bool):
+        """Values or one rate at offsets s2 (R, T) of rows b (R,) or None (one spline),
+        whose valid ranges are [lo, hi] (R, 1): a tuple of (R·T, d) arrays (or None)."""
         inside = (s2 >= lo) & (s2 <= hi)
         policy = self.extrapolate
         if policy == "nan":
@@ -447,10 +474,13 @@ class AbstractSpline(eqx.Module):
         if policy == "nan":
             keep = inside.reshape(-1)[:, None]
             outs = tuple(None if x is None else jnp.where(keep, x, jnp.nan) for x in outs)
-        return tuple(None if x is None else x.reshape(*out_shape, x.shape[-1]) for x in outs)
+        return outs
 
-    def _evaluate(self, t: Any, order: int, linear: bool = False):
-        return _evaluate_compiled(self._for_compiled(), self._offsets(t), order, linear)
+    def _evaluate(
+        self, t: Any, order: int, linear: bool = False, chunking: tuple[int, int] | None = None
+    ):
+        s = self._offsets(t)
+        return _evaluate_compiled(self._for_compiled(), s, order, linear, chunking)
 
     # ---- the public methods --------------------------------------------------------------
     def evaluate(self, t: ArrayLike) -> Any:
@@ -528,9 +558,51 @@ class AbstractSpline(eqx.Module):
 
 
 @compiled
-def _evaluate_compiled(spline: AbstractSpline, s: Array, order: int, linear: bool):
+def _evaluate_compiled(
+    spline: AbstractSpline, s: Array, order: int, linear: bool, chunking: tuple[int, int] | None
+):
     """`AbstractSpline._points` as one compiled program per kind, shapes and order."""
-    return spline._points(s, order, linear)
+    return spline._points(s, order, linear, chunking)
+
+
+def _in_chunks(points: Callable, s2: Array, b: Array | None, lo: Array, hi: Array, chunk: int):
+    """`points(s2, b, lo, hi)` (flat (R·T, d) outputs) over chunks of about `chunk` points.
+
+    A chunk is C = min(T, chunk) consecutive times of max(1, chunk // C) rows, so its
+    temporaries are those of about `chunk` points. A ``lax.fori_loop`` over the chunks
+    writes each chunk's values into the (R, T, d) outputs in place (the last chunk of a
+    row, or the last rows, shifted back to end at the edge: a few points are computed
+    twice, nothing is padded or concatenated), so the peak memory is the output plus one
+    chunk. Returns the outputs, shape (R, T, d).
+    """
+    rows, width = s2.shape
+    wc = min(width, chunk)
+    rc = min(rows, max(1, chunk // wc))
+    n_w, n_r = -(-width // wc), -(-rows // rc)
+
+    def piece(r0, w0):
+        s_c = jax.lax.dynamic_slice(s2, (r0, w0), (rc, wc))
+        b_c = None if b is None else jax.lax.dynamic_slice_in_dim(b, r0, rc)
+        lo_c = jax.lax.dynamic_slice_in_dim(lo, r0, rc)
+        hi_c = jax.lax.dynamic_slice_in_dim(hi, r0, rc)
+        outs = points(s_c, b_c, lo_c, hi_c)
+        return tuple(None if x is None else x.reshape(rc, wc, x.shape[-1]) for x in outs)
+
+    def body(i, outs):
+        r0 = jnp.minimum((i // n_w) * rc, rows - rc)
+        w0 = jnp.minimum((i % n_w) * wc, width - wc)
+        new = piece(r0, w0)
+        return tuple(
+            None if o is None else jax.lax.dynamic_update_slice(o, x, (r0, w0, 0))
+            for o, x in zip(outs, new, strict=True)
+        )
+
+    zero = jnp.zeros((), jnp.int32)
+    shapes = jax.eval_shape(piece, zero, zero)
+    init = tuple(
+        None if x is None else jnp.zeros((rows, width, x.shape[-1]), x.dtype) for x in shapes
+    )
+    return jax.lax.fori_loop(0, n_r * n_w, body, init)
 
 
 class AbstractKnotSpline(AbstractSpline):

@@ -1,27 +1,43 @@
-"""Peak memory of smoothing and spline evaluation at 10⁷ samples (float32).
+"""Peak memory (and run time) of smoothing and spline evaluation at 10⁷ samples (float32).
 
-Run each case in its own process under ``/usr/bin/time -v`` and read "Maximum resident set
-size"; the script prints the sizes of its input and output and the resident set size just
-before the operation, so the operation's own peak is max RSS minus that baseline:
+Run each case in its own process (about 2 GB, a few seconds; the geodesic and robust
+methods half a minute). The script compiles the call first, then resets the process's
+peak resident set size (Linux ``/proc/self/clear_refs``) and runs it once: ``op_peak`` is
+the peak RSS during the call minus the RSS just before it (the runtime, the compiled code
+and the input are resident by then), and ``s`` the call's run time (compilation excluded):
 
     PYTHONPATH=. /usr/bin/time -v python examples/benchmarks/mem_scale.py smooth
     PYTHONPATH=. /usr/bin/time -v python examples/benchmarks/mem_scale.py spline
     PYTHONPATH=. /usr/bin/time -v python examples/benchmarks/mem_scale.py none   # baseline
 
-Cases: ``smooth`` (SO3 trajectory of T poses, 5-tap binomial kernel; ``--method`` and
-``--mode`` choose the mean and the edge mode), ``smooth_se3`` (the same for SE3 poses),
-``smooth_time`` (the time-aware path, ``times=`` float64 epoch seconds on the host at
-100 Hz, σ for 5-tap windows, float64 poses; ``--se3``, ``--f32``; the input counts the
-times' bytes too),
-``smooth_blocked`` (the alias with ``--block`` samples per block), ``spline``
-(CumulativeBSpline with 1000 control points evaluated at T times), ``none`` (only the
-input is built).
+Cases:
 
-To measure every method and edge mode of `smooth` (one process each):
+- ``smooth``: `smoothing.smooth` of an SO3 trajectory of T poses with a 5-tap binomial
+  kernel (``--taps``); ``--method`` and ``--mode`` choose the mean and the edge mode,
+  ``--se3`` SE3 poses, ``--block B`` the block size (default: smooth's own choice;
+  ``--block 10000000`` is one block, the program without the loop, for comparison).
+- ``smooth_time``: the time-aware path, ``times=`` float64 epoch seconds on the host at
+  100 Hz, σ for 5-tap windows, float32 poses (``--f64`` float64; ``--se3``); the input
+  counts the times' bytes too. Run twice, the second call measured (the times are
+  concrete, so the call is not one jitted program).
+- ``smooth_blocked``: the alias `smoothing.smooth_blocked` with ``--block`` samples per
+  block.
+- ``spline``: a spline of 1000 keys (``--kind``: bspline, bspline_se3, slerp, slerp_se3,
+  squad, bezier, park_ravani, se3spline) at T times over its range; ``--rate`` evaluate
+  (default), angular_velocity, angular_acceleration, linear_velocity,
+  linear_acceleration; ``--direct``: the one-program evaluation (the spline's private
+  chunking threshold set beyond T), for comparison with the chunked default.
+- ``spline_map``: ``splines.evaluate_in_chunks(spline.evaluate, t, --block)``.
+- ``none``: only the input is built.
+
+Every method, edge mode and spline kind (one process each):
 
     for m in quaternion chordal geodesic robust; do for e in nearest shrink truncate wrap; do
-      PYTHONPATH=. /usr/bin/time -v python examples/benchmarks/mem_scale.py smooth \
-          --method $m --mode $e 2>&1 | grep -E "op_peak|Maximum resident"; done; done
+      PYTHONPATH=. python examples/benchmarks/mem_scale.py smooth --method $m --mode $e
+    done; done
+    for k in bspline bspline_se3 slerp slerp_se3 squad bezier park_ravani se3spline; do
+      PYTHONPATH=. python examples/benchmarks/mem_scale.py spline --kind $k
+    done
 """
 
 import argparse
@@ -36,20 +52,29 @@ import lie
 import smoothing
 import splines
 
+KINDS = ("bspline", "bspline_se3", "slerp", "slerp_se3", "squad", "bezier", "park_ravani")
+KINDS = (*KINDS, "se3spline")
+RATES = {
+    "evaluate": (0, False),
+    "angular_velocity": (1, False),
+    "angular_acceleration": (2, False),
+    "linear_velocity": (1, True),
+    "linear_acceleration": (2, True),
+}
+
 
 def peak_mb() -> float:
     """The process's peak resident set size so far, in MB (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e6
 
 
-def reset_peak() -> bool:
-    """Resets the kernel's peak RSS (VmHWM) of this process; False where not supported."""
+def reset_peak() -> None:
+    """Resets the kernel's peak RSS (VmHWM) of this process (Linux)."""
     try:
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
-        return True
-    except OSError:
-        return False
+    except OSError as e:
+        raise SystemExit(f"this script needs /proc/self/clear_refs (Linux): {e}") from e
 
 
 def hwm_mb() -> float:
@@ -73,102 +98,140 @@ def _poses(n: int, se3: bool, dtype=jnp.float32):
     return lie.SE3(r, jax.jit(lambda: jnp.zeros((n, 3), dtype))()) if se3 else r
 
 
+def _spline(kind: str):
+    """A float32 spline of 1000 keys (random rotations, unit-normal translations) at key
+    times 0, 1, …, 999 (the B-spline: 1000 control points, spacing 1)."""
+    key = jax.random.PRNGKey(0)
+    n = 1000
+    rot = lie.SO3.sample_uniform(key, (n,), jnp.float32)
+    pose = lie.SE3(rot, jax.random.normal(key, (n, 3), jnp.float32))
+    times = np.arange(n, dtype=np.float64)
+    if kind == "bspline":
+        return splines.CumulativeBSpline(rot, 0.0, 1.0)
+    if kind == "bspline_se3":
+        return splines.CumulativeBSpline(pose, 0.0, 1.0)
+    if kind in ("slerp", "slerp_se3"):
+        return splines.Slerp(times, rot if kind == "slerp" else pose)
+    if kind == "se3spline":
+        return splines.SE3Spline(times, pose)
+    cls = {"squad": splines.Squad, "bezier": splines.BezierSpline}.get(kind, splines.ParkRavani)
+    return cls(times, rot)
+
+
+def _outputs(out):
+    return [x for x in jax.tree_util.tree_leaves(out) if x is not None]
+
+
 def main():
     """Builds the input, reports its size, runs the chosen case once, reports the output."""
     p = argparse.ArgumentParser()
-    p.add_argument(
-        "case",
-        choices=[
-            "smooth",
-            "smooth_se3",
-            "smooth_blocked",
-            "smooth_time",
-            "spline",
-            "spline_map",
-            "none",
-        ],
-    )
+    cases = ["smooth", "smooth_se3", "smooth_blocked", "smooth_time", "spline", "spline_map"]
+    p.add_argument("case", choices=[*cases, "none"])
     p.add_argument("--method", default="quaternion")
     p.add_argument("--mode", default="nearest")
-    p.add_argument("--block", type=int, default=1 << 16)
+    p.add_argument("--block", type=int, default=None)
     p.add_argument("--n", type=int, default=10_000_000)
     p.add_argument("--taps", type=int, default=5)
-    p.add_argument("--se3", action="store_true", help="smooth_time: SE3 poses")
-    p.add_argument("--f32", action="store_true", help="smooth_time: float32 poses")
+    p.add_argument("--se3", action="store_true", help="smooth, smooth_time: SE3 poses")
+    p.add_argument("--f64", action="store_true", help="smooth_time: float64 poses")
+    p.add_argument("--kind", default="bspline", choices=KINDS)
+    p.add_argument("--rate", default="evaluate", choices=list(RATES))
+    p.add_argument("--direct", action="store_true", help="spline: one program, no chunks")
     a = p.parse_args()
-    key = jax.random.PRNGKey(0)
+    se3 = a.se3 or a.case == "smooth_se3"
+    label = f"case={a.case}"
+    times = None
     if a.case.startswith("spline"):
-        control = lie.SO3.sample_uniform(key, (1000,), jnp.float32)
-        spline = splines.CumulativeBSpline(control, 0.0, 1.0)
-        x = jax.jit(lambda: jnp.linspace(0.0, 997.0, a.n, dtype=jnp.float32))()
+        spline = _spline(a.kind)
+        lo, hi = (float(x) for x in spline.time_range)
+        x = jax.jit(lambda: jnp.linspace(lo, hi, a.n, dtype=jnp.float32))()
+        label += f" kind={a.kind} rate={a.rate}"
         if a.case == "spline":
-            run = jax.jit(lambda t: spline.evaluate(t).wxyz)
+            order, linear = RATES[a.rate]
+            if a.direct:
+                label += " direct"
+
+                def run(t):
+                    return _outputs(spline._evaluate(t, order, linear, chunking=(a.n, a.n)))
+
+            else:
+
+                def run(t):
+                    return _outputs(getattr(spline, a.rate)(t))
+
         else:
-            # splines.evaluate_in_chunks = jax.lax.map(..., batch_size=a.block)
-            run = jax.jit(lambda t: splines.evaluate_in_chunks(spline.evaluate, t, a.block).wxyz)
+            block = a.block or 1 << 16
+            label += f" block={block}"
+
+            def run(t):
+                fn = getattr(spline, a.rate)
+                return _outputs(splines.evaluate_in_chunks(fn, t, block))
+
     elif a.case == "smooth_time":
         # Epoch-scale float64 seconds on the host at 100 Hz with a little jitter; σ such
-        # that the windows hold `--taps` samples (radius 3σ = (taps // 2) steps). In
-        # float64 by default (``--f32``: float32 poses, the offsets then travel as two
-        # float32 arrays).
+        # that the windows hold `--taps` samples (radius 3σ = (taps // 2) steps). Float32
+        # poses by default (the offsets then travel as two float32 arrays).
         jax.config.update("jax_enable_x64", True)
-        x = _poses(a.n, a.se3, jnp.float32 if a.f32 else jnp.float64)
+        x = _poses(a.n, se3, jnp.float64 if a.f64 else jnp.float32)
         rng = np.random.default_rng(0)
         times = 1.7e9 + 0.01 * (np.arange(a.n) + 0.01 * rng.random(a.n))
         sigma = 0.01 * (a.taps // 2) / 3
+        label += f" method={a.method} mode={a.mode} se3={se3} block={a.block}"
 
         def run(r):
-            out = smoothing.smooth(r, times=times, sigma=sigma, method=a.method, mode=a.mode)
-            return jax.tree_util.tree_leaves(out)
+            out = smoothing.smooth(
+                r, times=times, sigma=sigma, method=a.method, mode=a.mode, block_size=a.block
+            )
+            return _outputs(out)
 
     else:
-        x = _poses(a.n, a.case == "smooth_se3")
+        x = _poses(a.n, se3)
         kernel = smoothing.binomial_kernel(a.taps, dtype=jnp.float32)
+        label += f" method={a.method} mode={a.mode} se3={se3} block={a.block}"
         if a.case == "smooth_blocked":
-            run = jax.jit(
-                lambda r: jax.tree_util.tree_leaves(smoothing.smooth_blocked(r, kernel, a.block))
-            )
+            block = a.block or 1 << 16
+
+            def run(r):
+                out = smoothing.smooth_blocked(r, kernel, block, method=a.method, mode=a.mode)
+                return _outputs(out)
+
         else:
-            run = jax.jit(
-                lambda r: jax.tree_util.tree_leaves(
-                    smoothing.smooth(r, kernel, method=a.method, mode=a.mode)
-                )
-            )
+
+            def run(r):
+                out = smoothing.smooth(r, kernel, method=a.method, mode=a.mode, block_size=a.block)
+                return _outputs(out)
+
     jax.block_until_ready(x)
     in_mb = sum(leaf.nbytes for leaf in jax.tree_util.tree_leaves(x)) / 1e6
-    if a.case == "smooth_time":
-        in_mb += times.nbytes / 1e6  # the float64 times are part of the input
-        # Compile first (a small trajectory with the same windows would compile another
-        # program, so run the real one once and measure the second call, from a reset
-        # peak: VmHWM, as `/usr/bin/time` cannot tell the two calls apart).
-        rss_input = rss_mb()
-        jax.block_until_ready(run(x))
-        if not reset_peak():
-            raise SystemExit("smooth_time needs /proc/self/clear_refs (Linux) to reset the peak")
-    elif a.case != "none":
-        stats = run.lower(x).compile().memory_analysis()
-        print(f"XLA temp buffers: {stats.temp_size_in_bytes / 1e6:.1f} MB")
-    before = rss_mb()
-    if a.case == "smooth_time":
-        # What the warm-up call left resident (allocator caches) would hide part of the
-        # second call's peak: measure from the resident size before the warm-up instead
-        # (an upper bound: it also counts what compiling left behind).
-        before = min(before, rss_input)
-    print(
-        f"case={a.case} method={a.method} mode={a.mode} n={a.n} input={in_mb:.1f} MB "
-        f"rss_before={before:.1f} MB "
-        f"peak_before={peak_mb():.1f} MB"
-    )
+    rss_input = rss_mb()
     if a.case == "none":
+        print(f"{label} n={a.n} input={in_mb:.1f} MB rss={rss_input:.1f} MB")
         return
+    if times is None:
+        compiled = jax.jit(run).lower(x).compile()
+        temp = compiled.memory_analysis().temp_size_in_bytes / 1e6
+        call = compiled
+    else:
+        in_mb += times.nbytes / 1e6  # the float64 times are part of the input
+        jax.block_until_ready(run(x))  # compiles (the second call is measured)
+        temp, call = float("nan"), run
+    reset_peak()
+    before = rss_mb()
+    if times is not None:
+        # What the first call left resident (allocator caches) would hide part of the
+        # second call's peak: measure from the resident size before the first call (an
+        # upper bound: it also counts what compiling left behind).
+        before = min(before, rss_input)
     t0 = time.perf_counter()
-    out = jax.block_until_ready(run(x))
+    out = jax.block_until_ready(call(x))
     seconds = time.perf_counter() - t0
-    out_mb = sum(leaf.nbytes for leaf in jax.tree_util.tree_leaves(out)) / 1e6
-    peak = hwm_mb() if a.case == "smooth_time" else peak_mb()
+    peak = hwm_mb()
+    out_mb = sum(leaf.nbytes for leaf in out) / 1e6
+    op = peak - before
     print(
-        f"output={out_mb:.1f} MB peak={peak:.1f} MB op_peak=peak-rss_before="
-        f"{peak - before:.1f} MB = {(peak - before) / in_mb:.2f}x input; {seconds:.2f} s"
+        f"{label} n={a.n} input={in_mb:.1f} MB output={out_mb:.1f} MB XLA_temp={temp:.1f} MB "
+        f"rss_before={before:.1f} MB peak={peak:.1f} MB op_peak={op:.1f} MB = "
+        f"{op / in_mb:.2f}x input = {op / out_mb:.2f}x output; {seconds:.2f} s"
     )
 
 
