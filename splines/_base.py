@@ -30,6 +30,13 @@ The base class writes once what every kind shares: `evaluate`, `angular_velocity
   elementwise; a scalar t gives (*batch,). Batch shapes are read off the leaves, so a
   spline built inside `vmap` and returned from it evaluates correctly outside.
 
+Memory: an evaluation of more than `DIRECT_POINTS` points (batch rows × times) loops over
+chunks of `CHUNK_POINTS` points, writing each into the output in place, so that its peak
+memory is the output plus one chunk's temporaries (at 10⁷ float32 times about 1.0–1.1×
+the output, where one program holds 5–22×; docs/memory.md). The chunk size is decided at
+trace time from the shapes; smaller evaluations are one program, as before. The same
+holds under `jit`, `vmap` and `grad`.
+
 Compilation: `compiled` (`equinox.filter_jit`) is the one place in the package that
 compiles. It wraps the evaluation core and each kind's precomputation, so that eager calls
 run one cached program each instead of dispatching (and compiling) every primitive
