@@ -4,8 +4,9 @@ Everything here works on raw arrays and is private to `lie`; the public faces ar
 `lie.tolerance` and the kernels of `lie.quaternion` and `lie.kinematics`.
 
 **Small-angle coefficients.** Every coefficient of the form f(θ)/θᵏ that cancels at θ = 0
-is computed by `taylor_or_exact`: a Taylor series in θ² below a threshold and the closed
-form above it, written as a *double where*. A plain ``jnp.where(small, series, exact)`` is
+is computed by `coefficients`: a Taylor series in θ² below a threshold and the closed
+form above it, written as a *double where*; the coefficients one function needs share one
+θ, one sincos and one switch. A plain ``jnp.where(small, series, exact)`` is
 not enough: the unused branch still runs in the backward pass, and 0 · ∞ there gives NaN.
 So the argument of each branch is first replaced, inside the other branch's region, by a
 harmless value.
@@ -93,32 +94,6 @@ def horner(x: Array, coefficients: Sequence[float]) -> Array:
     return out
 
 
-def taylor_or_exact(
-    theta2: Array,
-    coefficients: Sequence[float],
-    exact: Callable[[Array, Array], Array],
-    threshold: float = _LONG_SERIES_THRESHOLD,
-) -> Array:
-    """f(θ) from a series in θ² near 0 and a closed form elsewhere, with NaN-free gradients.
-
-    Arguments:
-        theta2: θ², shape (*batch,).
-        coefficients: Taylor coefficients of f in powers of θ² (increasing order).
-        exact: closed form, called as ``exact(theta, theta2)``.
-        threshold: the series is used where θ² < threshold.
-
-    Returns:
-        f(θ), shape (*batch,).
-    """
-    small = theta2 < threshold
-    # Double where: the closed form never sees θ² ≈ 0 and the series never sees large θ²,
-    # so neither branch can produce an inf or NaN that leaks into the gradient.
-    theta2_exact = jnp.where(small, jnp.ones_like(theta2), theta2)
-    theta2_series = jnp.where(small, theta2, jnp.zeros_like(theta2))
-    exact_value = exact(jnp.sqrt(theta2_exact), theta2_exact)
-    return jnp.where(small, horner(theta2_series, coefficients), exact_value)
-
-
 def safe_norm(x: Array, axis: int = -1, keepdims: bool = False) -> Array:
     """Euclidean norm along `axis` whose gradient at x = 0 is exactly 0 (not NaN)."""
     n2 = jnp.sum(x * x, axis=axis, keepdims=keepdims)
@@ -134,66 +109,125 @@ def safe_norm(x: Array, axis: int = -1, keepdims: bool = False) -> Array:
 # and eq. 7.86 (SE(3) Q block); Park & Ravani (1997) for the C(p, ṗ) term.
 
 _f = math.factorial
+# (x cot x) = Σ (−1)ⁿ 2²ⁿ B₂ₙ x²ⁿ/(2n)!, with x = θ/2 (Bernoulli numbers B₂ₙ).
+_BERNOULLI = [1.0, 1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510]
+
+# name: Taylor coefficients in powers of θ² (increasing order).
+_SERIES: dict[str, list[float]] = {
+    # (1 − cos θ)/θ² = Σ (−1)ᵏ θ²ᵏ/(2k+2)!
+    "one_minus_cos": [(-1) ** k / _f(2 * k + 2) for k in range(_N_TERMS)],
+    # (θ − sin θ)/θ³ = Σ (−1)ᵏ θ²ᵏ/(2k+3)!
+    "t_minus_sin": [(-1) ** k / _f(2 * k + 3) for k in range(_N_TERMS)],
+    # (θ² + 2 cos θ − 2)/(2θ⁴) = Σ (−1)ʲ θ²ʲ/(2j+4)!  (Barfoot's Q, second coefficient)
+    "se3_q2": [(-1) ** j / _f(2 * j + 4) for j in range(_N_TERMS)],
+    # (2θ − 3 sin θ + θ cos θ)/(2θ⁵) = Σ_{k≥2} (−1)ᵏ (k−1)/(2k+1)! θ²⁽ᵏ⁻²⁾  (Barfoot's Q)
+    "se3_q3": [(-1) ** k * (k - 1) / _f(2 * k + 1) for k in range(2, 2 + _N_TERMS)],
+    # (2 cos θ + θ sin θ − 2)/θ⁴ = Σ_{k≥2} (−1)ᵏ 2(1−k)/(2k)! θ²⁽ᵏ⁻²⁾  (Park–Ravani C)
+    "pr_alpha1": [(-1) ** k * 2 * (1 - k) / _f(2 * k) for k in range(2, 2 + _N_TERMS)],
+    # (3 sin θ − θ cos θ − 2θ)/θ⁵ = Σ_{k≥2} (−1)ᵏ (2−2k)/(2k+1)! θ²⁽ᵏ⁻²⁾  (Park–Ravani C)
+    "pr_alpha2": [(-1) ** k * (2 - 2 * k) / _f(2 * k + 1) for k in range(2, 2 + _N_TERMS)],
+    # (1 − (θ/2) cot(θ/2))/θ² = 1/12 + θ²/720 + θ⁴/30240 + …; singular at θ = 2π.
+    "left_jacobian_inverse": [
+        (-1) ** (n + 1) * _BERNOULLI[n] / _f(2 * n) for n in range(1, len(_BERNOULLI))
+    ],
+}
 
 
-def coeff_one_minus_cos(theta2: Array) -> Array:
-    """(1 − cos θ)/θ² = Σ (−1)ᵏ θ²ᵏ/(2k+2)!; shape (*batch,)."""
-    c = [(-1) ** k / _f(2 * k + 2) for k in range(_N_TERMS)]
-    return taylor_or_exact(theta2, c, lambda t, t2: (1.0 - cos(t)) / t2)
+# Each closed form is a numerator over a denominator, both short linear combinations of a
+# few shared terms: name: ({numerator term: weight}, {denominator term: weight}).
+_CLOSED_FORMS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
+    "one_minus_cos": ({"1-cos": 1.0}, {"t2": 1.0}),
+    "t_minus_sin": ({"t-sin": 1.0}, {"t3": 1.0}),
+    "se3_q2": ({"t2": 1.0, "1-cos": -2.0}, {"t4": 2.0}),
+    "se3_q3": ({"t-sin": 3.0, "t(1-cos)": -1.0}, {"t5": 2.0}),
+    "pr_alpha1": ({"t sin": 1.0, "1-cos": -2.0}, {"t4": 1.0}),
+    "pr_alpha2": ({"t(1-cos)": 1.0, "t-sin": -3.0}, {"t5": 1.0}),
+    # (1 − (θ/2) cot(θ/2))/θ² = (sin(θ/2) − (θ/2) cos(θ/2))/(θ² sin(θ/2)).
+    "left_jacobian_inverse": ({"sh-(t/2)ch": 1.0}, {"t2 sh": 1.0}),
+}
 
 
-def coeff_t_minus_sin(theta2: Array) -> Array:
-    """(θ − sin θ)/θ³ = Σ (−1)ᵏ θ²ᵏ/(2k+3)!; shape (*batch,)."""
-    c = [(-1) ** k / _f(2 * k + 3) for k in range(_N_TERMS)]
-    return taylor_or_exact(theta2, c, lambda t, t2: (t - sin(t)) / (t2 * t))
+def _terms(theta: Array, theta2: Array) -> dict[str, Callable[[], Array]]:
+    """The terms of `_CLOSED_FORMS` from one half-angle sincos: sin θ = 2 sin(θ/2) cos(θ/2)
+    and 1 − cos θ = 2 sin²(θ/2) (no cancellation). Lazy: only the terms used are traced."""
+    sh, ch = sincos(0.5 * theta)
+    s = 2.0 * sh * ch
+    omc = 2.0 * sh * sh
+    return {
+        "1-cos": lambda: omc,
+        "t-sin": lambda: theta - s,
+        "t(1-cos)": lambda: theta * omc,
+        "t sin": lambda: theta * s,
+        "sh-(t/2)ch": lambda: sh - 0.5 * theta * ch,
+        "t2": lambda: theta2,
+        "t3": lambda: theta2 * theta,
+        "t4": lambda: theta2 * theta2,
+        "t5": lambda: theta2 * theta2 * theta,
+        "t2 sh": lambda: theta2 * sh,
+    }
 
 
-def coeff_se3_q2(theta2: Array) -> Array:
-    """(θ² + 2 cos θ − 2)/(2θ⁴) = Σ (−1)ʲ θ²ʲ/(2j+4)!  (Barfoot's Q, second coefficient)."""
-    c = [(-1) ** j / _f(2 * j + 4) for j in range(_N_TERMS)]
-    return taylor_or_exact(theta2, c, lambda t, t2: (t2 + 2.0 * cos(t) - 2.0) / (2.0 * t2 * t2))
+def coefficients(theta2: Array, *names: str) -> Array:
+    """Coefficients f(θ)/θᵏ of the exp map and its Jacobians, from θ², sharing one θ, one
+    sincos and one small-angle switch.
 
+    Each is a long Taylor series in θ² for θ² < 1 and its closed form elsewhere, written as
+    one double where for all of them: the closed forms never see θ² ≈ 0 and the series
+    never see large θ², so no branch can produce an inf or NaN that leaks into a gradient.
 
-def coeff_se3_q3(theta2: Array) -> Array:
-    """(2θ − 3 sin θ + θ cos θ)/(2θ⁵) = Σ_{k≥2} (−1)ᵏ (k−1)/(2k+1)! θ²⁽ᵏ⁻²⁾  (Barfoot's Q)."""
-    c = [(-1) ** k * (k - 1) / _f(2 * k + 1) for k in range(2, 2 + _N_TERMS)]
-    return taylor_or_exact(
-        theta2,
-        c,
-        lambda t, t2: (2.0 * t - 3.0 * sin(t) + t * cos(t)) / (2.0 * t2 * t2 * t),
-    )
+    The coefficients are computed together on a leading axis, as numerator/denominator
+    (the series over 1: exact), each a weighted sum of shared terms broadcast over that
+    axis, with one Horner evaluation for all the series. XLA copies cheap elementwise
+    chains into every consumer but not a division with several users, so the polynomial
+    sincos, the switch and the series are compiled once, not once per entry of the matrix
+    or vector assembled from the coefficients, and every loop stays vectorised.
 
+    Arguments:
+        theta2: θ², shape (*batch,).
+        names: any of ``"one_minus_cos"`` ((1 − cos θ)/θ²), ``"t_minus_sin"``
+            ((θ − sin θ)/θ³), ``"se3_q2"`` ((θ² + 2 cos θ − 2)/(2θ⁴)), ``"se3_q3"``
+            ((2θ − 3 sin θ + θ cos θ)/(2θ⁵)), ``"pr_alpha1"`` ((2 cos θ + θ sin θ − 2)/θ⁴),
+            ``"pr_alpha2"`` ((3 sin θ − θ cos θ − 2θ)/θ⁵) and ``"left_jacobian_inverse"``
+            ((1 − (θ/2) cot(θ/2))/θ², singular at θ = 2πk, k ≥ 1).
 
-def coeff_pr_alpha1(theta2: Array) -> Array:
-    """(2 cos θ + θ sin θ − 2)/θ⁴ = Σ_{k≥2} (−1)ᵏ 2(1−k)/(2k)! θ²⁽ᵏ⁻²⁾ (Park–Ravani C)."""
-    c = [(-1) ** k * 2 * (1 - k) / _f(2 * k) for k in range(2, 2 + _N_TERMS)]
-    return taylor_or_exact(theta2, c, lambda t, t2: (2.0 * cos(t) + t * sin(t) - 2.0) / (t2 * t2))
-
-
-def coeff_pr_alpha2(theta2: Array) -> Array:
-    """(3 sin θ − θ cos θ − 2θ)/θ⁵ = Σ_{k≥2} (−1)ᵏ (2−2k)/(2k+1)! θ²⁽ᵏ⁻²⁾ (Park–Ravani C)."""
-    c = [(-1) ** k * (2 - 2 * k) / _f(2 * k + 1) for k in range(2, 2 + _N_TERMS)]
-    return taylor_or_exact(
-        theta2,
-        c,
-        lambda t, t2: (3.0 * sin(t) - t * cos(t) - 2.0 * t) / (t2 * t2 * t),
-    )
-
-
-def coeff_left_jacobian_inverse(theta2: Array) -> Array:
-    """(1 − (θ/2) cot(θ/2))/θ² = 1/12 + θ²/720 + θ⁴/30240 + … (Bernoulli numbers).
-
-    Singular at θ = 2π (the exp map's Jacobian is singular there); finite for θ < 2π.
+    Returns:
+        shape (len(names), *batch): the coefficients in the order given.
     """
-    # (x cot x) = Σ (−1)ⁿ 2²ⁿ B₂ₙ x²ⁿ/(2n)!, with x = θ/2.
-    bern = [1.0, 1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510]
-    c = [(-1) ** (n + 1) * bern[n] / _f(2 * n) for n in range(1, len(bern))]
+    dtype = theta2.dtype
+    shape = (len(names), *theta2.shape)
+    lanes = (len(names),) + (1,) * theta2.ndim
 
-    def exact(t, t2):
-        s, co = sincos(0.5 * t)
-        return (1.0 - 0.5 * t * co / s) / t2
+    def weights(values: Sequence[float]) -> Array:
+        """Per-coefficient constants, broadcast along the leading axis."""
+        return jnp.broadcast_to(jnp.asarray(np.reshape(values, lanes), dtype), shape)
 
-    return taylor_or_exact(theta2, c, exact)
+    def spread(x: Array) -> Array:
+        return jnp.broadcast_to(x[None], shape)
+
+    def combination(terms: dict[str, Callable[[], Array]], side: int) -> Array:
+        used = sorted({t for n in names for t in _CLOSED_FORMS[n][side]})
+        parts = [
+            weights([_CLOSED_FORMS[n][side].get(t, 0.0) for n in names]) * spread(terms[t]())
+            for t in used
+        ]
+        out = parts[0]
+        for part in parts[1:]:
+            out = out + part
+        return out
+
+    small = theta2 < _LONG_SERIES_THRESHOLD
+    theta2_exact = jnp.where(small, jnp.ones_like(theta2), theta2)
+    theta2_series = spread(jnp.where(small, theta2, jnp.zeros_like(theta2)))
+    terms = _terms(jnp.sqrt(theta2_exact), theta2_exact)
+    num, den = combination(terms, 0), combination(terms, 1)
+    # Horner across the leading axis; shorter series padded with zeros (adds 0 exactly).
+    n_terms = max(len(_SERIES[n]) for n in names)
+    table = [_SERIES[n] + [0.0] * (n_terms - len(_SERIES[n])) for n in names]
+    series = weights([c[-1] for c in table])
+    for k in range(n_terms - 2, -1, -1):
+        series = series * theta2_series + weights([c[k] for c in table])
+    small = spread(small)
+    return jnp.where(small, series, num) / jnp.where(small, jnp.ones_like(den), den)
 
 
 # ---------------------------------------------------------------------------------------

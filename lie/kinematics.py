@@ -61,36 +61,46 @@ def _matrix(omega: Vector, c1: Float[Array, "*batch"], c2: Float[Array, "*batch"
     return eye + c1[..., None, None] * k + c2[..., None, None] * (k @ k)
 
 
+def _jr_apply(p: Vector, v: Vector, f1: Array, f2: Array) -> Vector:
+    """v − f1 p × v + f2 p × (p × v) for coefficients f1, f2 of shape (*batch, 1)."""
+    pxv = jnp.cross(p, v)
+    return v - f1 * pxv + f2 * jnp.cross(p, pxv)
+
+
+def _jr_derivative_apply(p: Vector, pd: Vector, g1: Array, g2: Array, f2: Array) -> Vector:
+    """C(p, ṗ) from its coefficients g₁, g₂, (θ − sin θ)/θ³, each (*batch, 1)."""
+    dp = jnp.sum(p * pd, axis=-1, keepdims=True)
+    pxd = jnp.cross(p, pd)
+    return -dp * g1 * pxd + dp * g2 * jnp.cross(p, pxd) + f2 * jnp.cross(pd, pxd)
+
+
 @jax.jit
 def left_jacobian(omega: Vector) -> Matrix:
     """J_l(ω), shape (*, 3, 3); J_r(ω) = J_l(−ω)."""
-    t2 = _theta2(omega)
-    return _matrix(omega, nm.coeff_one_minus_cos(t2), nm.coeff_t_minus_sin(t2))
+    c = nm.coefficients(_theta2(omega), "one_minus_cos", "t_minus_sin")
+    return _matrix(omega, c[0], c[1])
 
 
 @jax.jit
 def left_jacobian_inverse(omega: Vector) -> Matrix:
     """J_l⁻¹(ω), shape (*, 3, 3); J_r⁻¹(ω) = J_l⁻¹(−ω)."""
     t2 = _theta2(omega)
-    return _matrix(omega, jnp.full_like(t2, -0.5), nm.coeff_left_jacobian_inverse(t2))
+    h = nm.coefficients(t2, "left_jacobian_inverse")[0]
+    return _matrix(omega, jnp.full_like(t2, -0.5), h)
 
 
 @jax.jit
 def jr_apply(p: Vector, v: Vector) -> Vector:
     """J_r(p) v = v − (1 − cos θ)/θ² p × v + (θ − sin θ)/θ³ p × (p × v)."""
-    t2 = _theta2(p)
-    pxv = jnp.cross(p, v)
-    f1 = nm.coeff_one_minus_cos(t2)[..., None]
-    f2 = nm.coeff_t_minus_sin(t2)[..., None]
-    return v - f1 * pxv + f2 * jnp.cross(p, pxv)
+    c = nm.coefficients(_theta2(p), "one_minus_cos", "t_minus_sin")
+    return _jr_apply(p, v, c[0][..., None], c[1][..., None])
 
 
 @jax.jit
 def jr_inv_apply(p: Vector, v: Vector) -> Vector:
     """J_r⁻¹(p) v = v + ½ p × v + (1 − (θ/2) cot(θ/2))/θ² p × (p × v)."""
-    t2 = _theta2(p)
+    h = nm.coefficients(_theta2(p), "left_jacobian_inverse")[0][..., None]
     pxv = jnp.cross(p, v)
-    h = nm.coeff_left_jacobian_inverse(t2)[..., None]
     return v + 0.5 * pxv + h * jnp.cross(p, pxv)
 
 
@@ -114,13 +124,8 @@ def jr_derivative_apply(p: Vector, pd: Vector) -> Vector:
     g₁ = (2 cos θ + θ sin θ − 2)/θ⁴ and g₂ = (3 sin θ − θ cos θ − 2θ)/θ⁵
     (Park & Ravani 1997).
     """
-    t2 = _theta2(p)
-    dp = jnp.sum(p * pd, axis=-1, keepdims=True)
-    pxd = jnp.cross(p, pd)
-    g1 = nm.coeff_pr_alpha1(t2)[..., None]
-    g2 = nm.coeff_pr_alpha2(t2)[..., None]
-    f2 = nm.coeff_t_minus_sin(t2)[..., None]
-    return -dp * g1 * pxd + dp * g2 * jnp.cross(p, pxd) + f2 * jnp.cross(pd, pxd)
+    c = nm.coefficients(_theta2(p), "pr_alpha1", "pr_alpha2", "t_minus_sin")
+    return _jr_derivative_apply(p, pd, c[0][..., None], c[1][..., None], c[2][..., None])
 
 
 @jax.jit
@@ -130,4 +135,8 @@ def exp_rates(p: Vector, pd: Vector, pdd: Vector) -> tuple[Vector, Vector]:
     Returns:
         (ω, ω̇) = (J_r(p) ṗ, J_r(p) p̈ + C(p, ṗ)), each (*, 3), in units of s.
     """
-    return jr_apply(p, pd), jr_apply(p, pdd) + jr_derivative_apply(p, pd)
+    names = ("one_minus_cos", "t_minus_sin", "pr_alpha1", "pr_alpha2")
+    c = nm.coefficients(_theta2(p), *names)
+    f1, f2, g1, g2 = (c[k][..., None] for k in range(4))
+    omega_dot = _jr_apply(p, pdd, f1, f2) + _jr_derivative_apply(p, pd, g1, g2, f2)
+    return _jr_apply(p, pd, f1, f2), omega_dot

@@ -351,7 +351,15 @@ def _matmul(a: Array, b: Array) -> Array:
     )
 
 
-def _se3_q(xi: Array, skew: _Block, skew2: _Block, c_cos: Array, c_sin: Array) -> _Block:
+def _se3_q(
+    xi: Array,
+    skew: _Block,
+    skew2: _Block,
+    c_cos: Array,
+    c_sin: Array,
+    alpha1: Array,
+    q3: Array,
+) -> _Block:
     """Barfoot's Q(v, ω) block of the SE(3) left Jacobian, in closed form.
 
     Barfoot's Q = ½V + c₁(ΦV + VΦ + ΦVΦ) + c₂(Φ²V + VΦ² − 3ΦVΦ) + c₃(ΦVΦ² + Φ²VΦ), with
@@ -362,19 +370,19 @@ def _se3_q(xi: Array, skew: _Block, skew2: _Block, c_cos: Array, c_sin: Array) -
         Q = (½ − θ²c₂) V + (2c₂ − c₁) s Φ + c₁ (vωᵀ + ωvᵀ − 2sI) − 2c₃ s Φ²,
 
     where ½ − θ²c₂ = (1 − cos θ)/θ² and 2c₂ − c₁ = (2 cos θ + θ sin θ − 2)/θ⁴ (the
-    Park–Ravani coefficient), each evaluated with its own series near θ = 0.
+    Park–Ravani coefficient `alpha1`), evaluated by their series near θ = 0;
+    `q3` is c₃.
     """
     v0, v1, v2 = xi[..., 0], xi[..., 1], xi[..., 2]
     w0, w1, w2 = xi[..., 3], xi[..., 4], xi[..., 5]
-    t2 = w0 * w0 + w1 * w1 + w2 * w2
     p0, p1, p2 = v0 * w0, v1 * w1, v2 * w2
     s = p0 + p1 + p2
     # vωᵀ + ωvᵀ − 2sI, its diagonal without cancellation.
     s01, s02, s12 = v0 * w1 + w0 * v1, v0 * w2 + w0 * v2, v1 * w2 + w1 * v2
     sym = (-2.0 * (p1 + p2), s01, s02, s01, -2.0 * (p0 + p2), s12, s02, s12, -2.0 * (p0 + p1))
     vx = _skew(v0, v1, v2)
-    b_skew = nm.coeff_pr_alpha1(t2) * s
-    b_skew2 = -2.0 * nm.coeff_se3_q3(t2) * s
+    b_skew = alpha1 * s
+    b_skew2 = -2.0 * q3 * s
     return tuple(
         c_cos * vx[k] + b_skew * skew[k] + c_sin * sym[k] + b_skew2 * skew2[k] for k in range(9)
     )
@@ -387,31 +395,32 @@ def _blocks(top_left: Array, top_right: Array, bottom_right: Array) -> Array:
     return jnp.concatenate([top, bottom], axis=-2)
 
 
-def _rotation_parts(xi: Array) -> tuple[_Block, _Block, Array, Array, Array]:
+_Q_COEFFICIENTS = ("one_minus_cos", "t_minus_sin", "pr_alpha1", "se3_q3")
+
+
+def _rotation_parts(xi: Array, *names: str) -> tuple[_Block, _Block, tuple[Array, ...]]:
+    """[ω]×, [ω]×² and the coefficients `names` of θ (one sincos for all of them)."""
     x, y, z = xi[..., 3], xi[..., 4], xi[..., 5]
-    t2 = x * x + y * y + z * z
-    return (
-        _skew(x, y, z),
-        _skew_squared(x, y, z),
-        t2,
-        nm.coeff_one_minus_cos(t2),
-        nm.coeff_t_minus_sin(t2),
-    )
+    c = nm.coefficients(x * x + y * y + z * z, *names)
+    return _skew(x, y, z), _skew_squared(x, y, z), tuple(c)
 
 
+@jax.jit
 def _left(xi: Array) -> Array:
     """[[J_l(ω), Q(v, ω)], [0, J_l(ω)]]."""
-    skew, skew2, _, c_cos, c_sin = _rotation_parts(xi)
+    skew, skew2, (c_cos, c_sin, alpha1, q3) = _rotation_parts(xi, *_Q_COEFFICIENTS)
     j = _matrix(_so3_block(c_cos, skew, c_sin, skew2), xi)
-    return _blocks(j, _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin), xi), j)
+    return _blocks(j, _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin, alpha1, q3), xi), j)
 
 
+@jax.jit
 def _left_inverse(xi: Array) -> Array:
     """[[J_l⁻¹, −J_l⁻¹ Q J_l⁻¹], [0, J_l⁻¹]]."""
-    skew, skew2, t2, c_cos, c_sin = _rotation_parts(xi)
-    h = nm.coeff_left_jacobian_inverse(t2)
-    jinv = _matrix(_so3_block(jnp.full_like(t2, -0.5), skew, h, skew2), xi)
-    q = _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin), xi)
+    skew, skew2, (c_cos, c_sin, alpha1, q3, h) = _rotation_parts(
+        xi, *_Q_COEFFICIENTS, "left_jacobian_inverse"
+    )
+    jinv = _matrix(_so3_block(jnp.full_like(h, -0.5), skew, h, skew2), xi)
+    q = _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin, alpha1, q3), xi)
     return _blocks(jinv, -_matmul(_matmul(jinv, q), jinv), jinv)
 
 
