@@ -167,7 +167,16 @@ def _terms(theta: Array, theta2: Array) -> dict[str, Callable[[], Array]]:
     }
 
 
-def coefficients(theta2: Array, *names: str) -> Array:
+def _ratio(terms: dict[str, Callable[[], Array]], weights: dict[str, float]) -> Array:
+    """Σ weight · term over one side of a closed form (terms in a fixed order)."""
+    parts = [w * terms[t]() if w != 1.0 else terms[t]() for t, w in sorted(weights.items())]
+    out = parts[0]
+    for part in parts[1:]:
+        out = out + part
+    return out
+
+
+def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tuple[Array, ...]:
     """Coefficients f(θ)/θᵏ of the exp map and its Jacobians, from θ², sharing one θ, one
     sincos and one small-angle switch.
 
@@ -182,6 +191,11 @@ def coefficients(theta2: Array, *names: str) -> Array:
     sincos, the switch and the series are compiled once, not once per entry of the matrix
     or vector assembled from the coefficients, and every loop stays vectorised.
 
+    With ``stacked=False`` each coefficient is instead its own where of its series and
+    its closed form (one division each): XLA then copies the sincos into each closed form
+    and the series into each consumer, a larger program that runs faster where few
+    coefficients feed a small result (J_r v: measured 1.2× faster at 10⁶ vectors).
+
     Arguments:
         theta2: θ², shape (*batch,).
         names: any of ``"one_minus_cos"`` ((1 − cos θ)/θ²), ``"t_minus_sin"``
@@ -190,8 +204,11 @@ def coefficients(theta2: Array, *names: str) -> Array:
             ``"pr_alpha2"`` ((3 sin θ − θ cos θ − 2θ)/θ⁵) and ``"left_jacobian_inverse"``
             ((1 − (θ/2) cot(θ/2))/θ², singular at θ = 2πk, k ≥ 1).
 
+        stacked: one stacked division (default) or one per coefficient.
+
     Returns:
-        shape (len(names), *batch): the coefficients in the order given.
+        shape (len(names), *batch) (a tuple of len(names) arrays (*batch,) when not
+        `stacked`): the coefficients in the order given.
     """
     dtype = theta2.dtype
     shape = (len(names), *theta2.shape)
@@ -219,6 +236,15 @@ def coefficients(theta2: Array, *names: str) -> Array:
     theta2_exact = jnp.where(small, jnp.ones_like(theta2), theta2)
     theta2_series = spread(jnp.where(small, theta2, jnp.zeros_like(theta2)))
     terms = _terms(jnp.sqrt(theta2_exact), theta2_exact)
+    if not stacked:
+        return tuple(
+            jnp.where(
+                small,
+                horner(theta2_series[0], _SERIES[n]),
+                _ratio(terms, _CLOSED_FORMS[n][0]) / _ratio(terms, _CLOSED_FORMS[n][1]),
+            )
+            for n in names
+        )
     num, den = combination(terms, 0), combination(terms, 1)
     # Horner across the leading axis; shorter series padded with zeros (adds 0 exactly).
     n_terms = max(len(_SERIES[n]) for n in names)

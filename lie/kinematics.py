@@ -92,14 +92,14 @@ def left_jacobian_inverse(omega: Vector) -> Matrix:
 @jax.jit
 def jr_apply(p: Vector, v: Vector) -> Vector:
     """J_r(p) v = v − (1 − cos θ)/θ² p × v + (θ − sin θ)/θ³ p × (p × v)."""
-    c = nm.coefficients(_theta2(p), "one_minus_cos", "t_minus_sin")
-    return _jr_apply(p, v, c[0][..., None], c[1][..., None])
+    f1, f2 = nm.coefficients(_theta2(p), "one_minus_cos", "t_minus_sin", stacked=False)
+    return _jr_apply(p, v, f1[..., None], f2[..., None])
 
 
 @jax.jit
 def jr_inv_apply(p: Vector, v: Vector) -> Vector:
     """J_r⁻¹(p) v = v + ½ p × v + (1 − (θ/2) cot(θ/2))/θ² p × (p × v)."""
-    h = nm.coefficients(_theta2(p), "left_jacobian_inverse")[0][..., None]
+    h = nm.coefficients(_theta2(p), "left_jacobian_inverse", stacked=False)[0][..., None]
     pxv = jnp.cross(p, v)
     return v + 0.5 * pxv + h * jnp.cross(p, pxv)
 

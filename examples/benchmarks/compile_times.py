@@ -3,11 +3,15 @@
 Run:  python examples/benchmarks/compile_times.py            (every entry point, 3 cold runs)
       python examples/benchmarks/compile_times.py --quick    (1 cold run each)
       python examples/benchmarks/compile_times.py --only fit_bspline smooth
+      python examples/benchmarks/compile_times.py --classic-emitter   (the examples' setting)
 
 Each entry point runs in its own fresh Python process with JAX's persistent compilation
 cache off, so its first call pays tracing and compilation exactly as a new user's first
 call does. The setup (imports, data) is not timed. Printed: the median over the cold runs
-of the first call and of the second (warm) call, and the load average when the run ended.
+of the first call (wall and CPU seconds of the process: the CPU time is less sensitive to
+other load on a shared machine) and of the second (warm) call, and the load average when
+the run ended. XLA's default CPU code generator is used unless ``--classic-emitter`` adds
+``--xla_cpu_use_fusion_emitters=false`` to XLA_FLAGS (what the examples do on jaxlib 0.10).
 The target of the latency issue is a first call within 1 s for every public map, spline
 build and evaluation and mean (fit_bspline: 3 s, warm run included).
 """
@@ -105,21 +109,27 @@ ENTRIES: dict[str, tuple[str, str]] = {
 }
 
 
-def _child(name: str) -> dict:
+CLASSIC_EMITTER = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _child(name: str, classic: bool) -> dict:
     setup, call = ENTRIES[name]
     code = (
         COMMON
         + setup
         + f"""
-t0 = time.perf_counter(); jax.block_until_ready({call}); first = time.perf_counter() - t0
+c0 = time.process_time(); t0 = time.perf_counter(); jax.block_until_ready({call})
+first = time.perf_counter() - t0; cpu = time.process_time() - c0
 t0 = time.perf_counter(); jax.block_until_ready({call}); warm = time.perf_counter() - t0
-print(json.dumps({{"first": first, "warm": warm}}))
+print(json.dumps({{"first": first, "cpu": cpu, "warm": warm}}))
 """
     )
     env = dict(os.environ)
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    if classic:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + CLASSIC_EMITTER).strip()
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True
     )
@@ -133,20 +143,28 @@ def main() -> None:
     p.add_argument("--quick", action="store_true", help="one cold run per entry point")
     p.add_argument("--runs", type=int, default=3, help="cold runs per entry point")
     p.add_argument("--only", nargs="*", help="substrings of entry point names to run")
+    p.add_argument(
+        "--classic-emitter",
+        action="store_true",
+        help=f"add {CLASSIC_EMITTER} to XLA_FLAGS (XLA's classic CPU code generator)",
+    )
     args = p.parse_args()
     runs = 1 if args.quick else args.runs
     names = [n for n in ENTRIES if not args.only or any(s in n for s in args.only)]
-    print("| entry point | first call [s] | warm call [s] | runs |")
-    print("|---|---|---|---|")
+    setting = "classic CPU emitter" if args.classic_emitter else "XLA default flags"
+    print(f"XLA: {setting}, load average at the start: {os.getloadavg()[0]:.2f}\n")
+    print("| entry point | first call [s] | first call, CPU [s] | warm call [s] | runs |")
+    print("|---|---|---|---|---|")
     for name in names:
-        results = [_child(name) for _ in range(runs)]
+        results = [_child(name, args.classic_emitter) for _ in range(runs)]
         errors = [r["error"] for r in results if "error" in r]
         if errors:
-            print(f"| {name} | error: {errors[0][:60]} | | |")
+            print(f"| {name} | error: {errors[0][:60]} | | | |")
             continue
         first = sorted(r["first"] for r in results)[len(results) // 2]
+        cpu = sorted(r["cpu"] for r in results)[len(results) // 2]
         warm = sorted(r["warm"] for r in results)[len(results) // 2]
-        print(f"| {name} | {first:.3f} | {warm:.4f} | {runs} |", flush=True)
+        print(f"| {name} | {first:.3f} | {cpu:.3f} | {warm:.4f} | {runs} |", flush=True)
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
 
 
