@@ -189,7 +189,7 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
     axis, with one Horner evaluation for all the series. XLA copies cheap elementwise
     chains into every consumer but not a division with several users, so the polynomial
     sincos, the switch and the series are compiled once, not once per entry of the matrix
-    or vector assembled from the coefficients, and every loop stays vectorised.
+    or vector assembled from the coefficients.
 
     With ``stacked=False`` each coefficient is instead its own where of its series and
     its closed form (one division each): XLA then copies the sincos into each closed form
@@ -203,7 +203,6 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
             ((2θ − 3 sin θ + θ cos θ)/(2θ⁵)), ``"pr_alpha1"`` ((2 cos θ + θ sin θ − 2)/θ⁴),
             ``"pr_alpha2"`` ((3 sin θ − θ cos θ − 2θ)/θ⁵) and ``"left_jacobian_inverse"``
             ((1 − (θ/2) cot(θ/2))/θ², singular at θ = 2πk, k ≥ 1).
-
         stacked: one stacked division (default) or one per coefficient.
 
     Returns:
@@ -223,10 +222,13 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
 
     def combination(terms: dict[str, Callable[[], Array]], side: int) -> Array:
         used = sorted({t for n in names for t in _CLOSED_FORMS[n][side]})
-        parts = [
-            weights([_CLOSED_FORMS[n][side].get(t, 0.0) for n in names]) * spread(terms[t]())
-            for t in used
-        ]
+        parts = []
+        for t in used:
+            w = [_CLOSED_FORMS[n][side].get(t, 0.0) for n in names]
+            part = weights(w) * spread(terms[t]())
+            if 0.0 in w:  # selected away, not multiplied by 0: θ⁵ may overflow for huge θ
+                part = jnp.where(weights([x != 0.0 for x in w]) > 0, part, 0.0)
+            parts.append(part)
         out = parts[0]
         for part in parts[1:]:
             out = out + part
