@@ -23,6 +23,7 @@ from ._base import Group as Group
 from ._base import concatenate as concatenate
 from ._base import stack as stack
 from ._compile import compiler_options as compiler_options
+from ._compile import solver_jit as solver_jit
 from ._numerics import tolerance as tolerance
 from ._polar import nearest_rotation_matrix as nearest_rotation_matrix
 from .manifold import rminus as rminus
@@ -71,6 +72,7 @@ __all__ = [
     "so3_left_jacobian_inverse",
     "so3_right_jacobian",
     "so3_right_jacobian_inverse",
+    "solver_jit",
     "stack",
     "tolerance",
     "vee",

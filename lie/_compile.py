@@ -13,10 +13,15 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import os
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
+import equinox as eqx
 import jax
 
-__all__ = ["compiler_options"]
+__all__ = ["compiler_options", "solver_jit"]
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 _CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 
@@ -51,3 +56,42 @@ def compiler_options() -> dict[str, bool]:
     ):
         return {}
     return dict(_CLASSIC_EMITTERS)
+
+
+def solver_jit(fn: F) -> F:
+    """`equinox.filter_jit` of `fn` whose top-level calls compile with `compiler_options`.
+
+    For solver and precomputation programs (iterative loops, small batched linear
+    algebra), which compile about twice as fast with the classic CPU code generator and run
+    as fast or faster. The options are read at each top-level call (so the backend is
+    known and the environment may change); inside a caller's ``jit``, ``vmap`` or ``grad``
+    the function is traced into the caller's program like any `equinox.filter_jit` (XLA
+    takes compiler options only for a top-level program).
+
+    Arguments:
+        fn: the function; arrays in its arguments are traced, everything else is static.
+
+    Returns:
+        The compiled function, with the signature of `fn`.
+    """
+    plain = eqx.filter_jit(fn)
+    variants: dict[tuple, Any] = {}
+
+    @functools.wraps(fn)
+    def call(*args: Any, **kwargs: Any) -> Any:
+        options = compiler_options()
+        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
+        if not options or traced:
+            return plain(*args, **kwargs)
+        key = tuple(sorted(options.items()))
+        if key not in variants:
+            jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
+            variants[key] = jit(fn, compiler_options=options)
+        try:
+            return variants[key](*args, **kwargs)
+        except ValueError as e:  # concrete arguments inside a caller's jit
+            if "can only be passed to top-level" not in str(e):
+                raise
+            return plain(*args, **kwargs)
+
+    return cast(F, call)

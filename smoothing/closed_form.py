@@ -156,7 +156,7 @@ def _closed_form(kernel):
         w, _, bad = mask_bad_weights(w)
         return nan_where(bad, kernel(q, w)), translation_mean(t, w, bad)
 
-    return jax.jit(run)
+    return lie.solver_jit(run)
 
 
 _quaternion_kernel = _closed_form(quaternion_mean_wxyz)

@@ -297,10 +297,11 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
     return mean, info
 
 
-# The one compiled entry point of this module. `equinox.filter_jit` traces array
+# The one compiled entry point of this module. `lie.solver_jit` (`equinox.filter_jit` with
+# the solver compile options, docs/design.md §6.4) traces array
 # arguments and treats everything else (solver objects, adjoints, flags) as static, so any
 # optimistix solver can be passed without a hand-written "hashable or not" fallback.
-@eqx.filter_jit
+@lie.solver_jit
 def _geodesic_kernel(q, w, t, q_init, cfg):
     init_mode, solver, max_steps, rtol, atol, adjoint, throw, structured, return_info = cfg
     w, scale, bad = mask_bad_weights(w)
@@ -456,7 +457,7 @@ def manton_steps(q: Array, wn: Array, q0: Array, max_steps: int, tol: float, bad
     return quat.canonical(qm), n, (size < tol) & finite_rows(qm)
 
 
-@eqx.filter_jit
+@lie.solver_jit
 def _manton_kernel(q, w, t, q_init, cfg):
     init_mode, max_steps, tol = cfg
     w, _, bad = mask_bad_weights(w)

@@ -103,9 +103,9 @@ def irls_steps(q, w, x0, skip, params, max_steps: int, rtol: float, atol: float)
     return quat.canonical(x), steps, done
 
 
-# The one compiled entry point of this module (`equinox.filter_jit`: arrays traced, the
+# The one compiled entry point of this module (`lie.solver_jit`: arrays traced, the
 # configuration static).
-@eqx.filter_jit
+@lie.solver_jit
 def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     init_mode, max_steps, rtol, atol, throw = cfg
     w, _, bad = mask_bad_weights(w)

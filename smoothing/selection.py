@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -103,7 +102,7 @@ class SigmaSelection:
         return "\n".join([*lines, summary])
 
 
-@eqx.filter_jit
+@lie.solver_jit
 def _scores(q, t, tw: _time.TimeWindows, sigmas, valid, inner, cfg: _Config):
     """The cross-validation scores, one program for all candidates.
 

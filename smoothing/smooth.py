@@ -39,7 +39,6 @@ import math
 from collections.abc import Callable
 from typing import Any, NamedTuple, TypeVar
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -375,10 +374,11 @@ def _run(q, t, spec, cfg: _Config):
     return jax.lax.fori_loop(0, n_blocks, body, outs0)
 
 
-# The one compiled entry point of this module: `equinox.filter_jit` traces the arrays and
+# The one compiled entry point of this module: `lie.solver_jit` (an `equinox.filter_jit`
+# with the solver compile options, docs/design.md §6.4) traces the arrays and
 # keys the compilation on everything else (the configuration, including the options of
 # the window means, which may be optimistix solver objects).
-@eqx.filter_jit
+@lie.solver_jit
 def _smooth_kernel(q, spec, t, cfg: _Config):
     if isinstance(spec, TimeWindows):
         spec, bad = mask_bad_time_window(spec)

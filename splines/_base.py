@@ -95,8 +95,10 @@ SPACING_RTOL = 1e-3
 #: plus one chunk's temporaries (a direct evaluation holds several times its output: XLA
 #: materialises each intermediate, ~100 bytes per point, at the full length).
 DIRECT_POINTS = 1 << 18
-#: Points per chunk of a large evaluation (see `DIRECT_POINTS`).
-CHUNK_POINTS = 1 << 14
+#: Points per chunk of a large evaluation (see `DIRECT_POINTS`): small enough that a chunk's
+#: intermediates stay in the CPU's caches (at 10⁶ times, chunks of 2¹² points ran the kinds
+#: 1.1–1.9× faster than chunks of 2¹⁴, BENCHMARKS.md §2).
+CHUNK_POINTS = 1 << 12
 
 S = TypeVar("S", bound="AbstractSpline")
 F = TypeVar("F", bound=Callable[..., Any])
@@ -111,35 +113,13 @@ def compiled(fn: F | None = None, *, build: bool = False) -> Any:
     primitive separately (seconds for a spline's first call); inside a caller's `jit` the
     wrapped function inlines into the caller's program. ``build=True`` (as a decorator
     ``@compiled(build=True)``) compiles with `lie.compiler_options` (chosen at the first
-    call, when the backend is known): for the constructors' precomputations and solves,
+    call, `lie.solver_jit`): for the constructors' precomputations and solves,
     which compile about twice as fast with them on the CPU and run as fast; evaluation
     kernels keep XLA's defaults, which run them faster (docs/design.md §6.4).
     """
     if fn is None:
         return functools.partial(compiled, build=build)
-    plain = eqx.filter_jit(fn)
-    if not build:
-        return cast(F, plain)
-    variants: dict[tuple, Any] = {}
-
-    @functools.wraps(fn)
-    def call(*args: Any, **kwargs: Any) -> Any:
-        options = lie.compiler_options()
-        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
-        if not options or traced:  # inside a caller's trace: inline (options are top-level)
-            return plain(*args, **kwargs)
-        key = tuple(sorted(options.items()))
-        if key not in variants:
-            jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
-            variants[key] = jit(fn, compiler_options=options)
-        try:
-            return variants[key](*args, **kwargs)
-        except ValueError as e:  # concrete arguments inside a caller's jit
-            if "can only be passed to top-level" not in str(e):
-                raise
-            return plain(*args, **kwargs)
-
-    return cast(F, call)
+    return lie.solver_jit(fn) if build else cast(F, eqx.filter_jit(fn))
 
 
 class Segment(NamedTuple):

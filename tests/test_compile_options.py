@@ -1,4 +1,4 @@
-"""`lie.compiler_options` and the splines' solver compile wrapper."""
+"""`lie.compiler_options`, `lie.solver_jit` and the splines' build compile wrapper."""
 
 import importlib.metadata
 
@@ -43,6 +43,7 @@ def test_solver_wrapper_compiles_with_the_options(monkeypatch):
         return jax.lax.fori_loop(0, steps, body, jnp.ones_like(x))
 
     fast = compiled(build=True)(newton_sqrt)
+    assert lie.solver_jit(newton_sqrt)(jnp.asarray(4.0), 30) == 2.0
     plain = compiled(newton_sqrt)
     x = jnp.linspace(1.0, 9.0, 5)
     np.testing.assert_array_equal(fast(x, 30), plain(x, 30))
