@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -181,6 +182,8 @@ def save_figure(fig, out: str, name: str) -> str:
 
 def pyplot():
     """matplotlib's pyplot with a non-interactive backend."""
+    if _PRELOAD is not None:
+        _PRELOAD.join()
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib
 
@@ -188,6 +191,27 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+_PRELOAD: threading.Thread | None = None
+
+
+def preload_pyplot() -> None:
+    """Starts importing matplotlib in a background thread (about 0.5 s here), so that it
+    overlaps with JAX's compilations, which release the interpreter; `pyplot` waits for
+    it. The import is the same either way (Python's import lock serialises the two)."""
+    global _PRELOAD
+    if _PRELOAD is None:
+        _PRELOAD = threading.Thread(target=_import_pyplot, daemon=True)
+        _PRELOAD.start()
+
+
+def _import_pyplot() -> None:
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
 
 
 def as_jax_times(t: np.ndarray, t_ref: float) -> jax.Array:

@@ -42,6 +42,7 @@ from _common import (  # noqa: E402
     base_parser,
     break_at_gaps,
     non_negative,
+    preload_pyplot,
     print_table,
     pyplot,
     rmse,
@@ -116,6 +117,7 @@ def parse_args(argv=None):
 def main(argv=None) -> dict:
     phases = Phases()
     args = parse_args(argv)
+    preload_pyplot()  # the figure's import overlaps with the compilations
     use_compilation_cache(args)
     jax.config.update("jax_enable_x64", True)
     non_negative("--rot-sigma-deg", args.rot_sigma_deg)

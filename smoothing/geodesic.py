@@ -18,13 +18,12 @@ Bad input: see docs/smoothing.md ("bad input → what you get").
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float
 
 import lie
@@ -48,6 +47,9 @@ from .closed_form import (
     dominant_quaternion,
     second_moments,
 )
+
+if TYPE_CHECKING:  # imported where used: optimistix adds ~0.13 s to `import`
+    import optimistix as optx
 
 __all__ = ["geodesic_mean", "manton_mean"]
 
@@ -280,6 +282,8 @@ def _full_residual(delta, args):
 
 def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
     """One set with an optimistix solver: q0 (4,), q (N, 4), w (N,) -> (mean (4,), info)."""
+    import optimistix as optx
+
     sol: optx.Solution[Array, Any] = optx.least_squares(
         _reduced_fn if reduced else _full_residual,
         solver,
@@ -318,6 +322,8 @@ def _geodesic_kernel(q, w, t, q_init, cfg):
         mean = implicit(geodesic_stationarity, jax.lax.stop_gradient(m), qf, wf, ())
         info = {"num_steps": steps, "converged": ok & finite_rows(mean)}
     else:
+        import optimistix as optx
+
         reduced = structured and isinstance(solver, optx.GaussNewton)
         mean, info = jax.vmap(
             lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
@@ -414,6 +420,8 @@ def geodesic_mean(
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
     p = prepare_iterative(R, weights, init, max_steps, rtol, atol, default_init="quaternion")
+    if solver is not None or adjoint is not None:
+        import optimistix as optx  # only then: it adds ~0.13 s to the import of smoothing
     if solver is None:
         if adjoint is not None and not isinstance(adjoint, optx.ImplicitAdjoint):
             raise ValueError(

@@ -29,12 +29,11 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 import lie
@@ -48,6 +47,9 @@ from .banded_lm import (
     least_squares,
 )
 from .bspline import CumulativeBSpline
+
+if TYPE_CHECKING:  # imported where used: optimistix adds ~0.13 s to `import`
+    import optimistix as optx
 
 __all__ = ["FitInfo", "FitProgress", "fit_bspline"]
 
@@ -724,6 +726,8 @@ def _residual_args(t, poses, dt, sigma_r, sigma_p, lam_r, lam_p, init):
 
 
 def _fit_optimistix(t, poses, dt, sigma_r, sigma_p, lam_r, lam_p, solver, max_steps, throw):
+    import optimistix as optx
+
     n = t.shape[0]
     rel = t - t[0]
     m = math.ceil(rel[-1] / dt * (1 + 1e-9)) + 3

@@ -46,7 +46,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, ArrayLike
 
 import lie
@@ -508,6 +507,8 @@ def _newton(sys: _System, tol: float, max_steps: int):
 
 def _optimistix(sys: _System, tol: float, max_steps: int, solver):
     """An optimistix root finder applied to F: (ω, steps, converged, worst key)."""
+    import optimistix as optx
+
     n = sys.r.shape[0] + 1
     w0 = jnp.zeros((n, 3), sys.r.dtype)
     sol: Any = optx.root_find(
