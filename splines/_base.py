@@ -95,6 +95,11 @@ SPACING_RTOL = 1e-3
 #: plus one chunk's temporaries (a direct evaluation holds several times its output: XLA
 #: materialises each intermediate, ~100 bytes per point, at the full length).
 DIRECT_POINTS = 1 << 18
+#: Evaluations of at most this many points compile with `lie.compiler_options` (XLA's
+#: classic CPU code generator: about half the compile time; its code for long elementwise
+#: kernels is 2–4× slower, which at this size is a few microseconds next to the call's
+#: overhead). Larger ones keep XLA's defaults.
+SMALL_POINTS = 1 << 12
 #: Points per chunk of a large evaluation (see `DIRECT_POINTS`): small enough that a chunk's
 #: intermediates stay in the CPU's caches (at 10⁶ times, chunks of 2¹² points ran the kinds
 #: 1.1–1.9× faster than chunks of 2¹⁴, BENCHMARKS.md §2).
@@ -496,7 +501,11 @@ class AbstractSpline(eqx.Module):
         self, t: Any, order: int, linear: bool = False, chunking: tuple[int, int] | None = None
     ):
         s = self._offsets(t)
-        return _evaluate_compiled(self._for_compiled(), s, order, linear, chunking)
+        points = math.prod(jnp.broadcast_shapes(self.batch_shape, s.shape[: s.ndim - 1])) * (
+            s.shape[-1] if s.ndim else 1
+        )
+        kernel = _evaluate_small if points <= SMALL_POINTS else _evaluate_compiled
+        return kernel(self._for_compiled(), s, order, linear, chunking)
 
     # ---- the public methods --------------------------------------------------------------
     def evaluate(self, t: ArrayLike) -> Any:
@@ -573,12 +582,17 @@ class AbstractSpline(eqx.Module):
         return self._evaluate(t, 2, linear=True)[0]
 
 
-@compiled
-def _evaluate_compiled(
+def _evaluate_points(
     spline: AbstractSpline, s: Array, order: int, linear: bool, chunking: tuple[int, int] | None
 ):
     """`AbstractSpline._points` as one compiled program per kind, shapes and order."""
     return spline._points(s, order, linear, chunking)
+
+
+_evaluate_compiled = compiled(_evaluate_points)
+#: Evaluations of at most `SMALL_POINTS` points compile like the constructors (their run
+#: time is the call's overhead; their first call is compilation).
+_evaluate_small = compiled(build=True)(_evaluate_points)
 
 
 def _in_chunks(points: Callable, s2: Array, b: Array | None, lo: Array, hi: Array, chunk: int):
