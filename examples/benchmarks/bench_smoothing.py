@@ -71,18 +71,23 @@ def wxyz(x):
     return x.wxyz
 
 
-def bench_means(sizes, repeats):
+def bench_means(sizes, repeats, options=None):
+    """Times of jitted calls; `options`: the outer jit's compiler options (None: XLA's)."""
+
+    def jit(f):
+        return jax.jit(f, compiler_options=options or None)
+
     def gauss_newton(r):  # the previous default solver (float64 tolerances: optimistix's)
         tol = np.float64(lie.tolerance(r.dtype, "solve"))
         return smoothing.geodesic_mean(r, solver=optx.GaussNewton(rtol=tol, atol=tol))
 
     fns = {
-        "quaternion": jax.jit(lambda r: wxyz(smoothing.quaternion_mean(r))),
-        "chordal": jax.jit(lambda r: wxyz(smoothing.chordal_mean(r))),
-        "geodesic (Newton, default)": jax.jit(lambda r: wxyz(smoothing.geodesic_mean(r))),
-        "geodesic (optimistix GN)": jax.jit(lambda r: wxyz(gauss_newton(r))),
-        "robust (Huber IRLS)": jax.jit(lambda r: wxyz(smoothing.robust_mean(r))),
-        "Manton iteration": jax.jit(lambda r: wxyz(smoothing.manton_mean(r))),
+        "quaternion": jit(lambda r: wxyz(smoothing.quaternion_mean(r))),
+        "chordal": jit(lambda r: wxyz(smoothing.chordal_mean(r))),
+        "geodesic (Newton, default)": jit(lambda r: wxyz(smoothing.geodesic_mean(r))),
+        "geodesic (optimistix GN)": jit(lambda r: wxyz(gauss_newton(r))),
+        "robust (Huber IRLS)": jit(lambda r: wxyz(smoothing.robust_mean(r))),
+        "Manton iteration": jit(lambda r: wxyz(smoothing.manton_mean(r))),
     }
     rows = []
     for n in sizes:
@@ -102,10 +107,10 @@ def bench_means(sizes, repeats):
     return rows
 
 
-def print_means(rows):
+def print_means(rows, label=""):
     names = list(rows[0][2]) + (["scipy Rotation.mean"] if "scipy" not in rows[0][2] else [])
     names = list(dict.fromkeys(names))
-    print("\n### Averages of N rotations (RMS spread 0.3 rad), µs per call\n")
+    print(f"\n### Averages of N rotations (RMS spread 0.3 rad), µs per call{label}\n")
     head = (
         "| N | dtype | "
         + " | ".join(names)
@@ -230,7 +235,11 @@ def main(argv=None):
     )
     t_len = 100_000
     if args.part in ("all", "means"):
-        print_means(bench_means([100, 10_000], repeats))
+        print_means(bench_means([100, 10_000], repeats), ", jitted with XLA's defaults")
+        options = lie.compiler_options()
+        if options:
+            label = f", jitted with lie.compiler_options() = {options}"
+            print_means(bench_means([100, 10_000], repeats, options), label)
     if args.part in ("all", "smooth"):
         rows, t_scipy, count = bench_smoothing(t_len, args.quick, repeats)
         print_smoothing(rows, t_scipy, t_len, count)
