@@ -149,7 +149,7 @@ def _mm_t(a: Array, b: Array) -> Array:
 
     The block solve keeps its 3×3 blocks in this layout, so that every operation runs over
     contiguous batch vectors (with 3 × 3 as the last axes XLA's CPU code vectorises over
-    axes of length 3: about 1.5× slower here)."""
+    axes of length 3: 1.2–1.5× slower here)."""
     out = a[:, 0, None] * b[None, 0]
     for j in range(1, a.shape[1]):
         out = out + a[:, j, None] * b[None, j]
