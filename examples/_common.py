@@ -184,13 +184,7 @@ def pyplot():
     """matplotlib's pyplot with a non-interactive backend."""
     if _PRELOAD is not None:
         _PRELOAD.join()
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return _import_pyplot()
 
 
 _PRELOAD: threading.Thread | None = None
@@ -206,12 +200,14 @@ def preload_pyplot() -> None:
         _PRELOAD.start()
 
 
-def _import_pyplot() -> None:
+def _import_pyplot():
     os.environ.setdefault("MPLBACKEND", "Agg")
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def as_jax_times(t: np.ndarray, t_ref: float) -> jax.Array:

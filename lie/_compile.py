@@ -1,11 +1,11 @@
-"""XLA compiler options for lietraj's larger programs (solvers, spline builds).
+"""XLA compiler options for lietraj's solver and precomputation programs.
 
 On jaxlib 0.10, XLA's CPU backend compiles the iterative programs of this project (Newton
-and Levenberg–Marquardt loops, block solves) about twice as fast with its classic code
-generator (``xla_cpu_use_fusion_emitters = False``) as with the default fusion emitters, and
-runs them as fast. The default emitters produce faster code for long elementwise kernels
-(spline evaluation at 10⁶ points is 2–4× slower without them), so the option is given per
-program, to the solver programs only, not globally (docs/design.md §6.4).
+and Levenberg–Marquardt loops, block solves, the means) and the spline constructors about
+twice as fast with its classic code generator (``xla_cpu_use_fusion_emitters = False``) as
+with the default fusion emitters, and runs them as fast. The default emitters produce
+faster code for long elementwise kernels (spline evaluation at 10⁶ points is 2–4× slower
+without them), so the option is given per program, not globally (docs/design.md §6.4).
 """
 
 from __future__ import annotations
@@ -75,20 +75,17 @@ def solver_jit(fn: F) -> F:
         The compiled function, with the signature of `fn`.
     """
     plain = eqx.filter_jit(fn)
-    variants: dict[tuple, Any] = {}
+    jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
+    # `compiler_options` is either empty or the one dict above: one variant with it.
+    fast = jit(fn, compiler_options=dict(_CLASSIC_EMITTERS))
 
     @functools.wraps(fn)
     def call(*args: Any, **kwargs: Any) -> Any:
-        options = compiler_options()
         traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
-        if not options or traced:
+        if traced or not compiler_options():
             return plain(*args, **kwargs)
-        key = tuple(sorted(options.items()))
-        if key not in variants:
-            jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
-            variants[key] = jit(fn, compiler_options=options)
         try:
-            return variants[key](*args, **kwargs)
+            return fast(*args, **kwargs)
         except ValueError as e:  # concrete arguments inside a caller's jit
             if "can only be passed to top-level" not in str(e):
                 raise

@@ -117,8 +117,8 @@ def compiled(fn: F | None = None, *, build: bool = False) -> Any:
     precomputation use it. Eagerly, JAX would otherwise dispatch and compile every
     primitive separately (seconds for a spline's first call); inside a caller's `jit` the
     wrapped function inlines into the caller's program. ``build=True`` (as a decorator
-    ``@compiled(build=True)``) compiles with `lie.compiler_options` (chosen at the first
-    call, `lie.solver_jit`): for the constructors' precomputations and solves,
+    ``@compiled(build=True)``) compiles top-level calls with `lie.compiler_options`
+    (`lie.solver_jit`): for the constructors' precomputations and solves,
     which compile about twice as fast with them on the CPU and run as fast; evaluation
     kernels keep XLA's defaults, which run them faster (docs/design.md §6.4).
     """
