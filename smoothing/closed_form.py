@@ -40,17 +40,25 @@ PAIRS = tuple((i, j) for i in range(4) for j in range(i, 4))
 _INDEX = {p: n for n, p in enumerate(PAIRS)}
 
 
-def second_moments(q: Array, w: Array) -> Array:
+def second_moments(q: Array, w: Array, unit_tol: float | None = None) -> Any:
     """The 10 distinct entries of S = Σ_k w_k q̂_k q̂_kᵀ (*b, 10), q̂_k = q_k/‖q_k‖, of
     quaternions q (*b, N, 4) of any non-zero norm and weights w (*b, N).
 
     One pass over the data (`fused_sums`), with the normalisation folded into the
     weights (w_k/‖q_k‖²), so no normalised copy of q is made. ‖q_k‖² must not overflow: the
     rotations of an `SO3` are unit quaternions (validation checks this).
+
+    With `unit_tol`, also counts (in the same pass) the quaternions with
+    |‖q_k‖² − 1| > unit_tol, whatever their weight, and returns (S entries, counts (*b,)).
     """
     c = [q[..., i] for i in range(4)]
-    ww = w / (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3])
-    return jnp.stack(fused_sums(*(ww * c[i] * c[j] for i, j in PAIRS)), axis=-1)
+    m2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
+    terms = [w / m2 * c[i] * c[j] for i, j in PAIRS]
+    if unit_tol is None:
+        return jnp.stack(fused_sums(*terms), axis=-1)
+    far = jnp.where(jnp.abs(m2 - 1.0) > unit_tol, jnp.ones_like(m2), jnp.zeros_like(m2))
+    *sums, count = fused_sums(*terms, far)
+    return jnp.stack(sums, axis=-1), count
 
 
 def _entry(m: list[Array], i: int, j: int) -> Array:

@@ -10,14 +10,18 @@ when the data lie inside a geodesic ball of radius π/2 (Manton 2004; Hartley et
 Thm. 4); see docs/design.md §5.
 
 Per-sample work is written on the four quaternion components as separate (N,) arrays
-(`relative_logs`): elementwise code over them and plain sums fuse into one pass over the
-data on the CPU, so that a Newton step costs about one chordal pass plus a log.
+(`relative_logs`, `newton_pass`): elementwise code over them and plain sums fuse into one
+pass over the data on the CPU. The Newton pass evaluates the log and the Hessian's
+coefficient as polynomials in the relative quaternion's scalar part (no division or square
+root per sample, `_unit_log`), so that a Newton step costs about one chordal pass plus a
+log.
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import equinox as eqx
@@ -40,9 +44,11 @@ from ._input import (
 )
 from ._reduce import fused_sums
 from ._solve import finite_rows, implicit, solve_sym3, step_is_small
+from ._unit_log import HESSIAN_ACCURACY, unit_log_terms
 from .closed_form import (
     QUATERNION_SQUARINGS,
     aligned_sum,
+    chordal_from_moments,
     chordal_mean_wxyz,
     dominant_quaternion,
     second_moments,
@@ -108,51 +114,134 @@ def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Arra
 # ---------------------------------------------------------------------------------------
 # The default solver: Riemannian Newton with a descent safeguard, in one while_loop.
 
+# The Newton pass normalises each relative quaternion by two Newton steps for 1/‖a‖ from 1
+# (cheap operations that XLA fuses): exact to rounding for |‖q‖² − 1| ≤ _UNIT_TOL (the
+# error after them is about (3/8)·ε⁴ relative, 1e-13 at ε = 1e-3). Validation accepts 1e-6
+# (float64) and 3.5e-4 (float32); a set with a quaternion further off is not converged.
+_UNIT_TOL = 1e-3
+# The predicted-convergence test (`predicted_step`) is used only when no sample lies within
+# this angle of π (the log's cut locus, where a small move changes a log by 2π) and the
+# step is below _STEP_LIMIT rad (so that the neglected third-order terms are tiny).
+_CUT_MARGIN = 0.05
+_COS_CUT = math.sin(0.5 * _CUT_MARGIN)  # cos((π − margin)/2)
+_STEP_LIMIT = 1e-2
 
-def newton_pass(x: Array, q: Array, w: Array, w_sum: Array) -> tuple[Array, tuple]:
-    """The cost Σ w_k θ_k² (B,) at the estimates x (B, 4) and the Newton step there (three
-    components, each (B,)), for sets q (B, N, 4) with weights w (B, N) summing to w_sum
-    (B,): one fused pass over the data.
+
+def newton_start(init_mode: str, q_init: Array | None, q: Array, w: Array):
+    """The start R₀ (B, 4) of the Newton solve on q (B, N, 4), w (B, N), and (B,) whether a
+    set has a quaternion with |‖q‖² − 1| > `_UNIT_TOL` (counted in the start's pass over the
+    data; in a pass of its own for a given start)."""
+    tol = _UNIT_TOL
+    if init_mode == "array":
+        assert q_init is not None
+        x0 = quat.normalize(q_init)
+        m2 = q[..., 0] ** 2 + q[..., 1] ** 2 + q[..., 2] ** 2 + q[..., 3] ** 2
+        (count,) = fused_sums(jnp.where(jnp.abs(m2 - 1.0) > tol, 1.0, 0.0).astype(q.dtype))
+    else:
+        m, count = second_moments(q, w, unit_tol=tol)
+        if init_mode == "quaternion":  # as in `start_wxyz`
+            ref = dominant_quaternion(m, 0, QUATERNION_SQUARINGS)
+            x0 = unit(aligned_sum(q, w, ref))
+        else:
+            x0 = chordal_from_moments(m)
+    return x0, count > 0
+
+
+class NewtonPass(NamedTuple):
+    """What one pass over the data gives at an estimate x, each (B,) (or tuples of them)."""
+
+    cost: Array  # Σ w_k θ_k²
+    step: tuple  # δ = H⁻¹ Σ w_k ω_k (three components)
+    hessian: tuple  # H's distinct entries (xx, xy, xz, yy, yz, zz)
+    floor: Array  # Σ w_k (θ_k/2)cot(θ_k/2) ≤ H's smallest eigenvalue
+    near_cut: Array  # Σ w_k over the samples with θ_k > π − _CUT_MARGIN
+
+
+def newton_pass(x: Array, q: Array, w: Array) -> NewtonPass:
+    """The cost, Newton step and Hessian at the estimates x (B, 4) for sets of unit
+    quaternions q (B, N, 4) with weights w (B, N): one fused pass over the data.
 
     With ω_k = log(xᵀR_k), the gradient of f = ½ Σ w_k θ_k² along x·exp(δ) is −Σ w_k ω_k
     and its Riemannian Hessian is H = Σ w_k (I + c_k K_k²) = Σ w_k [(1 − c_k θ_k²) I +
     c_k ω_k ω_kᵀ], K_k = [ω_k]×, c = (1 − (θ/2)cot(θ/2))/θ² (the symmetric part of J_l⁻¹,
-    docs/design.md §5.2). The step is δ = H⁻¹ Σ w_k ω_k. H's eigenvalues per sample are 1
-    along ω_k and (θ_k/2)cot(θ_k/2) ∈ (0, 1] across it, so H is positive definite and δ a
-    descent direction.
+    docs/design.md §5.2). H's eigenvalues per sample are 1 along ω_k and (θ_k/2)cot(θ_k/2)
+    ∈ (0, 1] across it, so H is positive definite and δ = H⁻¹ Σ w_k ω_k a descent
+    direction. On the relative quaternions (w_k, v_k) = x⁻¹q_k (w_k ≥ 0): ω_k = s(w_k) v_k,
+    1 − c_k θ_k² = s(w_k) w_k / 2 and c_k ω_k ω_kᵀ = κ(w_k) v_k v_kᵀ, with the polynomials
+    s and κ of `unit_log_terms`: no division, square root or branch per sample.
     """
-    r = relative_logs(x, q)
-    # (θ/2)cot(θ/2) = s·w/2 (tan(θ/2) = ‖v‖/w, s = θ/‖v‖). c's cancellation error ε/θ²
-    # costs O(ε) in H (it enters as cθ² and cωωᵀ), and its limit 1/12 serves below the
-    # small-angle threshold. Double where: the unused branch stays finite.
-    c = _jl_inv_coefficient(r, q.dtype)
-    wc = w * c
-    hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost = fused_sums(
-        wc * r.x * r.x,
-        wc * r.x * r.y,
-        wc * r.x * r.z,
-        wc * r.y * r.y,
-        wc * r.y * r.z,
-        wc * r.z * r.z,
-        w * r.x,
-        w * r.y,
-        w * r.z,
-        w * r.theta2,
+    a = quat.relative(x[..., None, :], q)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    # 1/‖a‖ by two Newton steps from 1 (see `_UNIT_TOL`), and the sign that makes w ≥ 0
+    # (log(a) = log(−a)).
+    m2 = aw * aw + ax * ax + ay * ay + az * az
+    y = 1.5 - 0.5 * m2
+    scale = jnp.where(aw < 0, -1.0, 1.0) * y * (1.5 - 0.5 * m2 * y * y)
+    aw, ax, ay, az = scale * aw, scale * ax, scale * ay, scale * az
+    s, kappa = unit_log_terms(aw)
+    wk, ws = w * kappa, w * s
+    near = jnp.where(aw < _COS_CUT, w, jnp.zeros_like(w))
+    hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost, floor, near_cut = fused_sums(
+        wk * ax * ax,
+        wk * ax * ay,
+        wk * ax * az,
+        wk * ay * ay,
+        wk * ay * az,
+        wk * az * az,
+        ws * ax,
+        ws * ay,
+        ws * az,
+        ws * s * (ax * ax + ay * ay + az * az),
+        ws * aw,
+        near,
     )
-    diag = w_sum - (hxx + hyy + hzz)  # Σ w_k (1 − c_k θ_k²), as θ² = x² + y² + z²
-    return cost, solve_sym3(diag + hxx, hxy, hxz, diag + hyy, hyz, diag + hzz, gx, gy, gz)
+    floor = 0.5 * floor
+    h = (floor + hxx, hxy, hxz, floor + hyy, hyz, floor + hzz)
+    return NewtonPass(cost, solve_sym3(*h, gx, gy, gz), h, floor, near_cut)
+
+
+def predicted_step(p: NewtonPass, w_sum: Array, dtype) -> Array:
+    """A bound (B,) on the next Newton step after taking the step of `p`, from `p` alone
+    (so a solve can stop without another pass over the data), or +∞ where it is not valid.
+
+    After x₁ = x·exp(δ), with Hδ = Σ w_k ω_k, the gradient is Σ w_k log(exp(−δ)exp(ω_k)) =
+    ½ (Hδ) × δ + r: the first-order terms cancel (Σ_k w_k J_l⁻¹(ω_k) = H − ½[Hδ]×) and r
+    collects the second-order terms of each log in δ, ‖r_k‖ ≤ θ_k‖δ‖²/8 for θ_k < π − 0.05
+    (measured; ≤ θ/12 near 0). With Σ w_k θ_k ≤ (Σ w_k · Σ w_k θ_k²)^½ and ‖H⁻¹‖ ≤
+    1/floor, the next step is at most (½‖(Hδ) × δ‖ + ‖δ‖² (Σ w_k · cost)^½ / 6) / floor,
+    plus η·(Σ w_k / floor)‖δ‖ for the Hessian's relative accuracy η. The bound is doubled
+    (for H's change from x to x₁ and the third-order terms of ‖δ‖ ≤ 1e-2), and is +∞ when
+    a sample lies within 0.05 rad of the cut locus θ = π or ‖δ‖ > 1e-2.
+    """
+    dx, dy, dz = p.step
+    hxx, hxy, hxz, hyy, hyz, hzz = p.hessian
+    hx = hxx * dx + hxy * dy + hxz * dz
+    hy = hxy * dx + hyy * dy + hyz * dz
+    hz = hxz * dx + hyz * dy + hzz * dz
+    cx, cy, cz = hy * dz - hz * dy, hz * dx - hx * dz, hx * dy - hy * dx
+    d2 = dx * dx + dy * dy + dz * dz
+    eta = HESSIAN_ACCURACY[jnp.dtype(dtype).itemsize]
+    bound = (
+        0.5 * jnp.sqrt(cx * cx + cy * cy + cz * cz)
+        + d2 * jnp.sqrt(w_sum * p.cost) / 6.0
+        + eta * w_sum * jnp.sqrt(d2)
+    ) / p.floor
+    valid = (p.near_cut == 0) & (d2 <= _STEP_LIMIT**2)
+    return jnp.where(valid, 2.0 * bound, jnp.inf)
 
 
 def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
-    """Newton's method for the geodesic means of sets q (B, N, 4), w (B, N) from x0 (B, 4).
+    """Newton's method for the geodesic means of sets of unit quaternions q (B, N, 4),
+    w (B, N) from x0 (B, 4).
 
     Each iteration evaluates `newton_pass` once, at a trial point (the first is x0). A
     trial is accepted when its cost does not exceed the current estimate's (up to
     rounding): it becomes the estimate x, with its Newton step δ, and the next trial is
     x·exp(δ). A refused trial halves the step from x. A set stops, converged, once an
-    accepted point's step is below the tolerance (`step_is_small`); its result is that
-    point moved by its step. A set whose cost or step is not finite stops, not converged;
-    sets flagged in `skip` (B,) are not iterated.
+    accepted point's step, or the bound `predicted_step` on the step after it, is below the
+    tolerance (`step_is_small`); its result is that point moved by its step. A set whose
+    cost or step is not finite stops, not converged; sets flagged in `skip` (B,) are not
+    iterated.
 
     Returns:
         (means (B, 4), passes over the data per set (B,), converged (B,)).
@@ -169,7 +258,8 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
 
     def body(state):
         i, trial, x, f, d, y, alpha, steps, active, done = state
-        ft, dt = newton_pass(trial, q, w, w_sum)
+        p = newton_pass(trial, q, w)
+        ft, dt = p.cost, p.step
         # NaN or ±inf anywhere in the cost or the step makes this sum non-finite.
         ok = jnp.isfinite(ft + dt[0] + dt[1] + dt[2])
         accept = active & ok & (ft <= slack * f)
@@ -178,7 +268,11 @@ def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
         f = jnp.where(accept, ft, f)
         d = tuple(jnp.where(accept, a, b) for a, b in zip(dt, d, strict=True))
         alpha = jnp.where(accept, jnp.ones_like(alpha), 0.5 * alpha)
-        now = accept & step_is_small(dt, y, rtol, atol)
+        bound = predicted_step(p, w_sum, q.dtype)
+        after = tuple(yi + di for yi, di in zip(y, dt, strict=True))
+        now = accept & (
+            step_is_small(dt, y, rtol, atol) | step_is_small((bound,) * 3, after, rtol, atol)
+        )
         steps = steps + active.astype(steps.dtype)
         active = active & ok & ~now
         # The next trial; for a set that has just converged, its result.
@@ -311,19 +405,28 @@ def _geodesic_kernel(q, w, t, q_init, cfg):
     w, scale, bad = mask_bad_weights(w)
     # R₀ is held fixed under differentiation: the mean does not depend on it, and the
     # gradients differentiate the stationarity condition at the solution.
-    q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
     batch = q.shape[:-2]
     n = q.shape[-2]
     qf, wf, bf = q.reshape(-1, n, 4), w.reshape(-1, n), bad.reshape(-1)
     if solver is None:
-        m, steps, ok = newton_steps(qf, wf, q0.reshape(-1, 4), bf, max_steps, rtol, atol)
+        qi = None if q_init is None else q_init.reshape(-1, 4)
+        x0, non_unit = jax.lax.stop_gradient(newton_start(init_mode, qi, qf, wf))
+
+        m, steps, ok = newton_steps(qf, wf, x0, bf, max_steps, rtol, atol)
+        ok = ok & ~non_unit
         if throw:
-            m = eqx.error_if(m, ~(ok | bf), "geodesic_mean: Newton's method did not converge")
+            m = eqx.error_if(
+                m,
+                ~(ok | bf),
+                "geodesic_mean: Newton's method did not converge (or a rotation is not a unit "
+                f"quaternion to {_UNIT_TOL:g})",
+            )
         mean = implicit(geodesic_stationarity, jax.lax.stop_gradient(m), qf, wf, ())
         info = {"num_steps": steps, "converged": ok & finite_rows(mean)}
     else:
         import optimistix as optx
 
+        q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
         reduced = structured and isinstance(solver, optx.GaussNewton)
         mean, info = jax.vmap(
             lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
@@ -367,8 +470,12 @@ def geodesic_mean(
     c = (1 − (θ/2)cot(θ/2))/θ², which is positive definite for θ_k < π; the step is
     R ← R exp(H⁻¹ Σ w_k ω_k). A step that would increase the cost is halved until it
     does not. Newton converges quadratically: from the quaternion mean at an RMS spread of
-    0.3 rad one update reaches about 1e-13 rad, and the second pass confirms it (the solve
-    stops when a step is below the tolerance, and applies that last step).
+    0.3 rad one update reaches about 1e-13 rad. The solve stops when a step is below the
+    tolerance, or when a bound on the next step computed from the same pass is (valid
+    when no sample is within 0.05 rad of π from the estimate; docs/design.md §5.2), and
+    applies that last step: one or two passes over the data from a start near the mean.
+    The pass assumes unit quaternions to 1e-3 (validation checks 1e-6 in float64): a set
+    with a rotation further off is reported as not converged.
 
     **optimistix solvers** (``solver=`` an optimistix least-squares solver or minimiser):
     ``optimistix.least_squares`` over a tangent step δ around R₀ with residuals r_k(δ) =
@@ -394,7 +501,8 @@ def geodesic_mean(
             shape (*b,). It is held fixed under differentiation (the mean does not depend
             on it).
         max_steps: the step limit, counting the evaluation at the start (as optimistix
-            does): ``max_steps=k`` applies at most k − 1 updates.
+            does): ``max_steps=k`` applies at most k − 1 updates, plus the last pass's
+            step when that pass finds convergence.
         rtol, atol: tolerances of the default solver (default
             ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32); the
             solve stops once every component of the step is below atol + rtol·|y|, y the

@@ -130,13 +130,19 @@ def test_same_minimiser_as_optimistix_gauss_newton():
 
 def test_converged_is_honest_and_throw_raises():
     q = sample_sets(72, SHAPE, 0.5)
-    # One evaluation cannot confirm a step below the tolerance; a zero tolerance never.
-    _, info = smoothing.geodesic_mean(so3(q), max_steps=1, return_info=True)
+    # One evaluation may stop only through the bound on the next step: a set that says so
+    # is within the tolerance of the reference. A zero tolerance never stops.
+    m, info = smoothing.geodesic_mean(so3(q), max_steps=1, return_info=True)
+    ref = np.stack([irls_np(q[i]) for i in range(2)])
+    ok = np.asarray(info["converged"])
+    assert np.all(angle_np(np.asarray(m.wxyz), ref)[ok] < 1e-9)
+    _, info = smoothing.geodesic_mean(so3(q), rtol=0.0, atol=0.0, return_info=True)
     assert not np.any(np.asarray(info["converged"]))
     _, info = smoothing.robust_mean(so3(q), rtol=0.0, atol=0.0, return_info=True)
     assert not np.any(np.asarray(info["converged"]))
     with pytest.raises(RuntimeError, match="did not converge"):
-        jax.block_until_ready(smoothing.geodesic_mean(so3(q), max_steps=1, throw=True).wxyz)
+        r = so3(q)
+        jax.block_until_ready(smoothing.geodesic_mean(r, atol=0.0, rtol=0.0, throw=True).wxyz)
     f = jax.jit(lambda x: smoothing.robust_mean(lie.SO3(x), max_steps=2, throw=True).wxyz)
     with pytest.raises(RuntimeError, match="did not converge"):
         jax.block_until_ready(f(jnp.asarray(q)))
@@ -220,3 +226,67 @@ def test_robust_loop_matches_its_reference(loss, dtype):
     ref = np.stack([irls_np(q[i], w[i], loss=loss, c=0.1, iters=20000) for i in range(2)])
     tol = {np.float64: 1e-8, np.float32: 1e-5}[dtype]  # linear convergence: error ≈ step
     assert np.max(angle_np(np.asarray(m.wxyz, np.float64), ref)) < tol
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_unit_log_polynomials_match_the_closed_forms(dtype):
+    # s(w) = θ/‖v‖ and κ(w) = (1 − s·w/2)/(1 − w²) of a unit quaternion, w = cos(θ/2),
+    # on [0, 1] with the ends (θ = π at w = 0, the identity at w = 1) and 1e-8 from them.
+    from smoothing._unit_log import HESSIAN_ACCURACY, unit_log_terms
+
+    w = np.concatenate([np.linspace(0.0, 1.0, 4001), [1e-8, 1 - 1e-8, 1 - 1e-16]])
+    n = np.sqrt((1 - w) * (1 + w))
+    theta = 2 * np.arctan2(n, w)
+    s_ref = np.where(n > 0, theta / np.where(n > 0, n, 1.0), 2.0)
+    far = n > 0.05  # κ's closed form cancels near the identity: its series there
+    k_ref = np.where(far, (1 - s_ref * w / 2) / np.where(far, n * n, 1.0), 0.0)
+    t2 = theta**2
+    k_ref = np.where(far, k_ref, (1 / 12 + t2 / 720 + t2**2 / 30240) * s_ref**2)
+    s, k = (np.asarray(x, np.float64) for x in unit_log_terms(jnp.asarray(w, dtype)))
+    eps = np.finfo(dtype).eps
+    assert np.max(np.abs(s - s_ref) / s_ref) < 4 * eps
+    assert np.max(np.abs(k - k_ref) / k_ref) < HESSIAN_ACCURACY[np.dtype(dtype).itemsize] + 4 * eps
+    assert np.all(
+        np.isfinite(jax.jacfwd(lambda x: unit_log_terms(x)[0])(jnp.asarray(w[:5], dtype)))
+    )
+
+
+def test_the_bound_on_the_next_step_holds():
+    # The bound of `predicted_step` after one Newton step from the quaternion mean, against
+    # the true error of that step (float64 reference), over spreads 0.05–1.4 rad, 3 to 2000
+    # samples and random weights: it must never be below the error it bounds.
+    from smoothing import geodesic as g
+
+    rng = np.random.default_rng(90)
+    checked = 0
+    for i, (spread, n) in enumerate([(a, b) for a in (0.05, 0.3, 0.8, 1.4) for b in (3, 40, 2000)]):
+        q = sample_sets(91 + i, (4, n), spread)
+        w = rng.uniform(0.05, 1.0, (4, n))
+        qj, wj = jnp.asarray(q), jnp.asarray(w)
+        x0, _ = g.newton_start("quaternion", None, qj, wj)
+        p = g.newton_pass(x0, qj, wj)
+        bound = np.asarray(g.predicted_step(p, jnp.sum(wj, -1), qj.dtype))
+        x1 = lie.quaternion.multiply(x0, lie.quaternion.exp(jnp.stack(p.step, -1)))
+        for b in range(4):
+            err = angle_np(np.asarray(x1[b]), irls_np(q[b], w[b]))
+            if np.isfinite(bound[b]):
+                checked += 1
+                assert err <= bound[b] + 1e-15, (spread, n, b, err, bound[b])
+    assert checked >= 24  # the bound applies to most of these sets
+
+
+@pytest.mark.parametrize("scale", [1 + 1e-6, 1 - 3e-4, 1 + 4e-4, 2.0])
+def test_non_unit_rotations(scale):
+    # The Newton pass normalises each sample by two Newton steps for 1/‖q‖: exact for
+    # |‖q‖² − 1| ≤ 1e-3 (validation accepts 1e-6 in float64, 3.5e-4 in float32); a set
+    # with a rotation further off (possible with validation off) says it did not converge.
+    q = sample_sets(95, SHAPE, 0.4)
+    ref = smoothing.geodesic_mean(so3(q))
+    with lie.checks.validation(False):
+        for init in ("quaternion", "chordal", so3(q[:, 0])):
+            m, info = smoothing.geodesic_mean(so3(q * scale), init=init, return_info=True)
+            if scale == 2.0:
+                assert not np.any(np.asarray(info["converged"]))
+                continue
+            assert bool(np.all(np.asarray(info["converged"])))
+            assert np.max(angle_np(np.asarray(m.wxyz), np.asarray(ref.wxyz))) < 1e-13

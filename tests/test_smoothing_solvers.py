@@ -40,15 +40,18 @@ def test_gauss_newton_reaches_1e10_in_four_steps_at_0p3_rad():
 
 def test_newton_converges_quadratically_in_two_passes_at_0p3_rad():
     # The default solver from the default start (the quaternion mean): one Newton update
-    # reaches the tolerance and the second pass over the data confirms it (num_steps
-    # counts the passes). With the tolerance at 0 it cannot stop: max_steps=k applies k − 1
-    # updates, and each squares the error (measured constant 1e-5 to 1e-3 here, ≤ 1 asked).
+    # reaches the tolerance, and either its bound on the next step (`predicted_step`) or
+    # the second pass over the data confirms it (num_steps counts the passes). With the
+    # tolerance at 0 it cannot stop: max_steps=k applies k − 1 updates, and each squares
+    # the error (measured constant 1e-5 to 1e-3 here, ≤ 1 asked).
     q = sample_sets(20, (3, 200), 0.3)
     ref = np.stack([irls_np(q[i]) for i in range(3)])
     m, info = smoothing.geodesic_mean(so3(q), return_info=True)
-    assert np.all(np.asarray(info["num_steps"]) == 2)
+    steps = np.asarray(info["num_steps"])
+    assert np.all((steps == 1) | (steps == 2)) and np.any(steps == 2)
     assert np.all(np.asarray(info["converged"]))
-    assert np.all(angle_np(np.asarray(m.wxyz), ref) < 1e-12)
+    err = angle_np(np.asarray(m.wxyz), ref)
+    assert np.all(err[steps == 2] < 1e-12) and np.all(err[steps == 1] < 1e-9)
     errors = []
     for k in (1, 2, 3):
         mk, info_k = smoothing.geodesic_mean(
