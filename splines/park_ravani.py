@@ -127,21 +127,41 @@ def _mv(a: Array, x: Array) -> Array:
     return out
 
 
-def _quadratic_tensor(r: Array) -> Array:
-    """T (S, 3, 3, 3), symmetric in its last two axes, with C(r_i, x)_a = Σ_jk T_iajk x_j x_k.
-
-    C(p, ·) (`lie.kinematics.jr_derivative_apply`) is a quadratic form in its second
-    argument, so it is fixed by its values at e_j and e_j + e_k (polarisation); computed once
-    per key sequence, the Newton steps then evaluate C and ∂C/∂x without trigonometry.
-    """
-    e = jnp.eye(3, dtype=r.dtype)
-    pairs = ((0, 1), (0, 2), (1, 2))
-    xs = jnp.concatenate([e, jnp.stack([e[j] + e[k] for j, k in pairs])])
-    c = kin.jr_derivative_apply(r[:, None, :], jnp.broadcast_to(xs, (r.shape[0], 6, 3)))
+def _pairs_tensor(c: Array) -> Array:
+    """T (S, 3, 3, 3), symmetric in its last two axes, from the values c (S, 6, 3) of a
+    quadratic form at e_0, e_1, e_2, e_0 + e_1, e_0 + e_2, e_1 + e_2 (polarisation)."""
     t: list[list[Any]] = [[c[:, j] if j == k else None for k in range(3)] for j in range(3)]
-    for m, (j, k) in enumerate(pairs):
+    for m, (j, k) in enumerate(_PAIRS):
         t[j][k] = t[k][j] = 0.5 * (c[:, 3 + m] - c[:, j] - c[:, k])
     return jnp.stack([jnp.stack(row, axis=-1) for row in t], axis=-2)
+
+
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+
+
+def _jacobians(r: Array) -> tuple[Array, Array, Array]:
+    """J_r(r_i), J_r(r_i)⁻¹ (S, 3, 3) and the quadratic tensor T (S, 3, 3, 3) of C(r_i, ·).
+
+    C(p, ·) (`lie.kinematics.jr_derivative_apply`) is a quadratic form in its second
+    argument, so C(r_i, x)_a = Σ_jk T_iajk x_j x_k with T fixed by its values at e_j and
+    e_j + e_k (polarisation). One `lie.kinematics.exp_rates` at those six directions (ṗ)
+    with p̈ = 0 gives J_r e_j (the columns of J_r) and the six values of C, from one set of
+    trigonometric coefficients; J_r⁻¹ is the adjugate inverse of J_r (det J_r =
+    2(1 − cos θ)/θ² ≥ 4/π² for θ ≤ π: well conditioned). Computed once per key sequence
+    (and per continuation stage), the Newton steps then evaluate J_r, J_r⁻¹, C and ∂C/∂x
+    without trigonometry.
+    """
+    e = jnp.eye(3, dtype=r.dtype)
+    xs = jnp.concatenate([e, jnp.stack([e[j] + e[k] for j, k in _PAIRS])])
+    shape = (r.shape[0], 6, 3)
+    omega, c = kin.exp_rates(
+        jnp.broadcast_to(r[:, None, :], shape),
+        jnp.broadcast_to(xs, shape),
+        jnp.zeros(shape, r.dtype),
+    )
+    jr = jnp.swapaxes(omega[:, :3], -1, -2)
+    jr_inv = jnp.moveaxis(_inv3_t(jnp.moveaxis(jr, 0, -1)), -1, 0)
+    return jr, jr_inv, _pairs_tensor(c)
 
 
 def _mm_t(a: Array, b: Array) -> Array:
@@ -425,8 +445,8 @@ _MIN_INCREMENT = 1e-4
 def _scaled(sys: _System, s: Array | float) -> _System:
     """The system with every key step (and clamped end velocity) multiplied by s."""
     r = sys.r * s
-    jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)
-    quad = sys.h[:, None, None, None] * _quadratic_tensor(r)
+    jr, jr_inv, t = _jacobians(r)
+    quad = sys.h[:, None, None, None] * t
     ends = None if sys.ends is None else sys.ends * s
     return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends)
 
