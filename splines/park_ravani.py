@@ -97,13 +97,14 @@ def _recursive(r: Array, h: Array, w0: Array, dw0: Array):
     return a, b, c, jnp.concatenate([c[:1] / h[0], w_end], axis=0)
 
 
-def _hermite(r: Array, h: Array, w: Array):
-    """Cubic coefficients from the knot velocities w (S + 1, 3); r (S, 3), h (S, 1)."""
+def _hermite(r: Array, h: Array, w: Array, x: Array):
+    """Cubic coefficients from the knot velocities w (S + 1, 3) and x = J_r(r)⁻¹ w[1:]
+    (S, 3); r (S, 3), h (S, 1)."""
     c = h * w[:-1]
-    d = h * kin.jr_inv_apply(r, w[1:])  # ṗ(1) with J_r(r) ṗ(1)/h = ω_{i+1}
+    d = h * x  # ṗ(1) with J_r(r) ṗ(1)/h = ω_{i+1}
     b = 3.0 * r - 2.0 * c - d
     a = -2.0 * r + c + d
-    return a, b, c, d
+    return a, b, c
 
 
 # ---------------------------------------------------------------------------------------
@@ -463,7 +464,8 @@ def _newton(sys: _System, tol: float, max_steps: int):
     ``tol``. Every Newton step counts towards `max_steps`.
 
     Returns:
-        (ω, steps, converged, worst key).
+        (ω, steps, converged, worst key, the system of the last step: at s = 1 when
+        converged).
     """
     n = sys.r.shape[0] + 1
     dtype = sys.r.dtype
@@ -531,13 +533,13 @@ def _newton(sys: _System, tol: float, max_steps: int):
         jnp.asarray(-1.0, dtype),
         sys,
     )
-    k, _, s_good, _, _, _, w, _, worst, _, _ = jax.lax.while_loop(cond, body, state)
+    k, _, s_good, _, _, _, w, _, worst, _, last = jax.lax.while_loop(cond, body, state)
     ok = (s_good == 1.0) & (worst < 0) & jnp.all(jnp.isfinite(w))
-    return w, k, ok, worst
+    return w, k, ok, worst, last
 
 
 def _optimistix(sys: _System, tol: float, max_steps: int, solver):
-    """An optimistix root finder applied to F: (ω, steps, converged, worst key)."""
+    """An optimistix root finder applied to F: (ω, steps, converged, worst key, sys)."""
     import optimistix as optx
 
     n = sys.r.shape[0] + 1
@@ -555,19 +557,19 @@ def _optimistix(sys: _System, tol: float, max_steps: int, solver):
     ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(w))
     bad = jnp.max(jnp.abs(_residual(w, sys)), axis=-1)
     worst = jnp.where(ok, -1, jnp.argmax(jnp.where(jnp.isfinite(bad), bad, jnp.inf)))
-    return w, sol.stats["num_steps"], ok, worst
+    return w, sol.stats["num_steps"], ok, worst, sys
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
 def _knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
-    """Knot velocities solving F(ω) = 0, and (steps, converged, worst key)."""
+    """Knot velocities ω solving F(ω) = 0, x = J_r(r)⁻¹ ω[1:] (for the Hermite coefficients,
+    from the solve's J_r⁻¹) and (steps, converged, worst key)."""
     if solver is None:
-        w, k, ok, worst = _newton(_base_system(r, h, ends), tol, max_steps)
+        w, k, ok, worst, sys = _newton(_base_system(r, h, ends), tol, max_steps)
     else:
-        sys = _system(r, h, ends)
-        w, k, ok, worst = _optimistix(sys, tol, max_steps, solver)
+        w, k, ok, worst, sys = _optimistix(_system(r, h, ends), tol, max_steps, solver)
     w = jnp.where(ok, w, jnp.nan)
-    return w, (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
+    return w, _mv(sys.jr_inv, w[1:]), (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
 
 
 def _knot_velocities_fwd(r, h, ends, tol, max_steps, solver):
@@ -579,10 +581,14 @@ def _knot_velocities_bwd(tol, max_steps, solver, res, cotangents):
     # Implicit function theorem at F(ω*, θ) = 0: solve (∂F/∂ω)ᵀ λ = ω̄, then
     # θ̄ = −(∂F/∂θ)ᵀ λ (docs/design.md §4.4): one more block-tridiagonal solve.
     r, h, ends, w = res
-    w_bar = cotangents[0]
+    # x = J_r(r)⁻¹ ω[1:] contributes to ω̄ and r̄ directly.
+    _, vjp_x = jax.vjp(lambda r_, w_: kin.jr_inv_apply(r_, w_[1:]), r, w)
+    r_bar_x, w_bar_x = vjp_x(cotangents[1])
+    w_bar = cotangents[0] + w_bar_x
     lam = _block_solve(*_transpose(*_jacobian(w, _system(r, h, ends))), w_bar)
     _, vjp = jax.vjp(lambda r_, h_, e_: _residual(w, _system(r_, h_, e_)), r, h, ends)
-    return tuple(None if g is None else -g for g in vjp(lam))
+    r_bar, h_bar, e_bar = vjp(lam)
+    return r_bar_x - r_bar, -h_bar, None if e_bar is None else -e_bar
 
 
 _knot_velocities.defvjp(_knot_velocities_fwd, _knot_velocities_bwd)
@@ -605,9 +611,9 @@ def _one_sequence(knots, q, ends, method: str, tol: float, max_steps: int, solve
     # float32 keys its loop state would change dtype, so it solves in the default float.
     work = r.dtype if solver is None else jnp.promote_types(r.dtype, jnp.result_type(float))
     e = None if ends is None else ends.astype(work)
-    w, info = _knot_velocities(r.astype(work), h.astype(work), e, tol, max_steps, solver)
+    w, x, info = _knot_velocities(r.astype(work), h.astype(work), e, tol, max_steps, solver)
     w = w.astype(r.dtype)
-    a, b, c, _ = _hermite(r, h[:, None], w)
+    a, b, c = _hermite(r, h[:, None], w, x.astype(r.dtype))
     return a, b, c, w, info
 
 
