@@ -178,17 +178,19 @@ def _mm_t(a: Array, b: Array) -> Array:
 
 
 def _inv3_t(a: Array) -> Array:
-    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned)."""
-    c = [
-        [
-            a[(i + 1) % 3, (j + 1) % 3] * a[(i + 2) % 3, (j + 2) % 3]
-            - a[(i + 1) % 3, (j + 2) % 3] * a[(i + 2) % 3, (j + 1) % 3]
-            for j in range(3)
-        ]
-        for i in range(3)
-    ]
-    inv_det = 1.0 / (a[0, 0] * c[0][0] + a[0, 1] * c[0][1] + a[0, 2] * c[0][2])
-    return jnp.stack([jnp.stack([c[j][i] * inv_det for j in range(3)]) for i in range(3)])
+    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned).
+
+    The cofactors a[i+1, j+1] a[i+2, j+2] − a[i+1, j+2] a[i+2, j+1] (indices mod 3) are
+    products of the matrix with its rows and columns rotated, so they are computed as a
+    few whole-array operations (a much smaller program than nine scalar cofactors)."""
+
+    def roll(x, rows, cols):  # x[(i + rows) % 3, (j + cols) % 3]
+        x = jnp.concatenate([x[rows:], x[:rows]]) if rows else x
+        return jnp.concatenate([x[:, cols:], x[:, :cols]], axis=1) if cols else x
+
+    c = roll(a, 1, 1) * roll(a, 2, 2) - roll(a, 1, 2) * roll(a, 2, 1)
+    inv_det = 1.0 / (a[0, 0] * c[0, 0] + a[0, 1] * c[0, 1] + a[0, 2] * c[0, 2])
+    return jnp.swapaxes(c, 0, 1) * inv_det
 
 
 def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array, last_spike: bool = False):
