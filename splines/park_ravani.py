@@ -190,7 +190,7 @@ def _inv3_t(a: Array) -> Array:
 
     c = roll(a, 1, 1) * roll(a, 2, 2) - roll(a, 1, 2) * roll(a, 2, 1)
     inv_det = 1.0 / (a[0, 0] * c[0, 0] + a[0, 1] * c[0, 1] + a[0, 2] * c[0, 2])
-    return jnp.swapaxes(c, 0, 1) * inv_det
+    return jnp.swapaxes(c, 0, 1) * inv_det[None, None]
 
 
 def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array, last_spike: bool = False):
