@@ -489,13 +489,14 @@ def _newton(sys: _System, tol: float, max_steps: int):
         scale = _scale(w, sub)
         nu = (scale + _QUADRATIC_WEIGHT * quad)[:, None]
         fs, gs = f / nu, f_full / nu
-        a, b, c = jnp.sum(fs * fs), jnp.sum(fs * gs), jnp.sum(gs * gs)
+        # One reduction for the three sums (each is a separate kernel otherwise).
+        a, b, c = jnp.sum(jnp.stack([fs * fs, fs * gs, gs * gs]), axis=(1, 2))
         t = 1.0 - alphas
         alpha = alphas[jnp.argmin(t * t * a + 2.0 * t * alphas**2 * b + alphas**4 * c)]
         ratio = jnp.max(jnp.abs(step), axis=-1) / scale
         ratio = jnp.where(jnp.isfinite(ratio), ratio, jnp.inf)
         final = s_try == 1.0
-        finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(f_full))
+        finite = jnp.all(jnp.isfinite(step) & jnp.isfinite(f_full))
         solved = (jnp.max(ratio) <= jnp.where(final, tol, _STAGE_TOL)) & finite
         w_next = w + jnp.where(solved, 1.0, alpha) * step
         budget = jnp.where(s_good == 0.0, _DIRECT_STEPS, _STAGE_STEPS)
