@@ -152,17 +152,23 @@ def _jacobians(r: Array) -> tuple[Array, Array, Array]:
     (and per continuation stage), the Newton steps then evaluate J_r, J_r⁻¹, C and ∂C/∂x
     without trigonometry.
     """
-    e = jnp.eye(3, dtype=r.dtype)
-    xs = jnp.concatenate([e, jnp.stack([e[j] + e[k] for j, k in _PAIRS])])
     shape = (r.shape[0], 6, 3)
     omega, c = kin.exp_rates(
         jnp.broadcast_to(r[:, None, :], shape),
-        jnp.broadcast_to(xs, shape),
+        jnp.broadcast_to(jnp.asarray(_DIRECTIONS, r.dtype), shape),
         jnp.zeros(shape, r.dtype),
     )
-    jr = jnp.swapaxes(omega[:, :3], -1, -2)
-    jr_inv = jnp.moveaxis(_inv3_t(jnp.moveaxis(jr, 0, -1)), -1, 0)
-    return jr, jr_inv, _pairs_tensor(c)
+    # m = J_rᵀ (row j is J_r e_j); (J_rᵀ)'s cofactor matrix is J_r's adjugate, so
+    # J_r⁻¹ = cof(m)/det(m) without a transpose (det expanded along J_r's first row).
+    m = omega[:, :3]
+    cof = _cofactors(m, 1)
+    det = m[:, 0, 0] * cof[:, 0, 0] + m[:, 1, 0] * cof[:, 1, 0] + m[:, 2, 0] * cof[:, 2, 0]
+    jr_inv = cof * (1.0 / det)[:, None, None]
+    return jnp.swapaxes(m, -1, -2), jr_inv, _pairs_tensor(c)
+
+
+#: The six directions of the polarisation: e_0, e_1, e_2, then e_j + e_k for `_PAIRS`.
+_DIRECTIONS = np.concatenate([np.eye(3), [np.eye(3)[j] + np.eye(3)[k] for j, k in _PAIRS]])
 
 
 def _mm_t(a: Array, b: Array) -> Array:
@@ -177,18 +183,28 @@ def _mm_t(a: Array, b: Array) -> Array:
     return out
 
 
-def _inv3_t(a: Array) -> Array:
-    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned).
+def _cofactors(a: Array, axis: int) -> Array:
+    """The cofactor matrices of 3×3 matrices whose rows and columns are the axes `axis`
+    and `axis` + 1 of `a`.
 
     The cofactors a[i+1, j+1] a[i+2, j+2] − a[i+1, j+2] a[i+2, j+1] (indices mod 3) are
     products of the matrix with its rows and columns rotated, so they are computed as a
     few whole-array operations (a much smaller program than nine scalar cofactors)."""
 
     def roll(x, rows, cols):  # x[(i + rows) % 3, (j + cols) % 3]
-        x = jnp.concatenate([x[rows:], x[:rows]]) if rows else x
-        return jnp.concatenate([x[:, cols:], x[:, :cols]], axis=1) if cols else x
+        for ax, k in ((axis, rows), (axis + 1, cols)):
+            x = jnp.concatenate(
+                [jax.lax.slice_in_dim(x, k, 3, axis=ax), jax.lax.slice_in_dim(x, 0, k, axis=ax)],
+                axis=ax,
+            )
+        return x
 
-    c = roll(a, 1, 1) * roll(a, 2, 2) - roll(a, 1, 2) * roll(a, 2, 1)
+    return roll(a, 1, 1) * roll(a, 2, 2) - roll(a, 1, 2) * roll(a, 2, 1)
+
+
+def _inv3_t(a: Array) -> Array:
+    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned)."""
+    c = _cofactors(a, 0)
     inv_det = 1.0 / (a[0, 0] * c[0, 0] + a[0, 1] * c[0, 1] + a[0, 2] * c[0, 2])
     return jnp.swapaxes(c, 0, 1) * inv_det[None, None]
 
