@@ -189,17 +189,16 @@ def _cofactors(a: Array, axis: int) -> Array:
 
     The cofactors a[i+1, j+1] a[i+2, j+2] − a[i+1, j+2] a[i+2, j+1] (indices mod 3) are
     products of the matrix with its rows and columns rotated, so they are computed as a
-    few whole-array operations (a much smaller program than nine scalar cofactors)."""
+    few whole-array operations (a much smaller program than nine scalar cofactors): slices
+    of the matrix repeated twice along both axes."""
+    twice = jnp.concatenate([a, a], axis=axis)
+    twice = jnp.concatenate([twice, twice], axis=axis + 1)
 
-    def roll(x, rows, cols):  # x[(i + rows) % 3, (j + cols) % 3]
-        for ax, k in ((axis, rows), (axis + 1, cols)):
-            x = jnp.concatenate(
-                [jax.lax.slice_in_dim(x, k, 3, axis=ax), jax.lax.slice_in_dim(x, 0, k, axis=ax)],
-                axis=ax,
-            )
-        return x
+    def roll(rows, cols):  # a[(i + rows) % 3, (j + cols) % 3]
+        x = jax.lax.slice_in_dim(twice, rows, rows + 3, axis=axis)
+        return jax.lax.slice_in_dim(x, cols, cols + 3, axis=axis + 1)
 
-    return roll(a, 1, 1) * roll(a, 2, 2) - roll(a, 1, 2) * roll(a, 2, 1)
+    return roll(1, 1) * roll(2, 2) - roll(1, 2) * roll(2, 1)
 
 
 def _inv3_t(a: Array) -> Array:
@@ -403,7 +402,7 @@ def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
     x = _mv(sys.jr_inv, w[1:])
     dc = 2.0 * _contract(sys.quad, x)  # h ∂C/∂x
     zero = jnp.zeros((1, 3, 3), w.dtype)
-    eye = jnp.eye(3, dtype=w.dtype)
+    eye = jnp.asarray(np.eye(3), w.dtype)
     quad = jnp.concatenate([zero, _mm(dc, sys.jr_inv)])
     lower = sys.w_end[:, None, None] * jnp.concatenate([zero, 2.0 * sys.jr])
     diag = 4.0 * eye[None] + sys.w_end[:, None, None] * quad
