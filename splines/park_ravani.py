@@ -495,7 +495,7 @@ def _newton(sys: _System, tol: float, max_steps: int):
         return (k < max_steps) & ~done
 
     def body(state):
-        k, k_stage, s_good, s_try, ds, w_good, w, _, _, s_built, built = state
+        k, k_stage, s_good, s_try, ds, w_good, w, _, _, _, s_built, built = state
         # The system is rebuilt only when the continuation changes s (most solves: once).
         sub = jax.lax.cond(s_try == s_built, lambda: built, lambda: _scaled(sys, s_try))
         f, quad = _residual_terms(w, sub)
@@ -511,7 +511,12 @@ def _newton(sys: _System, tol: float, max_steps: int):
         ratio = jnp.max(jnp.abs(step), axis=-1) / scale
         ratio = jnp.where(jnp.isfinite(ratio), ratio, jnp.inf)
         final = s_try == 1.0
-        finite = jnp.all(jnp.isfinite(step) & jnp.isfinite(f_full))
+        # Whether the step and the trial residual are finite, and whether the full step
+        # is (the result when this step converges), in one reduction.
+        finite, full_finite = jnp.all(
+            jnp.stack([jnp.isfinite(step) & jnp.isfinite(f_full), jnp.isfinite(w + step)]),
+            axis=(1, 2),
+        )
         solved = (jnp.max(ratio) <= jnp.where(final, tol, _STAGE_TOL)) & finite
         w_next = w + jnp.where(solved, 1.0, alpha) * step
         budget = jnp.where(s_good == 0.0, _DIRECT_STEPS, _STAGE_STEPS)
@@ -535,7 +540,7 @@ def _newton(sys: _System, tol: float, max_steps: int):
         w_out = jnp.where(converged, w_next, w_new)
         return (
             k + 1, k_stage_new, s_good_new, s_try_new, ds_new, w_good_new, w_out, done, worst,
-            s_try, sub,
+            full_finite, s_try, sub,
         )  # fmt: skip
 
     state = (
@@ -548,11 +553,13 @@ def _newton(sys: _System, tol: float, max_steps: int):
         zero_w,
         jnp.asarray(False),
         jnp.asarray(0),
+        jnp.asarray(False),
         jnp.asarray(-1.0, dtype),
         sys,
     )
-    k, _, s_good, _, _, _, w, _, worst, _, last = jax.lax.while_loop(cond, body, state)
-    ok = (s_good == 1.0) & (worst < 0) & jnp.all(jnp.isfinite(w))
+    k, _, s_good, _, _, _, w, _, worst, finite, _, last = jax.lax.while_loop(cond, body, state)
+    # On convergence ω is the last full step, whose finiteness the loop checked.
+    ok = (s_good == 1.0) & (worst < 0) & finite
     return w, k, ok, worst, last
 
 
