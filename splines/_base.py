@@ -260,7 +260,7 @@ def key_times(times: Any, n: int, batch: tuple[int, ...], dtype, name: str = "ti
         off64 = t - t_ref
         off = off64.astype(dtype)
         _refuse_rounded_spacing(name, t, t_ref, off64, off, dtype)
-        return t_ref, jnp.asarray(off)
+        return t_ref, jax.device_put(off)  # a transfer: `jnp.asarray` compiles a copy
     traced = jnp.asarray(times)
     if not jnp.issubdtype(traced.dtype, jnp.floating) and not jnp.issubdtype(
         traced.dtype, jnp.integer
