@@ -388,7 +388,7 @@ def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
     z = jnp.zeros((1, 3), w.dtype)
     out = sys.w_start[:, None] * jnp.concatenate([start, z])
     out = out + sys.w_end[:, None] * jnp.concatenate([z, end])
-    size = jnp.concatenate([z[:, 0], jnp.max(jnp.abs(sys.w_end[1:, None] * quad), axis=-1)])
+    size = jnp.pad(jnp.max(jnp.abs(sys.w_end[1:, None] * quad), axis=-1), (1, 0))
     if sys.ends is not None:
         out = jnp.concatenate(
             [4.0 * (w[:1] - sys.ends[:1]), out[1:-1], 4.0 * (w[-1:] - sys.ends[1:])]
@@ -437,8 +437,7 @@ def _transpose(lower: Array, diag: Array, upper: Array) -> tuple[Array, Array, A
 def _scale(w: Array, sys: _System) -> Array:
     """Per-key velocity scale of the stopping test: ‖ω_k‖∞ plus the secant speeds."""
     speed = jnp.max(jnp.abs(sys.r), axis=-1) / sys.h
-    z = jnp.zeros((1,), w.dtype)
-    near = jnp.maximum(jnp.concatenate([speed, z]), jnp.concatenate([z, speed]))
+    near = jnp.maximum(jnp.pad(speed, (0, 1)), jnp.pad(speed, (1, 0)))
     return jnp.max(jnp.abs(w), axis=-1) + near
 
 
@@ -535,7 +534,7 @@ def _newton(sys: _System, tol: float, max_steps: int):
         s_try_new = jnp.where(restart, s_next, s_try)
         k_stage_new = jnp.where(restart, 0, k_stage + 1)
         gave_up = failed & (ds_new < _MIN_INCREMENT)
-        worst = jnp.where(converged, -1, jnp.argmax(ratio))
+        worst = jnp.where(converged, -1, jnp.argmax(ratio).astype(jnp.int32))
         done = converged | gave_up
         w_out = jnp.where(converged, w_next, w_new)
         return (
@@ -543,16 +542,17 @@ def _newton(sys: _System, tol: float, max_steps: int):
             full_finite, s_try, sub,
         )  # fmt: skip
 
+    # The counters are int32 (the returned dtype): no conversions after the loop.
     state = (
-        jnp.asarray(0),
-        jnp.asarray(0),
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(0, jnp.int32),
         jnp.asarray(0.0, dtype),
         one,
         one,
         zero_w,
         zero_w,
         jnp.asarray(False),
-        jnp.asarray(0),
+        jnp.asarray(0, jnp.int32),
         jnp.asarray(False),
         jnp.asarray(-1.0, dtype),
         sys,
