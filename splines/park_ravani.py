@@ -158,13 +158,9 @@ def _jacobians(r: Array) -> tuple[Array, Array, Array]:
         jnp.broadcast_to(jnp.asarray(_DIRECTIONS, r.dtype), shape),
         jnp.zeros(shape, r.dtype),
     )
-    # m = J_rᵀ (row j is J_r e_j); (J_rᵀ)'s cofactor matrix is J_r's adjugate, so
-    # J_r⁻¹ = cof(m)/det(m) without a transpose (det expanded along J_r's first row).
-    m = omega[:, :3]
-    cof = _cofactors(m, 1)
-    det = m[:, 0, 0] * cof[:, 0, 0] + m[:, 1, 0] * cof[:, 1, 0] + m[:, 2, 0] * cof[:, 2, 0]
-    jr_inv = cof * (1.0 / det)[:, None, None]
-    return jnp.swapaxes(m, -1, -2), jr_inv, _pairs_tensor(c)
+    jr = jnp.swapaxes(omega[:, :3], -1, -2)
+    jr_inv = jnp.moveaxis(_inv3_t(jnp.moveaxis(jr, 0, -1)), -1, 0)
+    return jr, jr_inv, _pairs_tensor(c)
 
 
 #: The six directions of the polarisation: e_0, e_1, e_2, then e_j + e_k for `_PAIRS`.
@@ -183,29 +179,35 @@ def _mm_t(a: Array, b: Array) -> Array:
     return out
 
 
-def _cofactors(a: Array, axis: int) -> Array:
-    """The cofactor matrices of 3×3 matrices whose rows and columns are the axes `axis`
-    and `axis` + 1 of `a`.
-
-    The cofactors a[i+1, j+1] a[i+2, j+2] − a[i+1, j+2] a[i+2, j+1] (indices mod 3) are
-    products of the matrix with its rows and columns rotated, so they are computed as a
-    few whole-array operations (a much smaller program than nine scalar cofactors): slices
-    of the matrix repeated twice along both axes."""
-    twice = jnp.concatenate([a, a], axis=axis)
-    twice = jnp.concatenate([twice, twice], axis=axis + 1)
-
-    def roll(rows, cols):  # a[(i + rows) % 3, (j + cols) % 3]
-        x = jax.lax.slice_in_dim(twice, rows, rows + 3, axis=axis)
-        return jax.lax.slice_in_dim(x, cols, cols + 3, axis=axis + 1)
-
-    return roll(1, 1) * roll(2, 2) - roll(1, 2) * roll(2, 1)
+#: Up to this many matrices `_inv3_t` uses its whole-array form.
+_WHOLE_ARRAY_INVERSE = 128
 
 
 def _inv3_t(a: Array) -> Array:
-    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned)."""
-    c = _cofactors(a, 0)
-    inv_det = 1.0 / (a[0, 0] * c[0, 0] + a[0, 1] * c[0, 1] + a[0, 2] * c[0, 2])
-    return jnp.swapaxes(c, 0, 1) * inv_det[None, None]
+    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned).
+
+    The cofactors a[i+1, j+1] a[i+2, j+2] − a[i+1, j+2] a[i+2, j+1] (indices mod 3) are
+    the same products in the same order either way: for a few matrices (a short sequence's
+    solve) they are products of the matrix with its rows and columns rotated, slices of the
+    matrix repeated along both axes (a smaller program: compiles faster); for many, entry
+    by entry, which XLA fuses without storing the rotated copies (at 10⁵ keys the
+    whole-array form made the build 5–10 % slower)."""
+    if a.size // 9 <= _WHOLE_ARRAY_INVERSE:
+        twice = jnp.concatenate([a, a], axis=0)
+        twice = jnp.concatenate([twice, twice], axis=1)
+        c = twice[1:4, 1:4] * twice[2:5, 2:5] - twice[1:4, 2:5] * twice[2:5, 1:4]
+        inv_det = 1.0 / (a[0, 0] * c[0, 0] + a[0, 1] * c[0, 1] + a[0, 2] * c[0, 2])
+        return jnp.swapaxes(c, 0, 1) * inv_det[None, None]
+    e = [
+        [
+            a[(i + 1) % 3, (j + 1) % 3] * a[(i + 2) % 3, (j + 2) % 3]
+            - a[(i + 1) % 3, (j + 2) % 3] * a[(i + 2) % 3, (j + 1) % 3]
+            for j in range(3)
+        ]
+        for i in range(3)
+    ]
+    inv_det = 1.0 / (a[0, 0] * e[0][0] + a[0, 1] * e[0][1] + a[0, 2] * e[0][2])
+    return jnp.stack([jnp.stack([e[j][i] * inv_det for j in range(3)]) for i in range(3)])
 
 
 def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array, last_spike: bool = False):
