@@ -179,8 +179,10 @@ def _mm_t(a: Array, b: Array) -> Array:
     return out
 
 
-#: Up to this many matrices `_inv3_t` uses its whole-array form.
-_WHOLE_ARRAY_INVERSE = 128
+#: Up to this many 3×3 matrices (`_inv3_t`) or keys (the Newton step's reductions) the
+#: solve is written as the smaller program (a short sequence's first call is mostly its
+#: compilation); above it as the one that stores fewer intermediates (runs faster).
+_FEW = 128
 
 
 def _inv3_t(a: Array) -> Array:
@@ -192,7 +194,7 @@ def _inv3_t(a: Array) -> Array:
     matrix repeated along both axes (a smaller program: compiles faster); for many, entry
     by entry, which XLA fuses without storing the rotated copies (at 10⁵ keys the
     whole-array form made the build 5–10 % slower)."""
-    if a.size // 9 <= _WHOLE_ARRAY_INVERSE:
+    if a.size // 9 <= _FEW:
         twice = jnp.concatenate([a, a], axis=0)
         twice = jnp.concatenate([twice, twice], axis=1)
         c = twice[1:4, 1:4] * twice[2:5, 2:5] - twice[1:4, 2:5] * twice[2:5, 1:4]
@@ -505,19 +507,26 @@ def _newton(sys: _System, tol: float, max_steps: int):
         scale = _scale(w, sub)
         nu = (scale + _QUADRATIC_WEIGHT * quad)[:, None]
         fs, gs = f / nu, f_full / nu
-        # One reduction for the three sums (each is a separate kernel otherwise).
-        a, b, c = jnp.sum(jnp.stack([fs * fs, fs * gs, gs * gs]), axis=(1, 2))
+        # Short sequences: one reduction for the three sums and one for the finiteness
+        # checks (every reduction is a kernel of its own); long ones: separate reductions
+        # (a stacked operand is stored).
+        few = n <= _FEW
+        if few:
+            a, b, c = jnp.sum(jnp.stack([fs * fs, fs * gs, gs * gs]), axis=(1, 2))
+        else:
+            a, b, c = jnp.sum(fs * fs), jnp.sum(fs * gs), jnp.sum(gs * gs)
         t = 1.0 - alphas
         alpha = alphas[jnp.argmin(t * t * a + 2.0 * t * alphas**2 * b + alphas**4 * c)]
         ratio = jnp.max(jnp.abs(step), axis=-1) / scale
         ratio = jnp.where(jnp.isfinite(ratio), ratio, jnp.inf)
         final = s_try == 1.0
         # Whether the step and the trial residual are finite, and whether the full step
-        # is (the result when this step converges), in one reduction.
-        finite, full_finite = jnp.all(
-            jnp.stack([jnp.isfinite(step) & jnp.isfinite(f_full), jnp.isfinite(w + step)]),
-            axis=(1, 2),
-        )
+        # is (the result when this step converges).
+        checks = (jnp.isfinite(step) & jnp.isfinite(f_full), jnp.isfinite(w + step))
+        if few:
+            finite, full_finite = jnp.all(jnp.stack(checks), axis=(1, 2))
+        else:
+            finite, full_finite = jnp.all(checks[0]), jnp.all(checks[1])
         solved = (jnp.max(ratio) <= jnp.where(final, tol, _STAGE_TOL)) & finite
         w_next = w + jnp.where(solved, 1.0, alpha) * step
         budget = jnp.where(s_good == 0.0, _DIRECT_STEPS, _STAGE_STEPS)
