@@ -97,13 +97,14 @@ def _recursive(r: Array, h: Array, w0: Array, dw0: Array):
     return a, b, c, jnp.concatenate([c[:1] / h[0], w_end], axis=0)
 
 
-def _hermite(r: Array, h: Array, w: Array):
-    """Cubic coefficients from the knot velocities w (S + 1, 3); r (S, 3), h (S, 1)."""
+def _hermite(r: Array, h: Array, w: Array, x: Array):
+    """Cubic coefficients from the knot velocities w (S + 1, 3) and x = J_r(r)⁻¹ w[1:]
+    (S, 3); r (S, 3), h (S, 1)."""
     c = h * w[:-1]
-    d = h * kin.jr_inv_apply(r, w[1:])  # ṗ(1) with J_r(r) ṗ(1)/h = ω_{i+1}
+    d = h * x  # ṗ(1) with J_r(r) ṗ(1)/h = ω_{i+1}
     b = 3.0 * r - 2.0 * c - d
     a = -2.0 * r + c + d
-    return a, b, c, d
+    return a, b, c
 
 
 # ---------------------------------------------------------------------------------------
@@ -127,21 +128,43 @@ def _mv(a: Array, x: Array) -> Array:
     return out
 
 
-def _quadratic_tensor(r: Array) -> Array:
-    """T (S, 3, 3, 3), symmetric in its last two axes, with C(r_i, x)_a = Σ_jk T_iajk x_j x_k.
-
-    C(p, ·) (`lie.kinematics.jr_derivative_apply`) is a quadratic form in its second
-    argument, so it is fixed by its values at e_j and e_j + e_k (polarisation); computed once
-    per key sequence, the Newton steps then evaluate C and ∂C/∂x without trigonometry.
-    """
-    e = jnp.eye(3, dtype=r.dtype)
-    pairs = ((0, 1), (0, 2), (1, 2))
-    xs = jnp.concatenate([e, jnp.stack([e[j] + e[k] for j, k in pairs])])
-    c = kin.jr_derivative_apply(r[:, None, :], jnp.broadcast_to(xs, (r.shape[0], 6, 3)))
+def _pairs_tensor(c: Array) -> Array:
+    """T (S, 3, 3, 3), symmetric in its last two axes, from the values c (S, 6, 3) of a
+    quadratic form at e_0, e_1, e_2, e_0 + e_1, e_0 + e_2, e_1 + e_2 (polarisation)."""
     t: list[list[Any]] = [[c[:, j] if j == k else None for k in range(3)] for j in range(3)]
-    for m, (j, k) in enumerate(pairs):
+    for m, (j, k) in enumerate(_PAIRS):
         t[j][k] = t[k][j] = 0.5 * (c[:, 3 + m] - c[:, j] - c[:, k])
     return jnp.stack([jnp.stack(row, axis=-1) for row in t], axis=-2)
+
+
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+
+
+def _jacobians(r: Array) -> tuple[Array, Array, Array]:
+    """J_r(r_i), J_r(r_i)⁻¹ (S, 3, 3) and the quadratic tensor T (S, 3, 3, 3) of C(r_i, ·).
+
+    C(p, ·) (`lie.kinematics.jr_derivative_apply`) is a quadratic form in its second
+    argument, so C(r_i, x)_a = Σ_jk T_iajk x_j x_k with T fixed by its values at e_j and
+    e_j + e_k (polarisation). One `lie.kinematics.exp_rates` at those six directions (ṗ)
+    with p̈ = 0 gives J_r e_j (the columns of J_r) and the six values of C, from one set of
+    trigonometric coefficients; J_r⁻¹ is the adjugate inverse of J_r (det J_r =
+    2(1 − cos θ)/θ² ≥ 4/π² for θ ≤ π: well conditioned). Computed once per key sequence
+    (and per continuation stage), the Newton steps then evaluate J_r, J_r⁻¹, C and ∂C/∂x
+    without trigonometry.
+    """
+    shape = (r.shape[0], 6, 3)
+    omega, c = kin.exp_rates(
+        jnp.broadcast_to(r[:, None, :], shape),
+        jnp.broadcast_to(jnp.asarray(_DIRECTIONS, r.dtype), shape),
+        jnp.zeros(shape, r.dtype),
+    )
+    jr = jnp.swapaxes(omega[:, :3], -1, -2)
+    jr_inv = jnp.moveaxis(_inv3_t(jnp.moveaxis(jr, 0, -1)), -1, 0)
+    return jr, jr_inv, _pairs_tensor(c)
+
+
+#: The six directions of the polarisation: e_0, e_1, e_2, then e_j + e_k for `_PAIRS`.
+_DIRECTIONS = np.concatenate([np.eye(3), [np.eye(3)[j] + np.eye(3)[k] for j, k in _PAIRS]])
 
 
 def _mm_t(a: Array, b: Array) -> Array:
@@ -156,9 +179,28 @@ def _mm_t(a: Array, b: Array) -> Array:
     return out
 
 
+#: Up to this many 3×3 matrices (`_inv3_t`) or keys (the Newton step's reductions) the
+#: solve is written as the smaller program (a short sequence's first call is mostly its
+#: compilation); above it as the one that stores fewer intermediates (runs faster).
+_FEW = 128
+
+
 def _inv3_t(a: Array) -> Array:
-    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned)."""
-    c = [
+    """Inverse of 3×3 matrices (3, 3, *B) by the adjugate (the blocks are well conditioned).
+
+    The cofactors a[i+1, j+1] a[i+2, j+2] − a[i+1, j+2] a[i+2, j+1] (indices mod 3) are
+    the same products in the same order either way: for a few matrices (a short sequence's
+    solve) they are products of the matrix with its rows and columns rotated, slices of the
+    matrix repeated along both axes (a smaller program: compiles faster); for many, entry
+    by entry, which XLA fuses without storing the rotated copies (at 10⁵ keys the
+    whole-array form made the build 5–10 % slower)."""
+    if a.size // 9 <= _FEW:
+        twice = jnp.concatenate([a, a], axis=0)
+        twice = jnp.concatenate([twice, twice], axis=1)
+        c = twice[1:4, 1:4] * twice[2:5, 2:5] - twice[1:4, 2:5] * twice[2:5, 1:4]
+        inv_det = 1.0 / (a[0, 0] * c[0, 0] + a[0, 1] * c[0, 1] + a[0, 2] * c[0, 2])
+        return jnp.swapaxes(c, 0, 1) * inv_det[None, None]
+    e = [
         [
             a[(i + 1) % 3, (j + 1) % 3] * a[(i + 2) % 3, (j + 2) % 3]
             - a[(i + 1) % 3, (j + 2) % 3] * a[(i + 2) % 3, (j + 1) % 3]
@@ -166,8 +208,8 @@ def _inv3_t(a: Array) -> Array:
         ]
         for i in range(3)
     ]
-    inv_det = 1.0 / (a[0, 0] * c[0][0] + a[0, 1] * c[0][1] + a[0, 2] * c[0][2])
-    return jnp.stack([jnp.stack([c[j][i] * inv_det for j in range(3)]) for i in range(3)])
+    inv_det = 1.0 / (a[0, 0] * e[0][0] + a[0, 1] * e[0][1] + a[0, 2] * e[0][2])
+    return jnp.stack([jnp.stack([e[j][i] * inv_det for j in range(3)]) for i in range(3)])
 
 
 def _thomas(lower: Array, diag: Array, upper: Array, rhs: Array, last_spike: bool = False):
@@ -350,7 +392,7 @@ def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
     z = jnp.zeros((1, 3), w.dtype)
     out = sys.w_start[:, None] * jnp.concatenate([start, z])
     out = out + sys.w_end[:, None] * jnp.concatenate([z, end])
-    size = jnp.concatenate([z[:, 0], jnp.max(jnp.abs(sys.w_end[1:, None] * quad), axis=-1)])
+    size = jnp.pad(jnp.max(jnp.abs(sys.w_end[1:, None] * quad), axis=-1), (1, 0))
     if sys.ends is not None:
         out = jnp.concatenate(
             [4.0 * (w[:1] - sys.ends[:1]), out[1:-1], 4.0 * (w[-1:] - sys.ends[1:])]
@@ -364,7 +406,7 @@ def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
     x = _mv(sys.jr_inv, w[1:])
     dc = 2.0 * _contract(sys.quad, x)  # h ∂C/∂x
     zero = jnp.zeros((1, 3, 3), w.dtype)
-    eye = jnp.eye(3, dtype=w.dtype)
+    eye = jnp.asarray(np.eye(3), w.dtype)
     quad = jnp.concatenate([zero, _mm(dc, sys.jr_inv)])
     lower = sys.w_end[:, None, None] * jnp.concatenate([zero, 2.0 * sys.jr])
     diag = 4.0 * eye[None] + sys.w_end[:, None, None] * quad
@@ -399,8 +441,7 @@ def _transpose(lower: Array, diag: Array, upper: Array) -> tuple[Array, Array, A
 def _scale(w: Array, sys: _System) -> Array:
     """Per-key velocity scale of the stopping test: ‖ω_k‖∞ plus the secant speeds."""
     speed = jnp.max(jnp.abs(sys.r), axis=-1) / sys.h
-    z = jnp.zeros((1,), w.dtype)
-    near = jnp.maximum(jnp.concatenate([speed, z]), jnp.concatenate([z, speed]))
+    near = jnp.maximum(jnp.pad(speed, (0, 1)), jnp.pad(speed, (1, 0)))
     return jnp.max(jnp.abs(w), axis=-1) + near
 
 
@@ -425,8 +466,8 @@ _MIN_INCREMENT = 1e-4
 def _scaled(sys: _System, s: Array | float) -> _System:
     """The system with every key step (and clamped end velocity) multiplied by s."""
     r = sys.r * s
-    jr, jr_inv = kin.left_jacobian(-r), kin.left_jacobian_inverse(-r)
-    quad = sys.h[:, None, None, None] * _quadratic_tensor(r)
+    jr, jr_inv, t = _jacobians(r)
+    quad = sys.h[:, None, None, None] * t
     ends = None if sys.ends is None else sys.ends * s
     return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends)
 
@@ -443,7 +484,8 @@ def _newton(sys: _System, tol: float, max_steps: int):
     ``tol``. Every Newton step counts towards `max_steps`.
 
     Returns:
-        (ω, steps, converged, worst key).
+        (ω, steps, converged, worst key, the system of the last step: at s = 1 when
+        converged).
     """
     n = sys.r.shape[0] + 1
     dtype = sys.r.dtype
@@ -456,7 +498,7 @@ def _newton(sys: _System, tol: float, max_steps: int):
         return (k < max_steps) & ~done
 
     def body(state):
-        k, k_stage, s_good, s_try, ds, w_good, w, _, _, s_built, built = state
+        k, k_stage, s_good, s_try, ds, w_good, w, _, _, _, s_built, built = state
         # The system is rebuilt only when the continuation changes s (most solves: once).
         sub = jax.lax.cond(s_try == s_built, lambda: built, lambda: _scaled(sys, s_try))
         f, quad = _residual_terms(w, sub)
@@ -465,13 +507,26 @@ def _newton(sys: _System, tol: float, max_steps: int):
         scale = _scale(w, sub)
         nu = (scale + _QUADRATIC_WEIGHT * quad)[:, None]
         fs, gs = f / nu, f_full / nu
-        a, b, c = jnp.sum(fs * fs), jnp.sum(fs * gs), jnp.sum(gs * gs)
+        # Short sequences: one reduction for the three sums and one for the finiteness
+        # checks (every reduction is a kernel of its own); long ones: separate reductions
+        # (a stacked operand is stored).
+        few = n <= _FEW
+        if few:
+            a, b, c = jnp.sum(jnp.stack([fs * fs, fs * gs, gs * gs]), axis=(1, 2))
+        else:
+            a, b, c = jnp.sum(fs * fs), jnp.sum(fs * gs), jnp.sum(gs * gs)
         t = 1.0 - alphas
         alpha = alphas[jnp.argmin(t * t * a + 2.0 * t * alphas**2 * b + alphas**4 * c)]
         ratio = jnp.max(jnp.abs(step), axis=-1) / scale
         ratio = jnp.where(jnp.isfinite(ratio), ratio, jnp.inf)
         final = s_try == 1.0
-        finite = jnp.all(jnp.isfinite(step)) & jnp.all(jnp.isfinite(f_full))
+        # Whether the step and the trial residual are finite, and whether the full step
+        # is (the result when this step converges).
+        checks = (jnp.isfinite(step) & jnp.isfinite(f_full), jnp.isfinite(w + step))
+        if few:
+            finite, full_finite = jnp.all(jnp.stack(checks), axis=(1, 2))
+        else:
+            finite, full_finite = jnp.all(checks[0]), jnp.all(checks[1])
         solved = (jnp.max(ratio) <= jnp.where(final, tol, _STAGE_TOL)) & finite
         w_next = w + jnp.where(solved, 1.0, alpha) * step
         budget = jnp.where(s_good == 0.0, _DIRECT_STEPS, _STAGE_STEPS)
@@ -490,34 +545,37 @@ def _newton(sys: _System, tol: float, max_steps: int):
         s_try_new = jnp.where(restart, s_next, s_try)
         k_stage_new = jnp.where(restart, 0, k_stage + 1)
         gave_up = failed & (ds_new < _MIN_INCREMENT)
-        worst = jnp.where(converged, -1, jnp.argmax(ratio))
+        worst = jnp.where(converged, -1, jnp.argmax(ratio).astype(jnp.int32))
         done = converged | gave_up
         w_out = jnp.where(converged, w_next, w_new)
         return (
             k + 1, k_stage_new, s_good_new, s_try_new, ds_new, w_good_new, w_out, done, worst,
-            s_try, sub,
+            full_finite, s_try, sub,
         )  # fmt: skip
 
+    # The counters are int32 (the returned dtype): no conversions after the loop.
     state = (
-        jnp.asarray(0),
-        jnp.asarray(0),
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(0, jnp.int32),
         jnp.asarray(0.0, dtype),
         one,
         one,
         zero_w,
         zero_w,
         jnp.asarray(False),
-        jnp.asarray(0),
+        jnp.asarray(0, jnp.int32),
+        jnp.asarray(False),
         jnp.asarray(-1.0, dtype),
         sys,
     )
-    k, _, s_good, _, _, _, w, _, worst, _, _ = jax.lax.while_loop(cond, body, state)
-    ok = (s_good == 1.0) & (worst < 0) & jnp.all(jnp.isfinite(w))
-    return w, k, ok, worst
+    k, _, s_good, _, _, _, w, _, worst, finite, _, last = jax.lax.while_loop(cond, body, state)
+    # On convergence ω is the last full step, whose finiteness the loop checked.
+    ok = (s_good == 1.0) & (worst < 0) & finite
+    return w, k, ok, worst, last
 
 
 def _optimistix(sys: _System, tol: float, max_steps: int, solver):
-    """An optimistix root finder applied to F: (ω, steps, converged, worst key)."""
+    """An optimistix root finder applied to F: (ω, steps, converged, worst key, sys)."""
     import optimistix as optx
 
     n = sys.r.shape[0] + 1
@@ -535,19 +593,19 @@ def _optimistix(sys: _System, tol: float, max_steps: int, solver):
     ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(w))
     bad = jnp.max(jnp.abs(_residual(w, sys)), axis=-1)
     worst = jnp.where(ok, -1, jnp.argmax(jnp.where(jnp.isfinite(bad), bad, jnp.inf)))
-    return w, sol.stats["num_steps"], ok, worst
+    return w, sol.stats["num_steps"], ok, worst, sys
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
 def _knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
-    """Knot velocities solving F(ω) = 0, and (steps, converged, worst key)."""
+    """Knot velocities ω solving F(ω) = 0, x = J_r(r)⁻¹ ω[1:] (for the Hermite coefficients,
+    from the solve's J_r⁻¹) and (steps, converged, worst key)."""
     if solver is None:
-        w, k, ok, worst = _newton(_base_system(r, h, ends), tol, max_steps)
+        w, k, ok, worst, sys = _newton(_base_system(r, h, ends), tol, max_steps)
     else:
-        sys = _system(r, h, ends)
-        w, k, ok, worst = _optimistix(sys, tol, max_steps, solver)
+        w, k, ok, worst, sys = _optimistix(_system(r, h, ends), tol, max_steps, solver)
     w = jnp.where(ok, w, jnp.nan)
-    return w, (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
+    return w, _mv(sys.jr_inv, w[1:]), (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
 
 
 def _knot_velocities_fwd(r, h, ends, tol, max_steps, solver):
@@ -559,10 +617,14 @@ def _knot_velocities_bwd(tol, max_steps, solver, res, cotangents):
     # Implicit function theorem at F(ω*, θ) = 0: solve (∂F/∂ω)ᵀ λ = ω̄, then
     # θ̄ = −(∂F/∂θ)ᵀ λ (docs/design.md §4.4): one more block-tridiagonal solve.
     r, h, ends, w = res
-    w_bar = cotangents[0]
+    # x = J_r(r)⁻¹ ω[1:] contributes to ω̄ and r̄ directly.
+    _, vjp_x = jax.vjp(lambda r_, w_: kin.jr_inv_apply(r_, w_[1:]), r, w)
+    r_bar_x, w_bar_x = vjp_x(cotangents[1])
+    w_bar = cotangents[0] + w_bar_x
     lam = _block_solve(*_transpose(*_jacobian(w, _system(r, h, ends))), w_bar)
     _, vjp = jax.vjp(lambda r_, h_, e_: _residual(w, _system(r_, h_, e_)), r, h, ends)
-    return tuple(None if g is None else -g for g in vjp(lam))
+    r_bar, h_bar, e_bar = vjp(lam)
+    return r_bar_x - r_bar, -h_bar, None if e_bar is None else -e_bar
 
 
 _knot_velocities.defvjp(_knot_velocities_fwd, _knot_velocities_bwd)
@@ -585,9 +647,9 @@ def _one_sequence(knots, q, ends, method: str, tol: float, max_steps: int, solve
     # float32 keys its loop state would change dtype, so it solves in the default float.
     work = r.dtype if solver is None else jnp.promote_types(r.dtype, jnp.result_type(float))
     e = None if ends is None else ends.astype(work)
-    w, info = _knot_velocities(r.astype(work), h.astype(work), e, tol, max_steps, solver)
+    w, x, info = _knot_velocities(r.astype(work), h.astype(work), e, tol, max_steps, solver)
     w = w.astype(r.dtype)
-    a, b, c, _ = _hermite(r, h[:, None], w)
+    a, b, c = _hermite(r, h[:, None], w, x.astype(r.dtype))
     return a, b, c, w, info
 
 
