@@ -49,7 +49,6 @@ from .closed_form import (
     QUATERNION_SQUARINGS,
     aligned_sum,
     chordal_from_moments,
-    chordal_mean_wxyz,
     dominant_quaternion,
     second_moments,
 )
@@ -94,21 +93,40 @@ def relative_logs(centre: Array, q: Array) -> RelativeLogs:
     return RelativeLogs(s * ax, s * ay, s * az, s * s * n2, aw, s)
 
 
-def start_wxyz(init_mode: str, q_init: Array | None, q: Array, w: Array) -> Array:
+def start_wxyz(
+    init_mode: str, q_init: Array | None, q: Array, w: Array, unit_tol: float | None = None
+) -> Any:
     """The start R₀ (*b, 4), unit but not made canonical: the quaternion or chordal mean,
-    or the given rotations."""
+    or the given rotations.
+
+    With `unit_tol`, also (*b,) whether a set has a quaternion with |‖q‖² − 1| > unit_tol
+    (counted in the start's pass over the data; in a pass of its own for a given start),
+    and returns (R₀, those flags).
+    """
+    if init_mode == "array":
+        assert q_init is not None
+        x0 = quat.normalize(q_init)
+        if unit_tol is None:
+            return x0
+        m2 = q[..., 0] ** 2 + q[..., 1] ** 2 + q[..., 2] ** 2 + q[..., 3] ** 2
+        far = jnp.where(jnp.abs(m2 - 1.0) > unit_tol, 1.0, 0.0).astype(q.dtype)
+        (count,) = fused_sums(far)
+        return x0, count > 0
+    if unit_tol is None:
+        m = second_moments(q, w)
+    else:
+        m, count = second_moments(q, w, unit_tol=unit_tol)
     if init_mode == "quaternion":
         # `quaternion_mean_wxyz` without its final `quat.normalize` (robust at any scale, a
         # larger program). The aligned sum has norm ≤ Σw ≤ N (weights ≤ 1 after
         # `mask_bad_weights`), and its component along the reference e (S's dominant
         # eigenvector, S = Σ w q qᵀ) is Σ w|q·e| ≥ Σ w(q·e)² = eᵀSe ≥ tr(S)/4 = Σw/4:
         # `unit` suffices.
-        ref = dominant_quaternion(second_moments(q, w), 0, QUATERNION_SQUARINGS)
-        return unit(aligned_sum(q, w, ref))
-    if init_mode == "chordal":
-        return chordal_mean_wxyz(q, w)
-    assert q_init is not None
-    return quat.normalize(q_init)
+        ref = dominant_quaternion(m, 0, QUATERNION_SQUARINGS)
+        x0 = unit(aligned_sum(q, w, ref))
+    else:
+        x0 = chordal_from_moments(m)
+    return x0 if unit_tol is None else (x0, count > 0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -125,26 +143,6 @@ _UNIT_TOL = 1e-3
 _CUT_MARGIN = 0.05
 _COS_CUT = math.sin(0.5 * _CUT_MARGIN)  # cos((π − margin)/2)
 _STEP_LIMIT = 1e-2
-
-
-def newton_start(init_mode: str, q_init: Array | None, q: Array, w: Array):
-    """The start R₀ (B, 4) of the Newton solve on q (B, N, 4), w (B, N), and (B,) whether a
-    set has a quaternion with |‖q‖² − 1| > `_UNIT_TOL` (counted in the start's pass over the
-    data; in a pass of its own for a given start)."""
-    tol = _UNIT_TOL
-    if init_mode == "array":
-        assert q_init is not None
-        x0 = quat.normalize(q_init)
-        m2 = q[..., 0] ** 2 + q[..., 1] ** 2 + q[..., 2] ** 2 + q[..., 3] ** 2
-        (count,) = fused_sums(jnp.where(jnp.abs(m2 - 1.0) > tol, 1.0, 0.0).astype(q.dtype))
-    else:
-        m, count = second_moments(q, w, unit_tol=tol)
-        if init_mode == "quaternion":  # as in `start_wxyz`
-            ref = dominant_quaternion(m, 0, QUATERNION_SQUARINGS)
-            x0 = unit(aligned_sum(q, w, ref))
-        else:
-            x0 = chordal_from_moments(m)
-    return x0, count > 0
 
 
 class NewtonPass(NamedTuple):
@@ -410,8 +408,7 @@ def _geodesic_kernel(q, w, t, q_init, cfg):
     qf, wf, bf = q.reshape(-1, n, 4), w.reshape(-1, n), bad.reshape(-1)
     if solver is None:
         qi = None if q_init is None else q_init.reshape(-1, 4)
-        x0, non_unit = jax.lax.stop_gradient(newton_start(init_mode, qi, qf, wf))
-
+        x0, non_unit = jax.lax.stop_gradient(start_wxyz(init_mode, qi, qf, wf, _UNIT_TOL))
         m, steps, ok = newton_steps(qf, wf, x0, bf, max_steps, rtol, atol)
         ok = ok & ~non_unit
         if throw:

@@ -263,7 +263,7 @@ def test_the_bound_on_the_next_step_holds():
         q = sample_sets(91 + i, (4, n), spread)
         w = rng.uniform(0.05, 1.0, (4, n))
         qj, wj = jnp.asarray(q), jnp.asarray(w)
-        x0, _ = g.newton_start("quaternion", None, qj, wj)
+        x0 = g.start_wxyz("quaternion", None, qj, wj)
         p = g.newton_pass(x0, qj, wj)
         bound = np.asarray(g.predicted_step(p, jnp.sum(wj, -1), qj.dtype))
         x1 = lie.quaternion.multiply(x0, lie.quaternion.exp(jnp.stack(p.step, -1)))
