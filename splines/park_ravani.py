@@ -20,8 +20,9 @@ Two ways to choose the coefficients:
   ṗ_i(1) = h_i J_r(r_i)⁻¹ ω_{i+1}, and ω̇ must be continuous at every interior key, plus
   either natural ends (ω̇ = 0 at both ends) or clamped ends (given ω at both ends). These are
   3N nonlinear equations, quadratic in the ω_k, with a block-tridiagonal Jacobian. They
-  are solved by a damped Newton iteration from ω = 0 (with a continuation in the key steps
-  when it stalls, docs/design.md §4.4): each step is one O(N) block solve
+  are solved by a damped Newton iteration from ω = 0, each step preceded, while far from
+  the root, by solving every equation for its own key's velocity with the neighbours held
+  (a cubic per key in closed form; docs/design.md §4.4): each step is one O(N) block solve
   (block Thomas elimination in short chunks in parallel, then the Schur-complement
   system on the chunk separators, partitioned the same way; `jax.lax.scan`), and since
   the equations are quadratic the merit along the Newton step is a quartic in the step
@@ -148,9 +149,8 @@ def _jacobians(r: Array) -> tuple[Array, Array, Array]:
     e_j + e_k (polarisation). One `lie.kinematics.exp_rates` at those six directions (ṗ)
     with p̈ = 0 gives J_r e_j (the columns of J_r) and the six values of C, from one set of
     trigonometric coefficients; J_r⁻¹ is the adjugate inverse of J_r (det J_r =
-    2(1 − cos θ)/θ² ≥ 4/π² for θ ≤ π: well conditioned). Computed once per key sequence
-    (and per continuation stage), the Newton steps then evaluate J_r, J_r⁻¹, C and ∂C/∂x
-    without trigonometry.
+    2(1 − cos θ)/θ² ≥ 4/π² for θ ≤ π: well conditioned). Computed once per key sequence,
+    the Newton steps then evaluate J_r, J_r⁻¹, C and ∂C/∂x without trigonometry.
     """
     shape = (r.shape[0], 6, 3)
     omega, c = kin.exp_rates(
@@ -350,6 +350,8 @@ class _System(NamedTuple):
     w_start: Array  # (S + 1,) weight of the segment starting at key k in row k
     w_end: Array  # (S + 1,) weight of the segment ending at key k in row k
     ends: Array | None  # (2, 3) clamped end velocities, or None (natural ends)
+    axis: Array  # (S, 3) and five (S,) vectors: the rows split along r̂
+    plane: tuple[Array, ...]  # (`_local_constants`)
 
 
 def _system(r: Array, h: Array, ends: Array | None) -> _System:
@@ -366,7 +368,9 @@ def _base_system(r: Array, h: Array, ends: Array | None) -> _System:
     w_start = jnp.concatenate([one, h[:-1] / total, 0.0 * one])
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
     zero = jnp.zeros((*r.shape, 3), r.dtype)  # J_r, J_r⁻¹, the tensor: see `_scaled`
-    return _System(r, h, zero, zero, jnp.zeros((*r.shape, 3, 3), r.dtype), w_start, w_end, ends)
+    quad = jnp.zeros((*r.shape, 3, 3), r.dtype)
+    plane = (jnp.zeros(r.shape[:1], r.dtype),) * 5
+    return _System(r, h, zero, zero, quad, w_start, w_end, ends, r, plane)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -445,6 +449,142 @@ def _scale(w: Array, sys: _System) -> Array:
     return jnp.max(jnp.abs(w), axis=-1) + near
 
 
+def _stored(*xs: Array) -> tuple[Array, ...]:
+    """Each x divided by a one that XLA cannot fold (bit for bit x; NaN stays NaN).
+
+    XLA's CPU fusion copies chains of cheap elementwise operations into every consumer, so
+    a value used by several later steps of a long scalar computation (the local solve's
+    cubic) is recomputed in each, and the program grows with every use; a division is
+    never copied, so the value is computed and stored once (a smaller program, faster to
+    compile; elsewhere one division more)."""
+    return tuple(x / jnp.where(x != x, 2.0, 1.0).astype(x.dtype) for x in xs)
+
+
+def _local_constants(r: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
+    """The split of row k ≥ 1 used by `_local_solve`, for r = r_{k−1} (S, 3) and the row's
+    weight of C, m (S,) (its segment weight times h_{k−1}).
+
+    Returns the unit axis r̂ (S, 3; e_x where r = 0) and five (S,) vectors: J_r(r) on the
+    plane ⊥ r̂ as the complex number j = j_re + i j_im (i = r̂×), and the row's quadratic
+    term m C(r, u r̂ + v) = u γ v + μ|v|² r̂ as γ = γ_re + i γ_im and μ. From
+    J_r = I − f₁[r]× + f₂[r]×² and C = −(rᵀx) g₁ r × x + (rᵀx) g₂ r × (r × x) + f₂ x × (r × x)
+    (`lie.kinematics.jr_derivative_apply`): j = sin θ/θ − i(1 − cos θ)/θ,
+    γ/m = −(1 − cos θ)/θ + 2(θ − sin θ)/θ² + i(2(1 − cos θ)/θ² − sin θ/θ) and
+    μ/m = (θ − sin θ)/θ², with Taylor series below θ = 10⁻¹ (float32) or 10⁻³ (float64),
+    where the closed forms cancel. They only steer the Newton iteration's start, so their
+    accuracy sets how fast it converges, not where to.
+    """
+    dtype = r.dtype
+    t2 = jnp.sum(r * r, axis=-1)
+    small = t2 < (1e-2 if dtype == jnp.float32 else 1e-6)
+    t2s = jnp.where(small, 1.0, t2)
+    theta = jnp.sqrt(t2s)
+    sin, cos = jnp.sin(theta), jnp.cos(theta)
+    inv = 1.0 / theta
+    omc = (1.0 - cos) * inv  # (1 − cos θ)/θ
+    sinc = sin * inv
+    tms = (theta - sin) * inv * inv  # (θ − sin θ)/θ²
+    t = jnp.sqrt(jnp.where(small, t2, 0.0))
+    z2 = t * t
+    j_re = jnp.where(small, 1.0 - z2 / 6.0, sinc)
+    j_im = jnp.where(small, -t * (0.5 - z2 / 24.0), -omc)
+    c_re = jnp.where(small, -t * (1.0 / 6.0 - z2 / 40.0), -omc + 2.0 * tms)
+    c_im = jnp.where(small, z2 * (1.0 / 12.0 - z2 / 180.0), 2.0 * omc * inv - sinc)
+    mu = jnp.where(small, t * (1.0 / 6.0 - z2 / 120.0), tms)
+    axis = jnp.where(
+        (t2 > 0.0)[:, None],
+        r / jnp.sqrt(jnp.where(t2 > 0.0, t2, 1.0))[:, None],
+        jnp.asarray([1.0, 0.0, 0.0], dtype),
+    )
+    return axis, (j_re, j_im, m * c_re, m * c_im, m * mu)
+
+
+def _local_solve(w: Array, sys: _System) -> Array:
+    """Knot velocities with every row of F solved for its own key, the neighbours held.
+
+    Row k ≥ 1 reads 4ω_k + Q_k(ω_k) = b_k, with b_k the neighbours' part and the row's
+    quadratic term Q_k(ω) = m C(r, J⁻¹ω) (r = r_{k−1}, m its weight times h_{k−1}). In
+    x = J⁻¹ω = u r̂ + v (v ⊥ r̂), J and C respect the split: J r̂ = r̂ and J acts on the plane
+    as a complex number j (i = r̂×), and m C(r, x) = u γ v + μ |v|² r̂ (γ complex, μ real;
+    `_local_constants`). The row is then 4u + μ|v|² = b_∥ and (4j + γu) v = b_⊥: v follows
+    from u, and with s = b_∥/4 − u, z₁ = 4j + γ b_∥/4 and σ = |γ| s/|z₁| the axial equation
+    becomes the cubic σ³ − 2σ² cos φ + σ = κ (φ = arg γ/z₁, κ = μ|b_⊥|²|γ|/(4|z₁|³) ≥ 0).
+    Its largest real root (the smallest u) is taken: where a row has three, that is the
+    one the spline continued from the small-rotation limit takes, on every sequence
+    tried (docs/design.md §4.4). Then
+    ω = u r̂ + j v. Rows without a quadratic term (the first, clamped ends) are linear with
+    diagonal 4I. A key whose solution is not finite keeps ω_k. w (S + 1, 3); returns
+    (S + 1, 3).
+    """
+    dtype = w.dtype
+    secant = 6.0 * sys.r / sys.h[:, None]
+    z = jnp.zeros((1, 3), dtype)
+    start = jnp.concatenate([secant - 2.0 * _mv(sys.jr_inv, w[1:]), z])
+    end = jnp.concatenate([z, secant - 2.0 * _mv(sys.jr, w[:-1])])
+    (b_all,) = _stored(sys.w_start[:, None] * start + sys.w_end[:, None] * end)
+    b = b_all[1:]
+    axis = sys.axis
+    j_re, j_im, g_re, g_im, mu = sys.plane
+    # Per component on (S,) vectors: stacking components along a last axis of length 3
+    # makes a larger program.
+    b_par = axis[:, 0] * b[:, 0] + axis[:, 1] * b[:, 1] + axis[:, 2] * b[:, 2]
+    (perp,) = _stored(b - b_par[:, None] * axis)
+    axis2, b2 = jnp.concatenate([axis, axis], -1), jnp.concatenate([b, b], -1)
+    turned = axis2[:, 1:4] * b2[:, 2:5] - axis2[:, 2:5] * b2[:, 1:4]  # r̂ × b = r̂ × b_⊥
+    u1 = 0.25 * b_par
+    z_re, z_im = 4.0 * j_re + g_re * u1, 4.0 * j_im + g_im * u1
+    z2 = z_re * z_re + z_im * z_im
+    z_abs, g_abs = jnp.sqrt(z2), jnp.sqrt(g_re * g_re + g_im * g_im)
+    cos_phi = (g_re * z_re + g_im * z_im) / jnp.maximum(g_abs * z_abs, jnp.finfo(dtype).tiny)
+    k = mu * (perp[:, 0] * perp[:, 0] + perp[:, 1] * perp[:, 1] + perp[:, 2] * perp[:, 2])
+    cos_phi, kappa = _stored(cos_phi, k * g_abs / (4.0 * z2 * z_abs))
+    (sigma,) = _stored(_largest_root(cos_phi, kappa))
+    # s from σ, or (σ < 1/2, where 1 − 2σ cos φ + σ² ≥ 1/4) from 4 s |z(u)|² = κ's numerator.
+    (s,) = _stored(
+        jnp.where(
+            sigma >= 0.5,
+            sigma * z_abs / jnp.where(sigma >= 0.5, g_abs, 1.0),
+            k / (4.0 * z2 * (1.0 - 2.0 * cos_phi * sigma + sigma * sigma)),
+        )
+    )
+    # v = b_⊥ / z(u), z(u) = z₁ − γ s; ω_⊥ = j v = (re + i·im) b_⊥.
+    zr, zi = z_re - g_re * s, z_im - g_im * s
+    inv = 1.0 / (zr * zr + zi * zi)
+    re, im = (j_re * zr + j_im * zi) * inv, (j_im * zr - j_re * zi) * inv
+    rows = (u1 - s)[:, None] * axis + re[:, None] * perp + im[:, None] * turned
+    out = jnp.concatenate([0.25 * b_all[:1], rows])
+    if sys.ends is not None:
+        out = jnp.concatenate([sys.ends[:1], out[1:-1], sys.ends[1:]])
+    total = out[:, 0] + out[:, 1] + out[:, 2]  # finite when every component is (or overflow)
+    return jnp.where(jnp.isfinite(total)[:, None], out, w)
+
+
+def _largest_root(c: Array, kappa: Array) -> Array:
+    """The largest real root σ ≥ 0 of σ³ − 2cσ² + σ = κ (|c| ≤ 1, κ ≥ 0), elementwise:
+    Cardano's formula with one real root, the trigonometric one with three, then one
+    Newton step where it reduces the residual (it repairs most of the cancellation in a
+    small root; `_local_solve` uses a root below 1/2 only through 1 − 2cσ + σ²)."""
+    shift = 2.0 * c / 3.0
+    p = 1.0 - 4.0 * c * c / 3.0
+    q = shift * (1.0 - shift * shift * 2.0) - kappa  # 2c/3 − 16c³/27 − κ
+    disc = 0.25 * q * q + p * p * p / 27.0
+    one = disc >= 0.0
+    big = jnp.cbrt(-0.5 * q - jnp.where(q >= 0.0, 1.0, -1.0) * jnp.sqrt(jnp.where(one, disc, 0.0)))
+    y_one = jnp.where(big != 0.0, big - p / (3.0 * jnp.where(big != 0.0, big, 1.0)), 0.0)
+    rt = jnp.sqrt(jnp.where(one, 1.0, -p / 3.0))
+    arg = jnp.clip(-0.5 * q / (rt * rt * rt), -1.0, 1.0)
+    y_three = 2.0 * rt * jnp.cos(jnp.arccos(arg) / 3.0)
+    sigma = jnp.where(one, y_one, y_three) + shift
+
+    def residual(x):
+        return x * (x * (x - 2.0 * c) + 1.0) - kappa
+
+    f0 = residual(sigma)
+    slope = sigma * (3.0 * sigma - 4.0 * c) + 1.0
+    better = sigma - f0 / jnp.where(slope != 0.0, slope, 1.0)
+    return jnp.where(jnp.abs(residual(better)) < jnp.abs(f0), better, sigma)
+
+
 # Line-search weights α ∈ [1e-6, 1] (geometric): F is quadratic, so along the Newton step Δ
 # (F + JΔ = 0) F(ω + αΔ) = (1 − α)F(ω) + α²F(ω + Δ), and the merit ½‖F(ω + αΔ)/ν‖² is a
 # quartic in α, minimised over the grid. Row k is divided by ν_k = the key's velocity scale
@@ -454,13 +594,9 @@ def _scale(w: Array, sys: _System) -> Array:
 _ALPHAS = tuple(float(x) for x in np.geomspace(1e-6, 1.0, 64))
 _QUADRATIC_WEIGHT = 0.5
 
-#: Steps of the direct attempt at the full problem before the continuation takes over, the
-#: steps allowed at each intermediate continuation stage, the relative update that ends an
-#: intermediate stage, and the smallest continuation increment before the solve gives up.
-_DIRECT_STEPS = 64
-_STAGE_STEPS = 12
-_STAGE_TOL = 1e-2
-_MIN_INCREMENT = 1e-4
+#: Before a Newton step every row is solved for its own key (`_local_solve`) while the
+#: previous step's largest relative update is above this (and before the first step).
+_LOCAL_ABOVE = 1e-2
 
 
 def _scaled(sys: _System, s: Array | float) -> _System:
@@ -469,42 +605,40 @@ def _scaled(sys: _System, s: Array | float) -> _System:
     jr, jr_inv, t = _jacobians(r)
     quad = sys.h[:, None, None, None] * t
     ends = None if sys.ends is None else sys.ends * s
-    return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends)
+    axis, plane = _local_constants(r, sys.w_end[1:] * sys.h)
+    return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends, axis=axis, plane=plane)
 
 
 def _newton(sys: _System, tol: float, max_steps: int):
-    """Damped Newton iteration from ω = 0, with a continuation when it stalls.
+    """Damped Newton iteration from ω = 0, each step preceded by local row solves while far
+    from the root.
 
-    First up to `_DIRECT_STEPS` damped Newton steps on F(ω) = 0 (most sequences converge in
-    a handful). If that attempt has not converged, the solve restarts from the solved
-    problem with key steps s·r_i, s = 0 (ω = 0), and moves s to 1: each stage takes up to
-    `_STAGE_STEPS` damped Newton steps from the previous stage's knot velocities times the
-    ratio of the s values, to a loose tolerance; an increment that converges is doubled for
-    the next stage, one that does not is quartered and retried. At s = 1 the stage runs to
-    ``tol``. Every Newton step counts towards `max_steps`.
+    Before a step whose predecessor moved some key by more than `_LOCAL_ABOVE` of its
+    velocity scale (and before the first), every row of F is solved for its own key with
+    the neighbours held (`_local_solve`: the quadratic term of a row next to a much shorter
+    segment makes the linearised step overshoot by orders of magnitude, and damped steps
+    alone then shrink it by about half per step). Then the Newton step with the line
+    search on the row-weighted merit. Stops when every key's update is within ``tol`` of
+    its scale, on a non-finite step, or after ``max_steps`` steps.
 
     Returns:
-        (ω, steps, converged, worst key, the system of the last step: at s = 1 when
-        converged).
+        (ω, steps, converged, worst key (−1 when converged)).
     """
     n = sys.r.shape[0] + 1
     dtype = sys.r.dtype
     alphas = jnp.asarray(_ALPHAS, dtype)
-    one = jnp.asarray(1.0, dtype)
-    zero_w = jnp.zeros((n, 3), dtype)
 
     def cond(state):
-        k, done = state[0], state[7]
+        k, done = state[0], state[3]
         return (k < max_steps) & ~done
 
     def body(state):
-        k, k_stage, s_good, s_try, ds, w_good, w, _, _, _, s_built, built = state
-        # The system is rebuilt only when the continuation changes s (most solves: once).
-        sub = jax.lax.cond(s_try == s_built, lambda: built, lambda: _scaled(sys, s_try))
-        f, quad = _residual_terms(w, sub)
-        step = _block_solve(*_jacobian(w, sub), -f)
-        f_full = _residual(w + step, sub)
-        scale = _scale(w, sub)
+        k, w, last, _, _, _ = state
+        w = jnp.where(last > _LOCAL_ABOVE, _local_solve(w, sys), w)
+        f, quad = _residual_terms(w, sys)
+        step = _block_solve(*_jacobian(w, sys), -f)
+        f_full = _residual(w + step, sys)
+        scale = _scale(w, sys)
         nu = (scale + _QUADRATIC_WEIGHT * quad)[:, None]
         fs, gs = f / nu, f_full / nu
         # Short sequences: one reduction for the three sums and one for the finiteness
@@ -519,7 +653,6 @@ def _newton(sys: _System, tol: float, max_steps: int):
         alpha = alphas[jnp.argmin(t * t * a + 2.0 * t * alphas**2 * b + alphas**4 * c)]
         ratio = jnp.max(jnp.abs(step), axis=-1) / scale
         ratio = jnp.where(jnp.isfinite(ratio), ratio, jnp.inf)
-        final = s_try == 1.0
         # Whether the step and the trial residual are finite, and whether the full step
         # is (the result when this step converges).
         checks = (jnp.isfinite(step) & jnp.isfinite(f_full), jnp.isfinite(w + step))
@@ -527,55 +660,28 @@ def _newton(sys: _System, tol: float, max_steps: int):
             finite, full_finite = jnp.all(jnp.stack(checks), axis=(1, 2))
         else:
             finite, full_finite = jnp.all(checks[0]), jnp.all(checks[1])
-        solved = (jnp.max(ratio) <= jnp.where(final, tol, _STAGE_TOL)) & finite
-        w_next = w + jnp.where(solved, 1.0, alpha) * step
-        budget = jnp.where(s_good == 0.0, _DIRECT_STEPS, _STAGE_STEPS)
-        failed = ~solved & (~finite | (k_stage + 1 >= budget))
-        converged = solved & final
-        # Next stage after a solved one (increment doubled), or a retry after a failed one
-        # (increment quartered); the start is the last solved ω scaled by the s ratio.
-        s_good_new = jnp.where(solved, s_try, s_good)
-        w_good_new = jnp.where(solved, w_next, w_good)
-        ds_new = jnp.where(solved, 2.0 * ds, jnp.where(failed, 0.25 * ds, ds))
-        ds_new = jnp.where(solved | failed, jnp.minimum(ds_new, one), ds_new)
-        s_next = jnp.minimum(s_good_new + ds_new, one)
-        restart = (solved & ~final) | failed
-        start = jnp.where(s_good_new > 0.0, w_good_new * (s_next / s_good_new), zero_w)
-        w_new = jnp.where(restart, start, w_next)
-        s_try_new = jnp.where(restart, s_next, s_try)
-        k_stage_new = jnp.where(restart, 0, k_stage + 1)
-        gave_up = failed & (ds_new < _MIN_INCREMENT)
+        largest = jnp.max(ratio)
+        small = (largest <= tol) & finite
+        converged = small & full_finite
+        w_next = w + jnp.where(small, 1.0, alpha) * step
         worst = jnp.where(converged, -1, jnp.argmax(ratio).astype(jnp.int32))
-        done = converged | gave_up
-        w_out = jnp.where(converged, w_next, w_new)
-        return (
-            k + 1, k_stage_new, s_good_new, s_try_new, ds_new, w_good_new, w_out, done, worst,
-            full_finite, s_try, sub,
-        )  # fmt: skip
+        return k + 1, w_next, largest, small | ~finite, converged, worst
 
     # The counters are int32 (the returned dtype): no conversions after the loop.
     state = (
         jnp.asarray(0, jnp.int32),
-        jnp.asarray(0, jnp.int32),
-        jnp.asarray(0.0, dtype),
-        one,
-        one,
-        zero_w,
-        zero_w,
+        jnp.zeros((n, 3), dtype),
+        jnp.asarray(np.inf, dtype),
+        jnp.asarray(False),
         jnp.asarray(False),
         jnp.asarray(0, jnp.int32),
-        jnp.asarray(False),
-        jnp.asarray(-1.0, dtype),
-        sys,
     )
-    k, _, s_good, _, _, _, w, _, worst, finite, _, last = jax.lax.while_loop(cond, body, state)
-    # On convergence ω is the last full step, whose finiteness the loop checked.
-    ok = (s_good == 1.0) & (worst < 0) & finite
-    return w, k, ok, worst, last
+    k, w, _, _, ok, worst = jax.lax.while_loop(cond, body, state)
+    return w, k, ok, worst
 
 
 def _optimistix(sys: _System, tol: float, max_steps: int, solver):
-    """An optimistix root finder applied to F: (ω, steps, converged, worst key, sys)."""
+    """An optimistix root finder applied to F: (ω, steps, converged, worst key)."""
     import optimistix as optx
 
     n = sys.r.shape[0] + 1
@@ -593,17 +699,18 @@ def _optimistix(sys: _System, tol: float, max_steps: int, solver):
     ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(w))
     bad = jnp.max(jnp.abs(_residual(w, sys)), axis=-1)
     worst = jnp.where(ok, -1, jnp.argmax(jnp.where(jnp.isfinite(bad), bad, jnp.inf)))
-    return w, sol.stats["num_steps"], ok, worst, sys
+    return w, sol.stats["num_steps"], ok, worst
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
 def _knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
     """Knot velocities ω solving F(ω) = 0, x = J_r(r)⁻¹ ω[1:] (for the Hermite coefficients,
     from the solve's J_r⁻¹) and (steps, converged, worst key)."""
+    sys = _system(r, h, ends)
     if solver is None:
-        w, k, ok, worst, sys = _newton(_base_system(r, h, ends), tol, max_steps)
+        w, k, ok, worst = _newton(sys, tol, max_steps)
     else:
-        w, k, ok, worst, sys = _optimistix(_system(r, h, ends), tol, max_steps, solver)
+        w, k, ok, worst = _optimistix(sys, tol, max_steps, solver)
     w = jnp.where(ok, w, jnp.nan)
     return w, _mv(sys.jr_inv, w[1:]), (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
 
@@ -672,7 +779,7 @@ def park_ravani_coefficients(
         method: ``"global"`` or ``"recursive"``.
         tol: global only; relative tolerance on the Newton update of the knot velocities
             (default ``lie.tolerance(dtype, "newton")``).
-        max_steps: global only; the limit on Newton steps (continuation included).
+        max_steps: global only; the limit on Newton steps.
         solver: global only; None (damped Newton) or an optimistix root finder.
 
     Returns:
@@ -763,9 +870,11 @@ class ParkRavani(AbstractKnotSpline):
     - ``"global"`` (default): C² at every interior key, natural (zero angular acceleration)
       or clamped (given angular velocities) ends; bounded on long sequences. Solved with
       a damped Newton iteration on the C² conditions (block-tridiagonal Jacobian, one
-      O(N) block solve per step; a handful of steps for any key step below π on evenly
-      spaced keys, more on very unevenly spaced ones, where a continuation takes over if
-      the direct iteration stalls).
+      O(N) block solve per step), each step preceded, while far from the root, by solving
+      every condition for its own key's velocity: 4–8 steps for key steps of 0.3–3 rad
+      with spacings that vary by up to 10⁶ (up to about 10 for steps near π). Where the
+      equations have several roots (very uneven spacing) it reaches the spline continued
+      from the small-rotation limit (docs/design.md §4.4).
       With ``end_velocities=(r_0/h_0, r_{N−1}/h_{N−1})`` it is the spline scipy's
       `RotationSpline` computes.
     - ``"recursive"``: the published forward recursion via `jax.lax.scan` from a given
@@ -787,7 +896,7 @@ class ParkRavani(AbstractKnotSpline):
         tol: global only; the solve stops when every key's Newton update is below
             ``tol · (‖ω_k‖∞ + ‖r‖∞/h of its segments)`` (default
             ``lie.tolerance(dtype, "newton")``: 1e-10 in float64, 1e-5 in float32).
-        max_steps: global only; maximum Newton steps, continuation included (default 256).
+        max_steps: global only; maximum Newton steps (default 256).
             A solve that does not converge raises a `ValueError` naming the key with the
             largest remaining update (concrete input); under `jit` that sequence's knot
             velocities and values are NaN and `converged` is False.

@@ -2,6 +2,8 @@
 the reference family, awkward spacings and steps near π, honest failures, scipy's
 RotationSpline, gradients, and the recursive method's growth warning."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,6 +13,7 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 import lie
 import splines
+from splines import park_ravani as _pr
 
 
 def _family(batch, n=40, lo=0.3, hi=3.0, ratio=1.0, seed=0):
@@ -51,11 +54,11 @@ def _c2_jumps(s, times):
 @pytest.mark.parametrize(
     ("dtype", "ratio", "most"),
     [
-        (np.float64, 1.0, 8),
-        (np.float64, 1e3, 12),
-        (np.float64, 1e6, 128),
-        (np.float32, 1.0, 8),
-        (np.float32, 1e3, 12),
+        (np.float64, 1.0, 6),
+        (np.float64, 1e3, 8),
+        (np.float64, 1e6, 8),
+        (np.float32, 1.0, 6),
+        (np.float32, 1e3, 8),
         # float32 keys with spacings over 1e6 span ~1e7 s: their offsets cannot keep the
         # 1 s spacings, and the constructor refuses them (tests/test_splines_contract.py).
     ],
@@ -80,28 +83,134 @@ def test_reference_family_converges(dtype, ratio, most):
 def test_gaps_of_a_microsecond_and_a_kilosecond():
     # Next to the 1e-6 s segments the knot velocities are ~1e6 rad/s, and the 1 s and
     # 1e3 s segments beside them wind through many turns: the quadratic term dominates
-    # those rows. The row weighting of the line search handles it (39 steps here).
+    # those rows. Damped Newton alone took 39 steps here; with the local row solves, 6.
     rng = np.random.default_rng(3)
     h = np.asarray([1.0, 1e-6, 1.0, 1e3, 1.0, 1e-6, 1e3, 1.0])
     times = np.concatenate([[0.0], np.cumsum(h)])
     keys = lie.SO3.exp(jnp.asarray(np.cumsum(rng.normal(size=(9, 3)) * 0.5, axis=0)))
     s = splines.ParkRavani(times, keys)
-    assert bool(s.converged) and int(s.num_steps) <= 64
+    assert bool(s.converged) and int(s.num_steps) <= 8
     assert np.all(np.isfinite(np.asarray(s.knot_velocities)))
     assert _c2_jumps(s, times) < 1e-9
     assert qdist(s.evaluate(times).wxyz, keys.wxyz).max() <= 1e-9
 
 
-def test_a_stalled_newton_iteration_is_finished_by_the_continuation():
-    # Damped Newton from ω = 0 stalls at a local minimum of its merit on this sequence
-    # (spacing ratio 100, key steps 2.5–3.1 rad); the continuation in the key steps solves it.
-    times, q = _family(6, ratio=100.0, lo=2.5, hi=3.1, seed=105)
-    times, keys = times[4], lie.SO3(jnp.asarray(q[4]))
-    s = splines.ParkRavani(times, keys)
-    assert bool(s.converged)
-    assert 64 < int(s.num_steps) <= 256  # the direct attempt's 64 steps, then the stages
-    assert _c2_jumps(s, times) < 1e-9
-    assert qdist(s.evaluate(times).wxyz, keys.wxyz).max() <= 1e-9
+@jax.jit
+@functools.partial(jax.vmap, in_axes=(0, 0, None, 0))
+def _stage(times, q, s, w):
+    """Ten full Newton steps on the problem with key steps s·r_i, from w."""
+    r = lie.quaternion.log_relative(q[:-1], q[1:])
+    sys = _pr._scaled(_pr._base_system(r, jnp.diff(times), None), s)
+    for _ in range(10):
+        w = w + _pr._block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
+    return w
+
+
+def _continued_root(times, q, stages=100):
+    """The knot velocities followed from the small-rotation limit: the problems with key
+    steps s·r_i for s = 1/stages … 1, each solved by full Newton steps from the previous
+    solution scaled by the ratio of the s values (the root at s → 0 is the linear one)."""
+    w = jnp.zeros((*q.shape[:-1], 3), jnp.float64)
+    for j in range(1, stages + 1):
+        w = _stage(jnp.asarray(times), jnp.asarray(q), j / stages, w * (j / max(j - 1, 1)))
+    return np.asarray(w)
+
+
+@pytest.mark.parametrize(("ratio", "lo", "hi", "seed"), [(1e6, 0.3, 3.0, 7), (1e2, 2.5, 3.1, 105)])
+def test_the_root_is_the_one_continued_from_small_rotations(ratio, lo, hi, seed):
+    # On very uneven spacing the C² equations have several roots close together; the
+    # spline is the one followed continuously from the small-rotation limit (where the
+    # equations are linear, one root). The second family holds the sequence (index 4) on
+    # which damped Newton alone stalled at a local minimum of its merit (it then needed a
+    # continuation and 127 steps).
+    times, q = _family(6, ratio=ratio, lo=lo, hi=hi, seed=seed)
+    s = splines.ParkRavani(times, lie.SO3(jnp.asarray(q)))
+    assert np.all(np.asarray(s.converged)) and np.asarray(s.num_steps).max() <= 9
+    ref = _continued_root(times, q)
+    w = np.asarray(s.knot_velocities)
+    size = np.max(np.abs(ref), axis=(-2, -1), keepdims=True)
+    np.testing.assert_array_less(np.max(np.abs(w - ref) / size, axis=(-2, -1)), 1e-8)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_largest_root_of_the_local_cubic(dtype):
+    # σ³ − 2cσ² + σ = κ against numpy's companion-matrix roots, over one and three real
+    # roots, κ from 1e-12 to 1e12 and c at ±1 and near the three-root boundary √3/2.
+    rng = np.random.default_rng(0)
+    c = np.concatenate([rng.uniform(-1, 1, 300), [1.0, -1.0, 0.0, 0.866, 0.867, 0.99]])
+    kappa = np.concatenate([10 ** rng.uniform(-12, 12, 300), [1e-6, 0.5, 0.0, 0.38, 0.38, 0.02]])
+    got = np.asarray(_pr._largest_root(jnp.asarray(c, dtype), jnp.asarray(kappa, dtype)))
+    for ci, ki, gi in zip(c, kappa, got):
+        roots = np.roots([1.0, -2.0 * ci, 1.0, -ki])
+        real = roots[np.abs(roots.imag) <= 1e-6 * np.maximum(1.0, np.abs(roots))].real
+        want = real.max()
+        # Relative to the root plus a little absolute error (a root below 1/2 enters the
+        # local solve only through 1 − 2cσ + σ²), or (near a double root, where it is ill
+        # conditioned) the cubic's residual at it.
+        rtol, atol = (2e-3, 1e-6) if dtype == np.float32 else (1e-9, 1e-14)
+        close = abs(gi - want) <= rtol * want + atol
+        flat = abs(gi * (gi * (gi - 2 * ci) + 1) - ki) <= 1e-5 * max(ki, 1e-30)
+        assert close or (flat and abs(gi - want) <= 1e-2 * max(want, 1.0)), (ci, ki, gi, want)
+
+
+def _row_roots(r, m, b):
+    """Every real x with 4 J_r(r) x + m C(r, x) = b (numpy; x = u r̂ + v, the cubic in u
+    from the split along r̂, its roots by numpy), largest u first."""
+    th = np.linalg.norm(r)
+    e = r / th
+    a1, b1 = (1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3
+    da = np.sin(th) / th**2 - 2 * (1 - np.cos(th)) / th**3
+    db = (1 - np.cos(th)) / th**3 - 3 * (th - np.sin(th)) / th**4
+    b_par = e @ b
+    bp = b - b_par * e
+    e1 = bp / np.linalg.norm(bp)
+    e2 = np.cross(e, e1)
+    big_b = np.linalg.norm(bp)
+    j = (1 - b1 * th**2) - 1j * a1 * th  # J_r on the plane, i = r̂×
+    c1 = -th * (db * th + b1 + 1j * da)  # C(r, u r̂ + v) = u c1 v + θ β |v|² r̂
+    z0, z1, z2 = abs(4 * j) ** 2, 2 * m * (np.conj(4 * j) * c1).real, m**2 * abs(c1) ** 2
+    poly = np.polymul([-4.0, b_par], [z2, z1, z0])
+    poly[-1] -= m * b1 * th * big_b**2
+    out = []
+    for u in np.roots(poly):
+        if abs(u.imag) <= 1e-9 * max(1.0, abs(u)):
+            v = big_b / (4 * j + m * c1 * u.real)
+            out.append(u.real * e + v.real * e1 + v.imag * e2)
+    return sorted(out, key=lambda x: -(x @ e))
+
+
+@pytest.mark.parametrize("ratio", [1.0, 1e4])
+def test_local_solve_solves_each_row_for_its_own_key(ratio):
+    # Each returned ω_k zeroes row k of F with the neighbours at their old values, and it
+    # is the row's root of smallest axial part u among all real roots (a numpy enumeration
+    # from the closed forms of J_r and C); rows 0 and N − 1 of clamped ends are the given
+    # velocities.
+    times, q = _family(1, n=12, lo=0.3, hi=3.0, ratio=ratio, seed=4)
+    r = lie.quaternion.log_relative(jnp.asarray(q[0, :-1]), jnp.asarray(q[0, 1:]))
+    h = jnp.diff(jnp.asarray(times[0]))
+    rng = np.random.default_rng(1)
+    scale = float(np.max(np.abs(np.asarray(r) / np.asarray(h)[:, None])))
+    w = jnp.asarray(rng.normal(size=(12, 3)) * scale)
+    sys = _pr._system(r, h, None)
+    new = np.asarray(_pr._local_solve(w, sys))
+    f_old = np.asarray(_pr._residual(w, sys))
+    for k in range(12):
+        mixed = np.asarray(w).copy()
+        mixed[k] = new[k]
+        row = np.asarray(_pr._residual(jnp.asarray(mixed), sys))[k]
+        assert np.max(np.abs(row)) <= 1e-9 * max(1.0, np.max(np.abs(f_old))), k
+        if k > 0:
+            m = float(sys.w_end[k] * sys.h[k - 1])
+            jr_inv = np.asarray(sys.jr_inv[k - 1])
+            quad = m * np.asarray(
+                lie.kinematics.jr_derivative_apply(r[k - 1], jnp.asarray(jr_inv @ np.asarray(w[k])))
+            )
+            b = 4 * np.asarray(w[k]) + quad - f_old[k]  # the neighbours' part of row k
+            roots = _row_roots(np.asarray(r[k - 1]), m, b)
+            np.testing.assert_allclose(jr_inv @ new[k], roots[-1], rtol=1e-7, atol=1e-9 * scale)
+    ends = jnp.asarray(rng.normal(size=(2, 3)))
+    clamped = np.asarray(_pr._local_solve(w, _pr._system(r, h, ends)))
+    np.testing.assert_array_equal(clamped[[0, -1]], np.asarray(ends))
 
 
 @pytest.mark.parametrize("angle", [3.1, np.pi - 1e-6])
