@@ -22,7 +22,14 @@ internal functions). A solution is on it when its knot velocities agree with it 
 relative to the largest one. The third column shows how much the path of the damped
 iteration decides which root it reaches.
 
+With --random N: N batches of 6 random sequences per dtype (3–100 keys, key steps
+uniform in a random sub-interval of [0, π − 10⁻⁶] rad, spacings log-uniform over a random
+ratio up to 10⁸ (10³ in float32), natural ends or, for about a third, clamped ends with
+random velocities): how many converged, and the median, 99th percentile and largest
+number of Newton steps. A robustness sweep (seeded, so reproducible).
+
 Run:  PYTHONPATH=. python examples/benchmarks/bench_park_ravani.py [--quick] [--family] [--roots]
+      [--random N]
 """
 
 from __future__ import annotations
@@ -167,6 +174,35 @@ def _roots_table():
         print(f"| {ratio:.0e} | {lo:.4g}–{hi:.4g} | {total} | {on} | {on_grid} |", flush=True)
 
 
+def _random_table(batches):
+    print("\n| dtype | sequences | converged | median | p99 | max |")
+    print("|---|---:|---:|---:|---:|---:|")
+    build = jax.jit(_pr.park_ravani_coefficients)
+    for dtype in (np.float64, np.float32):
+        rng = np.random.default_rng(2026)
+        steps, ok = [], 0
+        for _ in range(batches):
+            n = int(rng.choice([3, 4, 6, 12, 40, 100]))
+            ratio = float(10 ** rng.uniform(0, 8 if dtype == np.float64 else 3))
+            lo = rng.uniform(0.0, 3.1)
+            hi = min(np.pi - 1e-6, lo + rng.uniform(0, 1.0))
+            times, q = _family(6, n, lo, hi, ratio, int(rng.integers(1 << 30)))
+            ends = None
+            if rng.uniform() < 0.3:
+                speed = float(rng.choice([0.01, 1.0, 100.0])) / np.mean(np.diff(times[0]))
+                ends = jnp.asarray(rng.normal(size=(2, 3)) * speed, dtype)
+            for b in range(len(q)):
+                info = build(jnp.asarray(times[b], dtype), jnp.asarray(q[b], dtype), ends)[4]
+                steps.append(int(info[0]))
+                ok += int(info[1])
+        st = np.asarray(steps)
+        print(
+            f"| {np.dtype(dtype).name} | {st.size} | {ok} | {np.median(st):.0f} "
+            f"| {np.percentile(st, 99):.0f} | {st.max()} |",
+            flush=True,
+        )
+
+
 def _median(f, repeats):
     out = []
     for _ in range(repeats):
@@ -182,7 +218,13 @@ def main():
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--family", action="store_true", help="steps on the reference family")
     parser.add_argument("--roots", action="store_true", help="which root the solver reaches")
+    parser.add_argument("--random", type=int, default=0, help="random sequences (batches of 6)")
     args = parser.parse_args()
+    if args.random:
+        print(f"load average before: {os.getloadavg()}")
+        _random_table(args.random)
+        print(f"\nload average after: {os.getloadavg()}")
+        return
     if args.roots:
         print(f"load average before: {os.getloadavg()}")
         _roots_table()
