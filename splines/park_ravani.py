@@ -350,8 +350,8 @@ class _System(NamedTuple):
     w_start: Array  # (S + 1,) weight of the segment starting at key k in row k
     w_end: Array  # (S + 1,) weight of the segment ending at key k in row k
     ends: Array | None  # (2, 3) clamped end velocities, or None (natural ends)
-    axis: Array  # (S, 3) and five (S,) vectors: the rows split along r̂
-    plane: tuple[Array, ...]  # (`_local_constants`)
+    axis: Array  # (S + 1, 3) and five (S + 1,) vectors: the rows split along r̂
+    plane: tuple[Array, ...]  # (`_local_constants`; row 0 and clamped ends: linear)
 
 
 def _system(r: Array, h: Array, ends: Array | None) -> _System:
@@ -369,8 +369,9 @@ def _base_system(r: Array, h: Array, ends: Array | None) -> _System:
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
     zero = jnp.zeros((*r.shape, 3), r.dtype)  # J_r, J_r⁻¹, the tensor: see `_scaled`
     quad = jnp.zeros((*r.shape, 3, 3), r.dtype)
-    plane = (jnp.zeros(r.shape[:1], r.dtype),) * 5
-    return _System(r, h, zero, zero, quad, w_start, w_end, ends, r, plane)
+    plane = (jnp.zeros(w_start.shape, r.dtype),) * 5
+    axis = jnp.pad(r, ((1, 0), (0, 0)))
+    return _System(r, h, zero, zero, quad, w_start, w_end, ends, axis, plane)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -460,7 +461,7 @@ def _stored(*xs: Array) -> tuple[Array, ...]:
     return tuple(x / jnp.where(x != x, 2.0, 1.0).astype(x.dtype) for x in xs)
 
 
-def _local_constants(r: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
+def _local_constants(r: Array, jr: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
     """The split of row k ≥ 1 used by `_local_solve`, for r = r_{k−1} (S, 3) and the row's
     weight of C, m (S,) (its segment weight times h_{k−1}).
 
@@ -470,20 +471,24 @@ def _local_constants(r: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
     J_r = I − f₁[r]× + f₂[r]×² and C = −(rᵀx) g₁ r × x + (rᵀx) g₂ r × (r × x) + f₂ x × (r × x)
     (`lie.kinematics.jr_derivative_apply`): j = sin θ/θ − i(1 − cos θ)/θ,
     γ/m = −(1 − cos θ)/θ + 2(θ − sin θ)/θ² + i(2(1 − cos θ)/θ² − sin θ/θ) and
-    μ/m = (θ − sin θ)/θ², with Taylor series below θ = 10⁻¹ (float32) or 10⁻³ (float64),
-    where the closed forms cancel. They only steer the Newton iteration's start, so their
-    accuracy sets how fast it converges, not where to.
+    μ/m = (θ − sin θ)/θ². sin θ/θ and (1 − cos θ)/θ are read off J_r (jr, (S, 3, 3)): its
+    trace is 1 + 2 sin θ/θ and J_r − J_rᵀ = −2f₁[r]×. Below θ = 10⁻¹ (float32) or 10⁻³
+    (float64), where the differences cancel, Taylor series instead. These only steer the
+    Newton iteration's start, so their accuracy sets how fast it converges, not where to.
     """
     dtype = r.dtype
     t2 = jnp.sum(r * r, axis=-1)
     small = t2 < (1e-2 if dtype == jnp.float32 else 1e-6)
-    t2s = jnp.where(small, 1.0, t2)
-    theta = jnp.sqrt(t2s)
-    sin, cos = jnp.sin(theta), jnp.cos(theta)
-    inv = 1.0 / theta
-    omc = (1.0 - cos) * inv  # (1 − cos θ)/θ
-    sinc = sin * inv
-    tms = (theta - sin) * inv * inv  # (θ − sin θ)/θ²
+    inv = 1.0 / jnp.sqrt(jnp.where(small, 1.0, t2))
+    axis = r * inv[:, None]
+    # J_r = I − f₁[r]× + f₂[r]×²: trace 1 + 2 sin θ/θ, and J_r − J_rᵀ = −2 f₁ [r]×.
+    sinc = 0.5 * (jr[:, 0, 0] + jr[:, 1, 1] + jr[:, 2, 2] - 1.0)
+    omc = 0.5 * (
+        axis[:, 0] * (jr[:, 1, 2] - jr[:, 2, 1])
+        + axis[:, 1] * (jr[:, 2, 0] - jr[:, 0, 2])
+        + axis[:, 2] * (jr[:, 0, 1] - jr[:, 1, 0])
+    )  # (1 − cos θ)/θ
+    tms = (1.0 - sinc) * inv  # (θ − sin θ)/θ²
     t = jnp.sqrt(jnp.where(small, t2, 0.0))
     z2 = t * t
     j_re = jnp.where(small, 1.0 - z2 / 6.0, sinc)
@@ -491,11 +496,7 @@ def _local_constants(r: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
     c_re = jnp.where(small, -t * (1.0 / 6.0 - z2 / 40.0), -omc + 2.0 * tms)
     c_im = jnp.where(small, z2 * (1.0 / 12.0 - z2 / 180.0), 2.0 * omc * inv - sinc)
     mu = jnp.where(small, t * (1.0 / 6.0 - z2 / 120.0), tms)
-    axis = jnp.where(
-        (t2 > 0.0)[:, None],
-        r / jnp.sqrt(jnp.where(t2 > 0.0, t2, 1.0))[:, None],
-        jnp.asarray([1.0, 0.0, 0.0], dtype),
-    )
+    axis = jnp.where((t2 > 0.0)[:, None], axis, jnp.asarray([1.0, 0.0, 0.0], dtype))
     return axis, (j_re, j_im, m * c_re, m * c_im, m * mu)
 
 
@@ -513,16 +514,18 @@ def _local_solve(w: Array, sys: _System) -> Array:
     one the spline continued from the small-rotation limit takes, on every sequence
     tried (docs/design.md §4.4). Then
     ω = u r̂ + j v. Rows without a quadratic term (the first, clamped ends) are linear with
-    diagonal 4I. A key whose solution is not finite keeps ω_k. w (S + 1, 3); returns
-    (S + 1, 3).
+    diagonal 4I: the same formulas with j = 1, γ = μ = 0 give ω = b/4. A component that
+    is not finite keeps its value in w. w (S + 1, 3); returns (S + 1, 3).
     """
     dtype = w.dtype
     secant = 6.0 * sys.r / sys.h[:, None]
     z = jnp.zeros((1, 3), dtype)
     start = jnp.concatenate([secant - 2.0 * _mv(sys.jr_inv, w[1:]), z])
     end = jnp.concatenate([z, secant - 2.0 * _mv(sys.jr, w[:-1])])
-    (b_all,) = _stored(sys.w_start[:, None] * start + sys.w_end[:, None] * end)
-    b = b_all[1:]
+    b = sys.w_start[:, None] * start + sys.w_end[:, None] * end
+    if sys.ends is not None:  # rows 4(ω − ω_given): b = 4 ω_given
+        b = jnp.concatenate([4.0 * sys.ends[:1], b[1:-1], 4.0 * sys.ends[1:]])
+    (b,) = _stored(b)
     axis = sys.axis
     j_re, j_im, g_re, g_im, mu = sys.plane
     # Per component on (S,) vectors: stacking components along a last axis of length 3
@@ -551,12 +554,8 @@ def _local_solve(w: Array, sys: _System) -> Array:
     zr, zi = z_re - g_re * s, z_im - g_im * s
     inv = 1.0 / (zr * zr + zi * zi)
     re, im = (j_re * zr + j_im * zi) * inv, (j_im * zr - j_re * zi) * inv
-    rows = (u1 - s)[:, None] * axis + re[:, None] * perp + im[:, None] * turned
-    out = jnp.concatenate([0.25 * b_all[:1], rows])
-    if sys.ends is not None:
-        out = jnp.concatenate([sys.ends[:1], out[1:-1], sys.ends[1:]])
-    total = out[:, 0] + out[:, 1] + out[:, 2]  # finite when every component is (or overflow)
-    return jnp.where(jnp.isfinite(total)[:, None], out, w)
+    out = (u1 - s)[:, None] * axis + re[:, None] * perp + im[:, None] * turned
+    return jnp.where(jnp.isfinite(out), out, w)
 
 
 def _largest_root(c: Array, kappa: Array) -> Array:
@@ -605,7 +604,18 @@ def _scaled(sys: _System, s: Array | float) -> _System:
     jr, jr_inv, t = _jacobians(r)
     quad = sys.h[:, None, None, None] * t
     ends = None if sys.ends is None else sys.ends * s
-    axis, plane = _local_constants(r, sys.w_end[1:] * sys.h)
+    axis, plane = _local_constants(r, jr, sys.w_end[1:] * sys.h)
+    # Row 0 (and clamped end rows) are linear, 4ω = b: the split with j = 1, γ = μ = 0.
+    linear = ((0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0), (0, 0.0))
+    if ends is not None:
+        axis, plane = axis[:-1], tuple(x[:-1] for x in plane)
+        linear = ((1, 1.0), (1, 0.0), (1, 0.0), (1, 0.0), (1, 0.0))
+    e_x = jnp.asarray([[1.0, 0.0, 0.0]], r.dtype)
+    axis = jnp.concatenate([e_x, axis] + ([e_x] if ends is not None else []))
+    plane = tuple(
+        jnp.pad(x, (1, after), constant_values=v)
+        for x, (after, v) in zip(plane, linear, strict=True)
+    )
     return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends, axis=axis, plane=plane)
 
 
