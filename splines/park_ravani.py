@@ -444,10 +444,14 @@ def _transpose(lower: Array, diag: Array, upper: Array) -> tuple[Array, Array, A
 
 
 def _scale(w: Array, sys: _System) -> Array:
-    """Per-key velocity scale of the stopping test: ‖ω_k‖∞ plus the secant speeds."""
+    """Per-key velocity scale of the stopping test: ‖ω_k‖∞ plus the secant speeds, at
+    least the dtype's epsilon times the largest key's (and the smallest normal number): a
+    key at rest between two repeated rotations, or a sequence of equal keys, has scale 0."""
     speed = jnp.max(jnp.abs(sys.r), axis=-1) / sys.h
     near = jnp.maximum(jnp.pad(speed, (0, 1)), jnp.pad(speed, (1, 0)))
-    return jnp.max(jnp.abs(w), axis=-1) + near
+    scale = jnp.max(jnp.abs(w), axis=-1) + near
+    info = jnp.finfo(scale.dtype)
+    return jnp.maximum(scale, info.eps * jnp.max(scale) + info.tiny)
 
 
 def _stored(*xs: Array) -> tuple[Array, ...]:
@@ -596,6 +600,8 @@ _QUADRATIC_WEIGHT = 0.5
 #: Before a Newton step every row is solved for its own key (`_local_solve`) while the
 #: previous step's largest relative update is above this (and before the first step).
 _LOCAL_ABOVE = 1e-2
+#: ... unless this many steps in a row after a sweep did not halve the largest update.
+_SLOW_LOCAL = 2
 
 
 def _scaled(sys: _System, s: Array | float) -> _System:
@@ -627,9 +633,10 @@ def _newton(sys: _System, tol: float, max_steps: int):
     velocity scale (and before the first), every row of F is solved for its own key with
     the neighbours held (`_local_solve`: the quadratic term of a row next to a much shorter
     segment makes the linearised step overshoot by orders of magnitude, and damped steps
-    alone then shrink it by about half per step). Then the Newton step with the line
-    search on the row-weighted merit. Stops when every key's update is within ``tol`` of
-    its scale, on a non-finite step, or after ``max_steps`` steps.
+    alone then shrink it by about half per step), unless `_SLOW_LOCAL` steps in a row after
+    such a sweep did not halve the largest update (then never again). Then the Newton step
+    with the line search on the row-weighted merit. Stops when every key's update is within
+    ``tol`` of its scale, on a non-finite step, or after ``max_steps`` steps.
 
     Returns:
         (ω, steps, converged, worst key (−1 when converged)).
@@ -643,8 +650,9 @@ def _newton(sys: _System, tol: float, max_steps: int):
         return (k < max_steps) & ~done
 
     def body(state):
-        k, w, last, _, _, _ = state
-        w = jnp.where(last > _LOCAL_ABOVE, _local_solve(w, sys), w)
+        k, w, last, _, _, _, slow = state
+        local = (last > _LOCAL_ABOVE) & (slow < _SLOW_LOCAL)
+        w = jnp.where(local, _local_solve(w, sys), w)
         f, quad = _residual_terms(w, sys)
         step = _block_solve(*_jacobian(w, sys), -f)
         f_full = _residual(w + step, sys)
@@ -675,7 +683,11 @@ def _newton(sys: _System, tol: float, max_steps: int):
         converged = small & full_finite
         w_next = w + jnp.where(small, 1.0, alpha) * step
         worst = jnp.where(converged, -1, jnp.argmax(ratio).astype(jnp.int32))
-        return k + 1, w_next, largest, small | ~finite, converged, worst
+        # Local steps that do not halve the update in a row (a row whose root on this
+        # spline is not its cubic's largest: the sweep would move it away every time)
+        # turn the sweeps off for good.
+        slow = jnp.where(local, jnp.where(largest > 0.5 * last, slow + 1, 0), slow)
+        return k + 1, w_next, largest, small | ~finite, converged, worst, slow
 
     # The counters are int32 (the returned dtype): no conversions after the loop.
     state = (
@@ -685,8 +697,9 @@ def _newton(sys: _System, tol: float, max_steps: int):
         jnp.asarray(False),
         jnp.asarray(False),
         jnp.asarray(0, jnp.int32),
+        jnp.asarray(0, jnp.int32),
     )
-    k, w, _, _, ok, worst = jax.lax.while_loop(cond, body, state)
+    k, w, _, _, ok, worst, _ = jax.lax.while_loop(cond, body, state)
     return w, k, ok, worst
 
 

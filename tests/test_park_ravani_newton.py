@@ -213,6 +213,39 @@ def test_local_solve_solves_each_row_for_its_own_key(ratio):
     np.testing.assert_array_equal(clamped[[0, -1]], np.asarray(ends))
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_keys_at_rest_converge(dtype):
+    # Equal keys (a body at rest) and a run of repeated keys before a move: keys whose
+    # velocity scale (‖ω‖ and the secant speeds around it) is 0. The stopping test once
+    # divided 0 by 0 there and never stopped.
+    rest = lie.SO3(jnp.asarray(np.tile([1.0, 0.0, 0.0, 0.0], (5, 1)), dtype))
+    s = splines.ParkRavani(np.arange(5.0), rest)
+    assert bool(s.converged) and int(s.num_steps) == 1
+    np.testing.assert_array_equal(np.asarray(s.knot_velocities), 0.0)
+    clamped = splines.ParkRavani(np.arange(5.0), rest, end_velocities=(np.zeros(3), np.zeros(3)))
+    assert bool(clamped.converged)
+    steps = jnp.asarray([[0.0, 0.0, 0.0]] * 3 + [[0.5, 0.2, 3.0]], dtype)
+    keys = lie.SO3.exp(jnp.cumsum(steps, axis=0))
+    times = np.asarray([0.0, 1e-3, 1.0, 10.0])
+    s = splines.ParkRavani(times, keys)
+    assert bool(s.converged) and int(s.num_steps) <= 4
+    np.testing.assert_array_less(
+        qdist(s.evaluate(times).wxyz, keys.wxyz).max(), 1e-10 if dtype == np.float64 else 1e-5
+    )
+
+
+def test_sweeps_that_do_not_help_are_turned_off():
+    # float32, small steps, clamped ends: on three of these sequences a row next to the
+    # clamped start has its root on this spline at a root of its cubic other than the
+    # largest, so every local sweep moved it away again (about 100 steps before the solve
+    # escaped). Two sweeps in a row that do not halve the update turn them off.
+    times, q = _family(6, n=40, lo=0.0445, hi=0.3018, ratio=33.34, seed=545550480)
+    ends = (np.asarray([0.76, 8.07, -7.05]), np.asarray([2.58, 2.22, -3.18]))
+    keys = lie.SO3(jnp.asarray(q, np.float32))
+    s = splines.ParkRavani(times.astype(np.float32), keys, end_velocities=ends)
+    assert np.all(np.asarray(s.converged)) and np.asarray(s.num_steps).max() <= 8
+
+
 @pytest.mark.parametrize("angle", [3.1, np.pi - 1e-6])
 def test_steps_close_to_pi(angle):
     times, q = _family(1, n=12, lo=angle, hi=angle, seed=5)
