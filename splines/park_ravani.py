@@ -652,7 +652,10 @@ def _newton(sys: _System, tol: float, max_steps: int):
     def body(state):
         k, w, last, _, _, _, slow = state
         local = (last > _LOCAL_ABOVE) & (slow < _SLOW_LOCAL)
-        w = jnp.where(local, _local_solve(w, sys), w)
+        if n <= _FEW:  # a select: the smaller program
+            w = jnp.where(local, _local_solve(w, sys), w)
+        else:  # long sequences: no sweep's work once it is off (2–3 % of a 10⁵-key build)
+            w = jax.lax.cond(local, _local_solve, lambda w, sys: w, w, sys)
         f, quad = _residual_terms(w, sys)
         step = _block_solve(*_jacobian(w, sys), -f)
         f_full = _residual(w + step, sys)
