@@ -379,31 +379,34 @@ def _residual(w: Array, sys: _System) -> Array:
     return _residual_terms(w, sys)[0]
 
 
-def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
-    """The scaled C² conditions F(ω), shape (S + 1, 3), and ‖row k's quadratic term‖∞
-    (S + 1,) (0 at the first key and at clamped ends); F is quadratic in ω.
+def _neighbours(w: Array, sys: _System) -> tuple[Array, Array]:
+    """Each row's part from the other keys, b (S + 1, 3), and x = J_r(r)⁻¹ω[1:] (S, 3).
 
-    Segment i contributes 4ω_i + 2J_r(r_i)⁻¹ω_{i+1} − 6r_i/h_i (−2b_i/h_i, ω̇ at its start)
-    to row i and 2J_r(r_i)ω_i + 4ω_{i+1} − 6r_i/h_i + h_i C(r_i, J_r(r_i)⁻¹ω_{i+1})
-    (ω̇ at its end) to row i + 1.
-    """
-    r, h = sys.r, sys.h[:, None]
+    Row k of F is 4ω_k + Q_k(ω_k) − b_k, with the quadratic term Q_k of `_residual_terms`:
+    segment i contributes 4ω_i + 2J_r(r_i)⁻¹ω_{i+1} − 6r_i/h_i (−2b_i/h_i, ω̇ at its start)
+    to row i and 2J_r(r_i)ω_i + 4ω_{i+1} − 6r_i/h_i + h_i C(r_i, J_r(r_i)⁻¹ω_{i+1}) (ω̇ at
+    its end) to row i + 1, weighted w_start and w_end (which sum to 1). A clamped end row is
+    4(ω − ω_given): b = 4ω_given."""
     x = _mv(sys.jr_inv, w[1:])
-    secant = 6.0 * r / h
-    start = 4.0 * w[:-1] + 2.0 * x - secant
-    end = 2.0 * _mv(sys.jr, w[:-1]) + 4.0 * w[1:] - secant
-    quad = _mv(_contract(sys.quad, x), x)
-    end = end + quad
+    secant = 6.0 * sys.r / sys.h[:, None]
     z = jnp.zeros((1, 3), w.dtype)
-    out = sys.w_start[:, None] * jnp.concatenate([start, z])
-    out = out + sys.w_end[:, None] * jnp.concatenate([z, end])
-    size = jnp.pad(jnp.max(jnp.abs(sys.w_end[1:, None] * quad), axis=-1), (1, 0))
+    b = sys.w_start[:, None] * jnp.concatenate([secant - 2.0 * x, z])
+    b = b + sys.w_end[:, None] * jnp.concatenate([z, secant - 2.0 * _mv(sys.jr, w[:-1])])
     if sys.ends is not None:
-        out = jnp.concatenate(
-            [4.0 * (w[:1] - sys.ends[:1]), out[1:-1], 4.0 * (w[-1:] - sys.ends[1:])]
-        )
-        size = size.at[-1].set(0.0)
-    return out, size
+        b = jnp.concatenate([4.0 * sys.ends[:1], b[1:-1], 4.0 * sys.ends[1:]])
+    return b, x
+
+
+def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
+    """The scaled C² conditions F(ω) = 4ω + Q(ω) − b (`_neighbours`), shape (S + 1, 3), and
+    ‖row k's quadratic term Q_k‖∞ (S + 1,) (0 at the first key and at clamped ends); F is
+    quadratic in ω. Q_k = w_end h_{k−1} C(r_{k−1}, J_r(r_{k−1})⁻¹ω_k) for k ≥ 1."""
+    b, x = _neighbours(w, sys)
+    quad = sys.w_end[1:, None] * _mv(_contract(sys.quad, x), x)
+    if sys.ends is not None:
+        quad = jnp.concatenate([quad[:-1], jnp.zeros_like(quad[-1:])])
+    quad = jnp.pad(quad, ((1, 0), (0, 0)))
+    return 4.0 * w + quad - b, jnp.max(jnp.abs(quad), axis=-1)
 
 
 def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
@@ -522,14 +525,7 @@ def _local_solve(w: Array, sys: _System) -> Array:
     is not finite keeps its value in w. w (S + 1, 3); returns (S + 1, 3).
     """
     dtype = w.dtype
-    secant = 6.0 * sys.r / sys.h[:, None]
-    z = jnp.zeros((1, 3), dtype)
-    start = jnp.concatenate([secant - 2.0 * _mv(sys.jr_inv, w[1:]), z])
-    end = jnp.concatenate([z, secant - 2.0 * _mv(sys.jr, w[:-1])])
-    b = sys.w_start[:, None] * start + sys.w_end[:, None] * end
-    if sys.ends is not None:  # rows 4(ω − ω_given): b = 4 ω_given
-        b = jnp.concatenate([4.0 * sys.ends[:1], b[1:-1], 4.0 * sys.ends[1:]])
-    (b,) = _stored(b)
+    (b,) = _stored(_neighbours(w, sys)[0])
     axis = sys.axis
     j_re, j_im, g_re, g_im, mu = sys.plane
     # Per component on (S,) vectors: stacking components along a last axis of length 3
