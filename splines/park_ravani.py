@@ -355,23 +355,34 @@ class _System(NamedTuple):
 
 
 def _system(r: Array, h: Array, ends: Array | None) -> _System:
-    """The system of `_base_system` with its J_r, J_r⁻¹ and quadratic tensor."""
-    return _scaled(_base_system(r, h, ends), 1.0)
+    """The constant parts of the scaled equations for key steps r (S, 3), segment lengths
+    h (S,) and clamped end velocities (2, 3) or None.
 
-
-def _base_system(r: Array, h: Array, ends: Array | None) -> _System:
-    """Row k of the scaled equations is row k of docs/design.md §4.4 times
+    Row k of the scaled equations is row k of docs/design.md §4.4 times
     h_{k−1}h_k/(2(h_{k−1} + h_k)) (h_0/2 and h_{S−1}/2 at the ends): the diagonal blocks
     are 4I plus the quadratic term, and the rows are in units of angular velocity."""
     one = jnp.ones((1,), h.dtype)
     total = h[:-1] + h[1:]
     w_start = jnp.concatenate([one, h[:-1] / total, 0.0 * one])
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
-    zero = jnp.zeros((*r.shape, 3), r.dtype)  # J_r, J_r⁻¹, the tensor: see `_scaled`
-    quad = jnp.zeros((*r.shape, 3, 3), r.dtype)
-    plane = (jnp.zeros(w_start.shape, r.dtype),) * 5
-    axis = jnp.pad(r, ((1, 0), (0, 0)))
-    return _System(r, h, zero, zero, quad, w_start, w_end, ends, axis, plane)
+    jr, jr_inv, t = _jacobians(r)
+    axis, plane = _local_constants(r, jr, w_end[1:] * h)
+    # Rows without a quadratic term (row 0, clamped ends) read 4ω = b: the split with
+    # j = 1, γ = μ = 0 and any axis.
+    e_x = jnp.asarray([[1.0, 0.0, 0.0]], r.dtype)
+    lin = (1.0, 0.0, 0.0, 0.0, 0.0)
+    if ends is None:
+        axis = jnp.concatenate([e_x, axis])
+        plane = tuple(
+            jnp.pad(x, (1, 0), constant_values=v) for x, v in zip(plane, lin, strict=True)
+        )
+    else:
+        axis = jnp.concatenate([e_x, axis[:-1], e_x])
+        plane = tuple(
+            jnp.pad(x[:-1], 1, constant_values=v) for x, v in zip(plane, lin, strict=True)
+        )
+    quad = h[:, None, None, None] * t
+    return _System(r, h, jr, jr_inv, quad, w_start, w_end, ends, axis, plane)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -519,10 +530,10 @@ def _local_solve(w: Array, sys: _System) -> Array:
     becomes the cubic σ³ − 2σ² cos φ + σ = κ (φ = arg γ/z₁, κ = μ|b_⊥|²|γ|/(4|z₁|³) ≥ 0).
     Its largest real root (the smallest u) is taken: where a row has three, that is the
     one the spline continued from the small-rotation limit takes, on every sequence
-    tried (docs/design.md §4.4). Then
-    ω = u r̂ + j v. Rows without a quadratic term (the first, clamped ends) are linear with
-    diagonal 4I: the same formulas with j = 1, γ = μ = 0 give ω = b/4. A component that
-    is not finite keeps its value in w. w (S + 1, 3); returns (S + 1, 3).
+    tried (docs/design.md §4.4). Then ω = u r̂ + j v. Rows without a quadratic term (the
+    first, clamped ends) are linear with diagonal 4I: the same formulas with j = 1,
+    γ = μ = 0 give ω = b/4. A component that is not finite keeps its value in w.
+    w (S + 1, 3); returns (S + 1, 3).
     """
     dtype = w.dtype
     (b,) = _stored(_neighbours(w, sys)[0])
@@ -598,27 +609,6 @@ _QUADRATIC_WEIGHT = 0.5
 _LOCAL_ABOVE = 1e-2
 #: ... unless this many steps in a row after a sweep did not halve the largest update.
 _SLOW_LOCAL = 2
-
-
-def _scaled(sys: _System, s: Array | float) -> _System:
-    """The system with every key step (and clamped end velocity) multiplied by s."""
-    r = sys.r * s
-    jr, jr_inv, t = _jacobians(r)
-    quad = sys.h[:, None, None, None] * t
-    ends = None if sys.ends is None else sys.ends * s
-    axis, plane = _local_constants(r, jr, sys.w_end[1:] * sys.h)
-    # Row 0 (and clamped end rows) are linear, 4ω = b: the split with j = 1, γ = μ = 0.
-    linear = ((0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0), (0, 0.0))
-    if ends is not None:
-        axis, plane = axis[:-1], tuple(x[:-1] for x in plane)
-        linear = ((1, 1.0), (1, 0.0), (1, 0.0), (1, 0.0), (1, 0.0))
-    e_x = jnp.asarray([[1.0, 0.0, 0.0]], r.dtype)
-    axis = jnp.concatenate([e_x, axis] + ([e_x] if ends is not None else []))
-    plane = tuple(
-        jnp.pad(x, (1, after), constant_values=v)
-        for x, (after, v) in zip(plane, linear, strict=True)
-    )
-    return sys._replace(r=r, jr=jr, jr_inv=jr_inv, quad=quad, ends=ends, axis=axis, plane=plane)
 
 
 def _newton(sys: _System, tol: float, max_steps: int):

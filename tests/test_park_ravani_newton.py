@@ -100,7 +100,7 @@ def test_gaps_of_a_microsecond_and_a_kilosecond():
 def _stage(times, q, s, w):
     """Ten full Newton steps on the problem with key steps s·r_i, from w."""
     r = lie.quaternion.log_relative(q[:-1], q[1:])
-    sys = _pr._scaled(_pr._base_system(r, jnp.diff(times), None), s)
+    sys = _pr._system(s * r, jnp.diff(times), None)
     for _ in range(10):
         w = w + _pr._block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
     return w

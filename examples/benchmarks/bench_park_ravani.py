@@ -120,7 +120,7 @@ def _family_table():
 @jax.jit
 def _continuation_stage(t, q, s, w):
     """Full Newton steps on the problem with key steps s·r_i from w; (ω, largest update)."""
-    sys = _pr._scaled(_pr._base_system(lie.quaternion.log_relative(q[:-1], q[1:]), t, None), s)
+    sys = _pr._system(s * lie.quaternion.log_relative(q[:-1], q[1:]), t, None)
 
     def step(_, w):
         return w + _pr._block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
