@@ -18,6 +18,8 @@ shapes of the arguments must be equal. Each function is `jax.jit`-compiled (as i
 
 from __future__ import annotations
 
+from typing import cast
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -27,6 +29,7 @@ from . import _numerics as nm
 __all__ = [
     "exp_rates",
     "hat",
+    "jacobian_coefficients",
     "jl_apply",
     "jl_inv_apply",
     "jr_apply",
@@ -126,6 +129,27 @@ def jr_derivative_apply(p: Vector, pd: Vector) -> Vector:
     """
     c = nm.coefficients(_theta2(p), "pr_alpha1", "pr_alpha2", "t_minus_sin")
     return _jr_derivative_apply(p, pd, c[0][..., None], c[1][..., None], c[2][..., None])
+
+
+@jax.jit
+def jacobian_coefficients(p: Vector) -> Array:
+    """The scalar coefficients of J_r(p), J_r(p)⁻¹ and C(p, ·), from one θ and one sincos.
+
+    With K = [p]×: J_r = I − f₁K + f₂K², J_r⁻¹ = I + ½K + hK² and
+    C(p, x) = (pᵀx)(−f₂I − g₁K + g₂K²) x + f₂|x|² p (`jr_derivative_apply`), where
+    f₁ = (1 − cos θ)/θ², f₂ = (θ − sin θ)/θ³, g₁ = (2 cos θ + θ sin θ − 2)/θ⁴,
+    g₂ = (3 sin θ − θ cos θ − 2θ)/θ⁵ and h = (1 − (θ/2) cot(θ/2))/θ² (singular at
+    θ = 2πk, k ≥ 1). For code that assembles these operators itself (the Park–Ravani
+    solve); series near θ = 0, NaN-free gradients.
+
+    Arguments:
+        p: rotation vectors, shape (*, 3).
+
+    Returns:
+        (f₁, f₂, g₁, g₂, h) stacked on a leading axis, shape (5, *).
+    """
+    names = ("one_minus_cos", "t_minus_sin", "pr_alpha1", "pr_alpha2", "left_jacobian_inverse")
+    return cast(Array, nm.coefficients(_theta2(p), *names))
 
 
 @jax.jit

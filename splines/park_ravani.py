@@ -129,42 +129,23 @@ def _mv(a: Array, x: Array) -> Array:
     return out
 
 
-def _pairs_tensor(c: Array) -> Array:
-    """T (S, 3, 3, 3), symmetric in its last two axes, from the values c (S, 6, 3) of a
-    quadratic form at e_0, e_1, e_2, e_0 + e_1, e_0 + e_2, e_1 + e_2 (polarisation)."""
-    t: list[list[Any]] = [[c[:, j] if j == k else None for k in range(3)] for j in range(3)]
-    for m, (j, k) in enumerate(_PAIRS):
-        t[j][k] = t[k][j] = 0.5 * (c[:, 3 + m] - c[:, j] - c[:, k])
-    return jnp.stack([jnp.stack(row, axis=-1) for row in t], axis=-2)
+def _operators(r: Array) -> tuple[Array, Array, Array, Array, Array]:
+    """J_r(r_i), J_r(r_i)⁻¹, N_i (S, 3, 3), f₂(θ_i) (S,) and the coefficients (5, S).
 
-
-_PAIRS = ((0, 1), (0, 2), (1, 2))
-
-
-def _jacobians(r: Array) -> tuple[Array, Array, Array]:
-    """J_r(r_i), J_r(r_i)⁻¹ (S, 3, 3) and the quadratic tensor T (S, 3, 3, 3) of C(r_i, ·).
-
-    C(p, ·) (`lie.kinematics.jr_derivative_apply`) is a quadratic form in its second
-    argument, so C(r_i, x)_a = Σ_jk T_iajk x_j x_k with T fixed by its values at e_j and
-    e_j + e_k (polarisation). One `lie.kinematics.exp_rates` at those six directions (ṗ)
-    with p̈ = 0 gives J_r e_j (the columns of J_r) and the six values of C, from one set of
-    trigonometric coefficients; J_r⁻¹ is the adjugate inverse of J_r (det J_r =
-    2(1 − cos θ)/θ² ≥ 4/π² for θ ≤ π: well conditioned). Computed once per key sequence,
-    the Newton steps then evaluate J_r, J_r⁻¹, C and ∂C/∂x without trigonometry.
-    """
-    shape = (r.shape[0], 6, 3)
-    omega, c = kin.exp_rates(
-        jnp.broadcast_to(r[:, None, :], shape),
-        jnp.broadcast_to(jnp.asarray(_DIRECTIONS, r.dtype), shape),
-        jnp.zeros(shape, r.dtype),
-    )
-    jr = jnp.swapaxes(omega[:, :3], -1, -2)
-    jr_inv = jnp.moveaxis(_inv3_t(jnp.moveaxis(jr, 0, -1)), -1, 0)
-    return jr, jr_inv, _pairs_tensor(c)
-
-
-#: The six directions of the polarisation: e_0, e_1, e_2, then e_j + e_k for `_PAIRS`.
-_DIRECTIONS = np.concatenate([np.eye(3), [np.eye(3)[j] + np.eye(3)[k] for j, k in _PAIRS]])
+    From one set of coefficients (`lie.kinematics.jacobian_coefficients`), with K = [r]×:
+    J_r = I − f₁K + f₂K², J_r⁻¹ = I + ½K + hK², and C(r, x) = (rᵀx) N x + f₂|x|² r with
+    N = −f₂I − g₁K + g₂K², so that the Newton steps evaluate C and ∂C/∂x =
+    N x rᵀ + (rᵀx) N + 2f₂ r xᵀ without trigonometry. J_r⁻¹'s coefficient is finite up to
+    θ = π (the key steps' range)."""
+    coef = kin.jacobian_coefficients(r)
+    f1, f2, g1, g2, h = (c[:, None, None] for c in coef)
+    k = kin.hat(r)
+    k2 = _mm(k, k)
+    eye = jnp.asarray(np.eye(3), r.dtype)[None]
+    jr = eye - f1 * k + f2 * k2
+    jr_inv = eye + 0.5 * k + h * k2
+    bend = g2 * k2 - g1 * k - f2 * eye
+    return jr, jr_inv, bend, coef[1], coef
 
 
 def _mm_t(a: Array, b: Array) -> Array:
@@ -346,7 +327,8 @@ class _System(NamedTuple):
     h: Array  # (S,) segment lengths
     jr: Array  # (S, 3, 3) J_r(r_i)
     jr_inv: Array  # (S, 3, 3) J_r(r_i)⁻¹
-    quad: Array  # (S, 3, 3, 3) h_i T(r_i): h_i C(r_i, x) = Σ_jk quad_ajk x_j x_k
+    bend: Array  # (S, 3, 3) and
+    radial: Array  # (S,): h_i C(r_i, x) = (r_iᵀx) bend_i x + radial_i |x|² r_i
     w_start: Array  # (S + 1,) weight of the segment starting at key k in row k
     w_end: Array  # (S + 1,) weight of the segment ending at key k in row k
     ends: Array | None  # (2, 3) clamped end velocities, or None (natural ends)
@@ -365,8 +347,8 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
     total = h[:-1] + h[1:]
     w_start = jnp.concatenate([one, h[:-1] / total, 0.0 * one])
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
-    jr, jr_inv, t = _jacobians(r)
-    axis, plane = _local_constants(r, jr, w_end[1:] * h)
+    jr, jr_inv, bend, f2, coef = _operators(r)
+    axis, plane = _local_constants(r, coef, w_end[1:] * h)
     # Rows without a quadratic term (row 0, clamped ends) read 4ω = b: the split with
     # j = 1, γ = μ = 0 and any axis.
     e_x = jnp.asarray([[1.0, 0.0, 0.0]], r.dtype)
@@ -381,8 +363,8 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
         plane = tuple(
             jnp.pad(x[:-1], 1, constant_values=v) for x, v in zip(plane, lin, strict=True)
         )
-    quad = h[:, None, None, None] * t
-    return _System(r, h, jr, jr_inv, quad, w_start, w_end, ends, axis, plane)
+    bend = h[:, None, None] * bend
+    return _System(r, h, jr, jr_inv, bend, h * f2, w_start, w_end, ends, axis, plane)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -413,17 +395,34 @@ def _residual_terms(w: Array, sys: _System) -> tuple[Array, Array]:
     ‖row k's quadratic term Q_k‖∞ (S + 1,) (0 at the first key and at clamped ends); F is
     quadratic in ω. Q_k = w_end h_{k−1} C(r_{k−1}, J_r(r_{k−1})⁻¹ω_k) for k ≥ 1."""
     b, x = _neighbours(w, sys)
-    quad = sys.w_end[1:, None] * _mv(_contract(sys.quad, x), x)
+    quad = _quadratic_rows(x, sys)
+    return 4.0 * w + quad - b, jnp.max(jnp.abs(quad), axis=-1)
+
+
+def _quadratic_rows(x: Array, sys: _System) -> Array:
+    """The rows' quadratic terms Q (S + 1, 3) for x = J_r(r)⁻¹ω[1:] (S, 3): row k ≥ 1 is
+    w_end h_{k−1} C(r_{k−1}, x_{k−1}); 0 at the first key and at clamped ends."""
+    quad = sys.w_end[1:, None] * _quadratic(x, sys)
     if sys.ends is not None:
         quad = jnp.concatenate([quad[:-1], jnp.zeros_like(quad[-1:])])
-    quad = jnp.pad(quad, ((1, 0), (0, 0)))
-    return 4.0 * w + quad - b, jnp.max(jnp.abs(quad), axis=-1)
+    return jnp.pad(quad, ((1, 0), (0, 0)))
+
+
+def _quadratic(x: Array, sys: _System) -> Array:
+    """h_i C(r_i, x_i) (S, 3) for x (S, 3) (`_operators`)."""
+    rx = jnp.sum(sys.r * x, axis=-1, keepdims=True)
+    xx = jnp.sum(x * x, axis=-1, keepdims=True)
+    return rx * _mv(sys.bend, x) + (sys.radial[:, None] * xx) * sys.r
 
 
 def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
     """The blocks (lower, diag, upper) of ∂F/∂ω, each (S + 1, 3, 3)."""
     x = _mv(sys.jr_inv, w[1:])
-    dc = 2.0 * _contract(sys.quad, x)  # h ∂C/∂x
+    # h ∂C/∂x = h (N x rᵀ + (rᵀx) N + 2f₂ r xᵀ) (`_operators`)
+    rx = jnp.sum(sys.r * x, axis=-1)[:, None, None]
+    nx = _mv(sys.bend, x)
+    radial = 2.0 * sys.radial[:, None, None] * sys.r[:, :, None]
+    dc = nx[:, :, None] * sys.r[:, None, :] + rx * sys.bend + radial * x[:, None, :]
     zero = jnp.zeros((1, 3, 3), w.dtype)
     eye = jnp.asarray(np.eye(3), w.dtype)
     quad = jnp.concatenate([zero, _mm(dc, sys.jr_inv)])
@@ -436,14 +435,6 @@ def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
         diag = jnp.concatenate([four, diag[1:-1], four])
         upper = jnp.concatenate([zero, upper[1:-1], zero])
     return lower, diag, upper
-
-
-def _contract(t: Array, x: Array) -> Array:
-    """Σ_k t_ajk x_k, shape (S, 3, 3), for t (S, 3, 3, 3) and x (S, 3)."""
-    out = t[..., 0] * x[:, None, None, 0]
-    for k in (1, 2):
-        out = out + t[..., k] * x[:, None, None, k]
-    return out
 
 
 def _transpose(lower: Array, diag: Array, upper: Array) -> tuple[Array, Array, Array]:
@@ -479,43 +470,27 @@ def _stored(*xs: Array) -> tuple[Array, ...]:
     return tuple(x / jnp.where(x != x, 2.0, 1.0).astype(x.dtype) for x in xs)
 
 
-def _local_constants(r: Array, jr: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
-    """The split of row k ≥ 1 used by `_local_solve`, for r = r_{k−1} (S, 3) and the row's
-    weight of C, m (S,) (its segment weight times h_{k−1}).
+def _local_constants(r: Array, coef: Array, m: Array) -> tuple[Array, tuple[Array, ...]]:
+    """The split of row k ≥ 1 used by `_local_solve`, for r = r_{k−1} (S, 3), its
+    coefficients (f₁, f₂, g₁, g₂, h) (5, S) (`lie.kinematics.jacobian_coefficients`) and
+    the row's weight of C, m (S,) (its segment weight times h_{k−1}).
 
     Returns the unit axis r̂ (S, 3; e_x where r = 0) and five (S,) vectors: J_r(r) on the
     plane ⊥ r̂ as the complex number j = j_re + i j_im (i = r̂×), and the row's quadratic
     term m C(r, u r̂ + v) = u γ v + μ|v|² r̂ as γ = γ_re + i γ_im and μ. From
-    J_r = I − f₁[r]× + f₂[r]×² and C = −(rᵀx) g₁ r × x + (rᵀx) g₂ r × (r × x) + f₂ x × (r × x)
-    (`lie.kinematics.jr_derivative_apply`): j = sin θ/θ − i(1 − cos θ)/θ,
-    γ/m = −(1 − cos θ)/θ + 2(θ − sin θ)/θ² + i(2(1 − cos θ)/θ² − sin θ/θ) and
-    μ/m = (θ − sin θ)/θ². sin θ/θ and (1 − cos θ)/θ are read off J_r (jr, (S, 3, 3)): its
-    trace is 1 + 2 sin θ/θ and J_r − J_rᵀ = −2f₁[r]×. Below θ = 10⁻¹ (float32) or 10⁻³
-    (float64), where the differences cancel, Taylor series instead. These only steer the
-    Newton iteration's start, so their accuracy sets how fast it converges, not where to.
+    J_r = I − f₁[r]× + f₂[r]×² and C(r, x) = (rᵀx)(−f₂I − g₁[r]× + g₂[r]×²)x + f₂|x|² r:
+    j = 1 − θ²f₂ − iθf₁ (sin θ/θ − i(1 − cos θ)/θ), γ/m = θ(2f₂ − f₁) − iθ²g₁ and
+    μ/m = θf₂, all without cancellation (the coefficients are series near θ = 0).
     """
     dtype = r.dtype
     t2 = jnp.sum(r * r, axis=-1)
-    small = t2 < (1e-2 if dtype == jnp.float32 else 1e-6)
-    inv = 1.0 / jnp.sqrt(jnp.where(small, 1.0, t2))
-    axis = r * inv[:, None]
-    # J_r = I − f₁[r]× + f₂[r]×²: trace 1 + 2 sin θ/θ, and J_r − J_rᵀ = −2 f₁ [r]×.
-    sinc = 0.5 * (jr[:, 0, 0] + jr[:, 1, 1] + jr[:, 2, 2] - 1.0)
-    omc = 0.5 * (
-        axis[:, 0] * (jr[:, 1, 2] - jr[:, 2, 1])
-        + axis[:, 1] * (jr[:, 2, 0] - jr[:, 0, 2])
-        + axis[:, 2] * (jr[:, 0, 1] - jr[:, 1, 0])
-    )  # (1 − cos θ)/θ
-    tms = (1.0 - sinc) * inv  # (θ − sin θ)/θ²
-    t = jnp.sqrt(jnp.where(small, t2, 0.0))
-    z2 = t * t
-    j_re = jnp.where(small, 1.0 - z2 / 6.0, sinc)
-    j_im = jnp.where(small, -t * (0.5 - z2 / 24.0), -omc)
-    c_re = jnp.where(small, -t * (1.0 / 6.0 - z2 / 40.0), -omc + 2.0 * tms)
-    c_im = jnp.where(small, z2 * (1.0 / 12.0 - z2 / 180.0), 2.0 * omc * inv - sinc)
-    mu = jnp.where(small, t * (1.0 / 6.0 - z2 / 120.0), tms)
-    axis = jnp.where((t2 > 0.0)[:, None], axis, jnp.asarray([1.0, 0.0, 0.0], dtype))
-    return axis, (j_re, j_im, m * c_re, m * c_im, m * mu)
+    moving = t2 > 0.0
+    t = jnp.sqrt(jnp.where(moving, t2, 1.0))
+    axis = jnp.where(moving[:, None], r / t[:, None], jnp.asarray([1.0, 0.0, 0.0], dtype))
+    t = jnp.where(moving, t, 0.0)
+    f1, f2, g1 = coef[0], coef[1], coef[2]
+    plane = (1.0 - t2 * f2, -t * f1, m * t * (2.0 * f2 - f1), -m * t2 * g1, m * t * f2)
+    return axis, plane
 
 
 def _local_solve(w: Array, sys: _System) -> Array:
@@ -644,7 +619,8 @@ def _newton(sys: _System, tol: float, max_steps: int):
             w = jax.lax.cond(local, _local_solve, lambda w, sys: w, w, sys)
         f, quad = _residual_terms(w, sys)
         step = _block_solve(*_jacobian(w, sys), -f)
-        f_full = _residual(w + step, sys)
+        # F is quadratic: F(ω + Δ) = F + JΔ + Q(Δ) = Q(Δ), the quadratic terms of the step.
+        f_full = _quadratic_rows(_mv(sys.jr_inv, step[1:]), sys)
         scale = _scale(w, sys)
         nu = (scale + _QUADRATIC_WEIGHT * quad)[:, None]
         fs, gs = f / nu, f_full / nu

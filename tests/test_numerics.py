@@ -7,6 +7,7 @@ ranges and at the special points: 0, tiny, the quadrant and branch boundaries, w
 """
 
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -225,3 +226,77 @@ def test_materialize_is_the_identity_in_value():
     np.testing.assert_array_equal(
         jax.jit(jax.grad(lambda y: jnp.sum(nm.materialize(y) ** 2)))(x), 2 * x
     )
+
+
+# ---------------------------------------------------------------------------------------
+# lie.kinematics.jacobian_coefficients: (f₁, f₂, g₁, g₂, h) of J_r, J_r⁻¹ and C.
+
+_BERNOULLI = (1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510)
+
+
+def _jacobian_coefficients_reference(theta):
+    """Long double: closed forms above θ = 0.5, Taylor series (to θ¹⁶) below."""
+    t = np.asarray(theta, np.longdouble)
+    out = np.zeros((5, t.size), np.longdouble)
+    big = t > 0.5
+    tb = t[big]
+    s, c = np.sin(tb), np.cos(tb)
+    out[:, big] = [
+        (1 - c) / tb**2,
+        (tb - s) / tb**3,
+        (2 * c + tb * s - 2) / tb**4,
+        (3 * s - tb * c - 2 * tb) / tb**5,
+        (1 - (tb / 2) / np.tan(tb / 2)) / tb**2,
+    ]
+    t2 = t[~big] ** 2
+    fact = [np.longdouble(math.factorial(k)) for k in range(24)]
+    for k in range(9):
+        sign = (-1) ** k
+        out[0, ~big] += sign * t2**k / fact[2 * k + 2]
+        out[1, ~big] += sign * t2**k / fact[2 * k + 3]
+        out[2, ~big] += sign * (-2 - 2 * k) * t2**k / fact[2 * k + 4]  # m = k + 2
+        out[3, ~big] += sign * (-2 - 2 * k) * t2**k / fact[2 * k + 5]
+        if k < len(_BERNOULLI):
+            out[4, ~big] += sign * np.longdouble(_BERNOULLI[k]) * t2**k / fact[2 * k + 2]
+    return out.astype(np.float64)
+
+
+@with_dtypes
+def test_jacobian_coefficients_against_long_double(dtype):
+    from lie import kinematics as kin
+
+    theta = np.asarray(
+        [0.0, 1e-30, 1e-8, 1e-4, 0.01, 0.3, 0.5, 0.7, 1.0, 2.0, 3.0, np.pi - 1e-6, np.pi]
+    )
+    axes = np.random.default_rng(3).normal(size=(theta.size, 3))
+    p = (axes / np.linalg.norm(axes, axis=-1, keepdims=True) * theta[:, None]).astype(dtype)
+    got = np.asarray(kin.jacobian_coefficients(jnp.asarray(p)), np.float64)
+    assert got.shape == (5, theta.size)
+    ref = _jacobian_coefficients_reference(np.linalg.norm(p.astype(np.float64), axis=-1))
+    # Relative to the size of each coefficient (f₁ ≤ 1/2, f₂ ≤ 1/6, |g₁| ≤ 1/12, ...).
+    scale = np.max(np.abs(ref), axis=1, keepdims=True)
+    # g₂'s closed form cancels 160-fold at θ = 1 (float32: about 60 ulp).
+    ulps = 256 if dtype == np.float32 else 64
+    err = np.abs(got - ref) / scale
+    assert np.max(err) <= ulps * EPS[dtype], (np.max(err, axis=1), np.argmax(err, axis=1))
+    # Beyond 2π (h is singular at 2πk): the other four stay right.
+    far = jnp.asarray(np.asarray([[7.0, 0.0, 0.0], [0.0, -10.0, 3.0]], dtype))
+    ref_far = _jacobian_coefficients_reference(np.linalg.norm(np.asarray(far, np.float64), axis=-1))
+    got_far = np.asarray(kin.jacobian_coefficients(far), np.float64)
+    assert np.max(np.abs(got_far[:4] - ref_far[:4]) / scale[:4]) <= 256 * EPS[dtype]
+
+
+def test_jacobian_coefficients_gradients_are_finite_at_zero_and_pi():
+    from lie import kinematics as kin
+
+    def total(p):
+        return jnp.sum(kin.jacobian_coefficients(p) * jnp.asarray([1.0, 2.0, 3.0, 4.0, 5.0]))
+
+    for p in ([0.0, 0.0, 0.0], [np.pi, 0.0, 0.0], [0.3, -0.2, 0.9]):
+        x = np.asarray(p)
+        g = np.asarray(jax.grad(total)(jnp.asarray(x)))
+        assert np.all(np.isfinite(g))
+        fd = [
+            (total(jnp.asarray(x + d)) - total(jnp.asarray(x - d))) / 2e-6 for d in 1e-6 * np.eye(3)
+        ]
+        np.testing.assert_allclose(g, fd, atol=1e-7)
