@@ -410,16 +410,20 @@ def _quadratic_rows(x: Array, sys: _System) -> Array:
 
 def _quadratic(x: Array, sys: _System) -> Array:
     """h_i C(r_i, x_i) (S, 3) for x (S, 3) (`_operators`)."""
-    rx = jnp.sum(sys.r * x, axis=-1, keepdims=True)
-    xx = jnp.sum(x * x, axis=-1, keepdims=True)
+    rx, xx = _dot(sys.r, x)[:, None], _dot(x, x)[:, None]
     return rx * _mv(sys.bend, x) + (sys.radial[:, None] * xx) * sys.r
+
+
+def _dot(a: Array, b: Array) -> Array:
+    """Row-wise dot products (S,) of (S, 3) arrays, written out (no tiny reduction)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
 def _jacobian(w: Array, sys: _System) -> tuple[Array, Array, Array]:
     """The blocks (lower, diag, upper) of ∂F/∂ω, each (S + 1, 3, 3)."""
     x = _mv(sys.jr_inv, w[1:])
     # h ∂C/∂x = h (N x rᵀ + (rᵀx) N + 2f₂ r xᵀ) (`_operators`)
-    rx = jnp.sum(sys.r * x, axis=-1)[:, None, None]
+    rx = _dot(sys.r, x)[:, None, None]
     nx = _mv(sys.bend, x)
     radial = 2.0 * sys.radial[:, None, None] * sys.r[:, :, None]
     dc = nx[:, :, None] * sys.r[:, None, :] + rx * sys.bend + radial * x[:, None, :]
