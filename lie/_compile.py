@@ -14,16 +14,26 @@ import functools
 import importlib.metadata
 import os
 from collections.abc import Callable
-from typing import Any, TypeVar, cast
+from typing import Any, TypeVar, cast, overload
 
 import equinox as eqx
 import jax
+import numpy as np
 
 __all__ = ["compiler_options", "solver_jit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 _CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
+
+#: Programs whose array arguments hold at most this many elements in all (a spline of a
+#: hundred keys, a mean of a thousand rotations) compile with `_QUICK` as well.
+SMALL_ELEMENTS = 1 << 13
+
+#: LLVM's optimisation off: XLA's part of such a program's first call takes about half
+#: the time, and the program runs about 2× slower, which at this size is well under a
+#: millisecond (docs/design.md §6.4).
+_QUICK = {"xla_backend_optimization_level": 0}
 
 
 @functools.cache
@@ -36,7 +46,7 @@ def _measured_jaxlib() -> bool:
         return False
 
 
-def compiler_options() -> dict[str, bool]:
+def compiler_options(elements: int | None = None) -> dict[str, Any]:
     """The ``compiler_options`` lietraj passes to ``jax.jit`` for its solver programs.
 
     ``{"xla_cpu_use_fusion_emitters": False}`` (XLA's classic CPU code generator: about half
@@ -45,8 +55,14 @@ def compiler_options() -> dict[str, bool]:
     when the environment sets ``LIETRAJ_XLA_DEFAULTS=1``, an empty dict (XLA's defaults).
     Users may pass the same options to their own ``jax.jit`` of a pipeline built on lietraj.
 
+    Arguments:
+        elements: the number of array elements in the program's arguments, if known: up to
+            2¹³ (`SMALL_ELEMENTS`) the (non-empty) options also turn LLVM's optimisation off
+            (``"xla_backend_optimization_level": 0``), which halves XLA's compile time of
+            such a program and doubles its (sub-millisecond) run time.
+
     Returns:
-        A new dict (empty or with the one option).
+        A new dict (empty, or the emitter option, or both options).
     """
     if (
         os.environ.get("LIETRAJ_XLA_DEFAULTS") == "1"
@@ -55,10 +71,20 @@ def compiler_options() -> dict[str, bool]:
         or jax.default_backend() != "cpu"
     ):
         return {}
+    if elements is not None and elements <= SMALL_ELEMENTS:
+        return {**_CLASSIC_EMITTERS, **_QUICK}
     return dict(_CLASSIC_EMITTERS)
 
 
-def solver_jit(fn: F) -> F:
+@overload
+def solver_jit(fn: F, *, quick: bool = True) -> F: ...
+
+
+@overload
+def solver_jit(fn: None = None, *, quick: bool = True) -> Callable[[F], F]: ...
+
+
+def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
     """`equinox.filter_jit` of `fn` whose top-level calls compile with `compiler_options`.
 
     For solver and precomputation programs (iterative loops, small batched linear
@@ -70,22 +96,35 @@ def solver_jit(fn: F) -> F:
 
     Arguments:
         fn: the function; arrays in its arguments are traced, everything else is static.
+            Without it, a decorator with the given `quick`.
+        quick: calls whose array arguments hold at most 2¹³ elements in all
+            also compile with LLVM's optimisation off (see `compiler_options`): a small
+            solve's first call is mostly its compilation, which this halves, and its run
+            time (about 1.5–2× longer) is a millisecond or two. False for programs run
+            many times on small inputs (the splines' evaluations).
 
     Returns:
         The compiled function, with the signature of `fn`.
     """
+    if fn is None:
+        return functools.partial(solver_jit, quick=quick)
     plain = eqx.filter_jit(fn)
     jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
-    # `compiler_options` is either empty or the one dict above: one variant with it.
+    # `compiler_options` is empty or one of two dicts: a variant for each.
     fast = jit(fn, compiler_options=dict(_CLASSIC_EMITTERS))
+    lean = jit(fn, compiler_options={**_CLASSIC_EMITTERS, **_QUICK})
 
     @functools.wraps(fn)
     def call(*args: Any, **kwargs: Any) -> Any:
-        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
-        if traced or not compiler_options():
+        leaves = jax.tree.leaves((args, kwargs))
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return plain(*args, **kwargs)
+        elements = sum(x.size for x in leaves if isinstance(x, (jax.Array, np.ndarray)))
+        options = compiler_options(elements if quick else None)
+        if not options:
             return plain(*args, **kwargs)
         try:
-            return fast(*args, **kwargs)
+            return (lean if _QUICK.keys() <= options.keys() else fast)(*args, **kwargs)
         except ValueError as e:  # concrete arguments inside a caller's jit
             if "can only be passed to top-level" not in str(e):
                 raise

@@ -95,6 +95,9 @@ SPACING_RTOL = 1e-3
 #: plus one chunk's temporaries (a direct evaluation holds several times its output: XLA
 #: materialises each intermediate, ~100 bytes per point, at the full length).
 DIRECT_POINTS = 1 << 18
+#: Up to this many (points × knots) an evaluation finds its segments by comparing every
+#: point with every knot (`KnotSpline._locate`), beyond it by binary search.
+COMPARE_ALL = 1 << 17
 #: Evaluations of at most this many points compile with `lie.compiler_options` (XLA's
 #: classic CPU code generator: about half the compile time; its code for long elementwise
 #: kernels is 2–4× slower, which at this size is a few microseconds next to the call's
@@ -593,7 +596,7 @@ def _evaluate_points(
 _evaluate_compiled = compiled(_evaluate_points)
 #: Evaluations of at most `SMALL_POINTS` points compile like the constructors (their run
 #: time is the call's overhead; their first call is compilation).
-_evaluate_small = compiled(build=True)(_evaluate_points)
+_evaluate_small = lie.solver_jit(_evaluate_points, quick=False)
 
 
 def _in_chunks(points: Callable, s2: Array, b: Array | None, lo: Array, hi: Array, chunk: int):
@@ -657,14 +660,19 @@ class AbstractKnotSpline(AbstractSpline):
     def _locate(self, s: Array, b: Array | None) -> tuple[Array, Array, Array]:
         knots, table = self._knots, self._table
         n_seg, width = table.shape[-2], table.shape[-1]
+        # Few points times knots: every point compared with every knot, one fused
+        # reduction (a smaller program, and faster at this size: 1000 points, 100 knots
+        # 84 against 146 µs); otherwise the binary search as an unrolled loop (fastest on
+        # CPU for many points).
+        few = s.size * knots.shape[-1] <= COMPARE_ALL
+        method = "compare_all" if few else "scan_unrolled"
         if knots.ndim == 1:
-            # "scan_unrolled": the binary search as an unrolled loop (fastest on CPU).
-            i = jnp.searchsorted(knots, s, side="right", method="scan_unrolled") - 1
+            i = jnp.searchsorted(knots, s, side="right", method=method) - 1
         else:
             per_row = knots.reshape(-1, knots.shape[-1])[b]
 
             def search(k, x):
-                return jnp.searchsorted(k, x, side="right", method="scan_unrolled")
+                return jnp.searchsorted(k, x, side="right", method=method)
 
             i = jax.vmap(search)(per_row, s) - 1
         i = jnp.clip(i, 0, n_seg - 1)

@@ -31,6 +31,22 @@ def test_options_follow_the_environment(monkeypatch):
     assert "extra" not in lie.compiler_options()
 
 
+def test_small_programs_also_turn_llvm_optimisation_off(monkeypatch):
+    monkeypatch.delenv("LIETRAJ_XLA_DEFAULTS", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    if not (ON_010 and jax.default_backend() == "cpu"):
+        assert lie.compiler_options(10) == {}
+        return
+    quick = {**CLASSIC, "xla_backend_optimization_level": 0}
+    assert lie.compiler_options(0) == quick
+    assert lie.compiler_options(1 << 13) == quick
+    assert lie.compiler_options((1 << 13) + 1) == CLASSIC
+    assert lie.compiler_options() == CLASSIC
+    # The user's choice of emitter leaves XLA's defaults alone at any size.
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
+    assert lie.compiler_options(10) == {}
+
+
 @pytest.mark.skipif(not ON_010, reason="the option is only used on jaxlib 0.10")
 def test_solver_wrapper_compiles_with_the_options(monkeypatch):
     monkeypatch.delenv("LIETRAJ_XLA_DEFAULTS", raising=False)
@@ -48,6 +64,11 @@ def test_solver_wrapper_compiles_with_the_options(monkeypatch):
     x = jnp.linspace(1.0, 9.0, 5)
     np.testing.assert_array_equal(fast(x, 30), plain(x, 30))
     np.testing.assert_allclose(fast(x, 30), np.sqrt(np.asarray(x)), rtol=1e-15)
+    # Above 2¹³ elements, and with quick=False, the optimised variant (same values).
+    big = jnp.linspace(1.0, 9.0, (1 << 13) + 1)
+    np.testing.assert_allclose(fast(big, 30), np.sqrt(np.asarray(big)), rtol=1e-15)
+    slow = lie.solver_jit(newton_sqrt, quick=False)
+    np.testing.assert_allclose(slow(x, 30), np.sqrt(np.asarray(x)), rtol=1e-15)
     # Inside a caller's trace the wrapper inlines, like the plain one (XLA takes compiler
     # options only for a top-level program): traced arguments, concrete ones, vmap, grad.
     np.testing.assert_array_equal(jax.jit(lambda y: fast(y, 30))(x), plain(x, 30))
