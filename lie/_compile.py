@@ -30,6 +30,10 @@ _CLASSIC_EMITTERS = {"xla_cpu_use_fusion_emitters": False}
 #: hundred keys, a mean of a thousand rotations) compile with `_QUICK` as well.
 SMALL_ELEMENTS = 1 << 13
 
+#: After this many calls of one argument signature with `_QUICK`, `solver_jit` compiles
+#: that signature again without it (1.5–3× faster runs from then on).
+TIER_UP = 64
+
 #: LLVM's optimisation off: XLA's part of such a program's first call takes about half
 #: the time, and the program runs about 2× slower, which at this size is well under a
 #: millisecond (docs/design.md §6.4).
@@ -100,8 +104,10 @@ def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
         quick: calls whose array arguments hold at most 2¹³ elements in all
             also compile with LLVM's optimisation off (see `compiler_options`): a small
             solve's first call is mostly its compilation, which this halves, and its run
-            time (about 1.5–2× longer) is a millisecond or two. False for programs run
-            many times on small inputs (the splines' evaluations).
+            time (1.5–3× longer) is a few milliseconds at most. A tiered compiler: once
+            one argument signature has been called `TIER_UP` times, it is compiled again
+            with the optimisation, for the calls after. False for programs run many times
+            on small inputs from the start (the splines' evaluations).
 
     Returns:
         The compiled function, with the signature of `fn`.
@@ -113,21 +119,45 @@ def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
     # `compiler_options` is empty or one of two dicts: a variant for each.
     fast = jit(fn, compiler_options=dict(_CLASSIC_EMITTERS))
     lean = jit(fn, compiler_options={**_CLASSIC_EMITTERS, **_QUICK})
+    calls: dict[Any, int] = {}  # quick calls per argument signature
 
     @functools.wraps(fn)
     def call(*args: Any, **kwargs: Any) -> Any:
-        leaves = jax.tree.leaves((args, kwargs))
+        leaves, tree = jax.tree.flatten((args, kwargs))
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
             return plain(*args, **kwargs)
-        elements = sum(x.size for x in leaves if isinstance(x, (jax.Array, np.ndarray)))
+        arrays = [isinstance(x, (jax.Array, np.ndarray)) for x in leaves]
+        elements = sum(x.size for x, a in zip(leaves, arrays, strict=True) if a)
         options = compiler_options(elements if quick else None)
         if not options:
             return plain(*args, **kwargs)
+        variant = fast
+        if _QUICK.keys() <= options.keys():
+            key = _signature(tree, leaves, arrays)
+            calls[key] = calls.get(key, 0) + 1
+            if calls[key] <= TIER_UP:
+                variant = lean
         try:
-            return (lean if _QUICK.keys() <= options.keys() else fast)(*args, **kwargs)
+            return variant(*args, **kwargs)
         except ValueError as e:  # concrete arguments inside a caller's jit
             if "can only be passed to top-level" not in str(e):
                 raise
             return plain(*args, **kwargs)
 
     return cast(F, call)
+
+
+def _signature(tree: Any, leaves: list, arrays: list[bool]) -> Any:
+    """What a compiled program depends on: the structure, the arrays' shapes and dtypes and
+    the other leaves (static; by identity where they cannot be hashed)."""
+    out: list[Any] = [tree]
+    for x, a in zip(leaves, arrays, strict=True):
+        if a:
+            out.append((x.shape, x.dtype))
+        else:
+            try:
+                hash(x)
+                out.append(x)
+            except TypeError:
+                out.append(id(x))
+    return tuple(out)

@@ -79,3 +79,32 @@ def test_solver_wrapper_compiles_with_the_options(monkeypatch):
     # XLA on this jaxlib accepts the option (a later one may refuse it: hence the gate).
     lowered = jax.jit(newton_sqrt, static_argnums=1, compiler_options=CLASSIC).lower(x, 30)
     assert lowered.compile()(x) is not None
+
+
+@pytest.mark.skipif(not ON_010, reason="the option is only used on jaxlib 0.10")
+def test_a_signature_called_often_is_compiled_again_optimised(monkeypatch, caplog):
+    from lie import _compile
+
+    monkeypatch.delenv("LIETRAJ_XLA_DEFAULTS", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.setattr(_compile, "TIER_UP", 2)
+
+    def halve(x, k):
+        return x * 0.5**k
+
+    f = lie.solver_jit(halve)
+    x = jnp.arange(4.0)
+    compiled_at = []
+    with jax.log_compiles():
+        for i in range(5):
+            caplog.clear()
+            np.testing.assert_array_equal(f(x, 3), np.arange(4.0) / 8)
+            if any("Finished XLA compilation" in r.getMessage() for r in caplog.records):
+                compiled_at.append(i)
+    # The quick program at the first call, the optimised one after TIER_UP calls, then none;
+    # another signature (a new static argument) starts at the quick level again.
+    assert compiled_at == [0, 2]
+    with jax.log_compiles():
+        caplog.clear()
+        f(x, 4)
+        assert any("Finished XLA compilation" in r.getMessage() for r in caplog.records)
