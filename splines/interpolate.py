@@ -13,11 +13,13 @@ time-indexed splines call.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 import lie
@@ -186,19 +188,31 @@ def slerp(a: lie.SO3, b: lie.SO3, w: ArrayLike) -> lie.SO3:
         An `SO3` of batch shape broadcast(a, b, w).
     """
     dtype, w, pair, shape = _pair(a, b, w, ("a", "b"), lie.SO3)
-    qa = jnp.broadcast_to(a.wxyz, (*pair, 4)).astype(dtype)
-    r = quat.log_relative(qa, jnp.broadcast_to(b.wxyz, (*pair, 4)).astype(dtype))
+    return lie.SO3(_slerp_program(a.wxyz, b.wxyz, w, pair, shape, dtype))
+
+
+# The public two-point maps are each one compiled program (called eagerly, their steps
+# would otherwise compile and run as a dozen separate programs: 0.6–1.1 s of first call);
+# inside a caller's trace they inline. Shapes and dtype are static.
+_static = functools.partial(jax.jit, static_argnames=("pair", "shape", "dtype"))
+
+
+@_static
+def _slerp_program(qa, qb, w, pair, shape, dtype):
+    qa = jnp.broadcast_to(qa, (*pair, 4)).astype(dtype)
+    r = quat.log_relative(qa, jnp.broadcast_to(qb, (*pair, 4)).astype(dtype))
     qa, r = jnp.broadcast_to(qa, (*shape, 4)), jnp.broadcast_to(r, (*shape, 3))
-    return lie.SO3(slerp_wxyz(qa, r, jnp.broadcast_to(w, shape)))
+    return slerp_wxyz(qa, r, jnp.broadcast_to(w, shape))
 
 
 def _se3_pair(t1: lie.SE3, t2: lie.SE3, w: ArrayLike):
     dtype, w, pair, shape = _pair(t1, t2, w, ("t1", "t2"), lie.SE3)
-    parts = [
-        jnp.broadcast_to(x, (*pair, x.shape[-1])).astype(dtype)
-        for x in (t1.rotation.wxyz, t1.translation, t2.rotation.wxyz, t2.translation)
-    ]
-    return parts, pair, shape, w
+    parts = (t1.rotation.wxyz, t1.translation, t2.rotation.wxyz, t2.translation)
+    return parts, pair, shape, w, dtype
+
+
+def _broadcast_parts(parts, pair, dtype):
+    return [jnp.broadcast_to(x, (*pair, x.shape[-1])).astype(dtype) for x in parts]
 
 
 def se3_geodesic(t1: lie.SE3, t2: lie.SE3, w: ArrayLike) -> lie.SE3:
@@ -216,13 +230,19 @@ def se3_geodesic(t1: lie.SE3, t2: lie.SE3, w: ArrayLike) -> lie.SE3:
     Returns:
         An `SE3` of batch shape broadcast(a, b, w).
     """
-    (q1, p1, q2, p2), _, shape, w = _se3_pair(t1, t2, w)
+    parts, pair, shape, w, dtype = _se3_pair(t1, t2, w)
+    q, p = _screw_program(parts, w, pair, shape, dtype)
+    return lie.SE3(lie.SO3(q), p)
+
+
+@_static
+def _screw_program(parts, w, pair, shape, dtype):
+    q1, p1, q2, p2 = _broadcast_parts(parts, pair, dtype)
     # log(T₁⁻¹T₂) = (J_l⁻¹(ω) R₁ᵀ(p₂ − p₁), ω) with ω = log(R₁ᵀR₂) (docs/design.md §3).
     omega = quat.log_relative(q1, q2)
     v = kin.jl_inv_apply(omega, quat.rotate_inverse(q1, p2 - p1))
     q1, p1, omega, v = (jnp.broadcast_to(x, (*shape, x.shape[-1])) for x in (q1, p1, omega, v))
-    q, p = screw_wxyz(q1, p1, omega, v, jnp.broadcast_to(w, shape))
-    return lie.SE3(lie.SO3(q), p)
+    return screw_wxyz(q1, p1, omega, v, jnp.broadcast_to(w, shape))
 
 
 def se3_decoupled(
@@ -245,21 +265,27 @@ def se3_decoupled(
     Returns:
         An `SE3` of batch shape broadcast(a, b, w, c).
     """
-    (q1, p1, q2, p2), _, shape, w = _se3_pair(t1, t2, w)
-    dtype = q1.dtype
+    parts, pair, shape, w, dtype = _se3_pair(t1, t2, w)
     if centre is None:
-        c = jnp.zeros((3,), dtype)
+        c = np.zeros((3,), dtype)
     else:
-        c = lie.checks.as_float_array(centre, "centre", (3,)).astype(dtype)
+        c = lie.checks.as_float_array(centre, "centre", (3,))
     shape = lie.checks.broadcast_batch("poses", shape, "centre", c.shape[:-1])
-    q1, p1, q2, p2 = (jnp.broadcast_to(x, (*shape, x.shape[-1])) for x in (q1, p1, q2, p2))
-    c = jnp.broadcast_to(c, (*shape, 3))
+    q, p = _decoupled_program(parts, w, c, pair, shape, dtype)
+    return lie.SE3(lie.SO3(q), p)
+
+
+@_static
+def _decoupled_program(parts, w, c, pair, shape, dtype):
+    parts = _broadcast_parts(parts, pair, dtype)
+    q1, p1, q2, p2 = (jnp.broadcast_to(x, (*shape, x.shape[-1])) for x in parts)
+    c = jnp.broadcast_to(c.astype(dtype), (*shape, 3))
     w = jnp.broadcast_to(w, shape)
     c1 = p1 + quat.rotate(q1, c)
     c2 = p2 + quat.rotate(q2, c)
     q = slerp_wxyz(q1, quat.log_relative(q1, q2), w)
     centre_w = c1 + w[..., None] * (c2 - c1)
-    return lie.SE3(lie.SO3(q), centre_w - quat.rotate(q, c))
+    return q, centre_w - quat.rotate(q, c)
 
 
 def de_casteljau(points: list[Quaternion], u: Float[Array, "*batch"]) -> Quaternion:
@@ -301,15 +327,17 @@ def bezier(control: lie.SO3, u: ArrayLike) -> lie.SO3:
         )
     u = _weights(u, control.dtype)
     shape = lie.checks.broadcast_batch("control[..., 0]", control.batch_shape[:-1], "u", u.shape)
-    n1 = control.batch_shape[-1]
-    pts = jnp.broadcast_to(control.wxyz, (*shape, n1, 4))
-    uu = jnp.broadcast_to(u, shape)
-    if n1 <= 4:
-        # Low degrees unrolled, one (*S, 4) array per control point.
-        return lie.SO3(de_casteljau([pts[..., k, :] for k in range(n1)], uu))
+    return lie.SO3(_bezier_program(control.wxyz, u, shape))
 
-    # High degrees at fixed width in a fori_loop (the tail entries are ignored), so the
-    # slerp is compiled once.
+
+@functools.partial(jax.jit, static_argnames="shape")
+def _bezier_program(wxyz, u, shape):
+    n1 = wxyz.shape[-2]
+    pts = jnp.broadcast_to(wxyz, (*shape, n1, 4))
+    uu = jnp.broadcast_to(u, shape)
+    # Every degree at fixed width in a fori_loop (the tail entries are ignored), so the
+    # slerp is compiled once (unrolled, the cubic's six slerps made a program that
+    # compiled in 1 s).
     u2 = jnp.broadcast_to(uu[..., None, None], (*shape, n1 - 1, 1))
 
     def level(_, q):
@@ -317,4 +345,4 @@ def bezier(control: lie.SO3, u: ArrayLike) -> lie.SO3:
         s = quat.multiply(p, quat.exp(u2 * quat.log_relative(p, q[..., 1:, :])))
         return jnp.concatenate([s, q[..., -1:, :]], axis=-2)
 
-    return lie.SO3(quat.canonical(jax.lax.fori_loop(0, n1 - 1, level, pts)[..., 0, :]))
+    return quat.canonical(jax.lax.fori_loop(0, n1 - 1, level, pts)[..., 0, :])
