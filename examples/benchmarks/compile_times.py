@@ -60,6 +60,9 @@ keys = lie.SO3(jnp.asarray(np_exp(np.cumsum(0.2 * rng.normal(size=(100, 3)), axi
 t_eval = jnp.linspace(0.0, 10.0, 1000)
 sets = lie.SO3(jnp.asarray(q1.reshape(10, 100, 4)))
 traj = lie.SE3(R, jnp.asarray(np.cumsum(rng.normal(size=(1000, 3)), axis=0)))
+T2 = lie.SE3(R2, jnp.asarray(rng.normal(size=(1000, 3))))
+poses = lie.SE3(keys, jnp.asarray(np.cumsum(rng.normal(size=(100, 3)), axis=0)))
+control = lie.SO3(jnp.asarray(q1.reshape(250, 4, 4)))
 kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.0) ** 2); kernel /= kernel.sum()
 """
 
@@ -74,12 +77,21 @@ ENTRIES: dict[str, tuple[str, str]] = {
     "SE3.log": ("", "T.log()"),
     "se3_right_jacobian_inverse": ("", "lie.se3_right_jacobian_inverse(xi)"),
     "slerp": ("", "splines.slerp(R, R2, 0.3).wxyz"),
+    "se3_geodesic": ("", "splines.se3_geodesic(T, T2, 0.3).translation"),
+    "se3_decoupled": ("", "splines.se3_decoupled(T, T2, 0.3).translation"),
+    "bezier": ("", "splines.bezier(control, 0.3).wxyz"),
+    "Slerp build+evaluate": ("", "splines.Slerp(times, keys).evaluate(t_eval).wxyz"),
+    "Slerp SE3 build+evaluate": ("", "splines.Slerp(times, poses).evaluate(t_eval).translation"),
     "Squad build+evaluate": ("", "splines.Squad(times, keys).evaluate(t_eval).wxyz"),
     "BezierSpline build+evaluate": ("", "splines.BezierSpline(times, keys).evaluate(t_eval).wxyz"),
     "ParkRavani build+evaluate": ("", "splines.ParkRavani(times, keys).evaluate(t_eval).wxyz"),
     "ParkRavani angular_acceleration": (
         "s = splines.ParkRavani(times, keys); jax.block_until_ready(s.knot_velocities)",
         "s.angular_acceleration(t_eval)",
+    ),
+    "SE3Spline build+evaluate": (
+        "",
+        "splines.SE3Spline(times, poses).evaluate(t_eval).translation",
     ),
     "CumulativeBSpline evaluate": (
         "b = splines.CumulativeBSpline(keys, 0.0, 0.1)",
