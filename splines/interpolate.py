@@ -266,9 +266,8 @@ def se3_decoupled(
         An `SE3` of batch shape broadcast(a, b, w, c).
     """
     parts, pair, shape, w, dtype = _se3_pair(t1, t2, w)
-    if centre is None:
-        c = np.zeros((3,), dtype)
-    else:
+    c: Any = np.zeros((3,), dtype)
+    if centre is not None:
         c = lie.checks.as_float_array(centre, "centre", (3,))
     shape = lie.checks.broadcast_batch("poses", shape, "centre", c.shape[:-1])
     q, p = _decoupled_program(parts, w, c, pair, shape, dtype)
