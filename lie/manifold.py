@@ -105,10 +105,21 @@ def rplus(tree: T, delta: Any) -> T:
         A pytree of the structure of `tree` (a group of the same type for a single group).
     """
 
-    def on_group(g: Group, d: Any) -> Group:
-        return _retract(g, d, "delta").normalize()
+    return _map_pairs(_rplus_group, jnp.add, tree, delta, "delta")
 
-    return _map_pairs(on_group, jnp.add, tree, delta, "delta")
+
+# Each group leaf's ⊕ and ⊖ is one compiled program (called eagerly, their steps ran as
+# about ten separate programs: 1.4 s of first call for an SE3 rplus and rminus); inside a
+# caller's trace they inline.
+@jax.jit
+def _rplus_group(g: Group, d: Any) -> Group:
+    return _retract(g, d, "delta").normalize()
+
+
+@jax.jit
+def _rminus_group(x: Group, y: Group) -> Array:
+    x, y = x._broadcast_pair(y, ("a", "b"))
+    return y._inverse()._compose(x)._log()
 
 
 def rminus(a: T, b: T) -> Any:
@@ -134,8 +145,7 @@ def rminus(a: T, b: T) -> Any:
                 f"`a` and `b` must both be SO3 or both SE3 at each leaf, got "
                 f"{type(x).__name__} and {type(y).__name__}"
             )
-        x, y = x._broadcast_pair(y, ("a", "b"))
-        return y._inverse()._compose(x)._log()
+        return _rminus_group(x, y)
 
     def on_array(x: Any, y: Any) -> Any:
         if _is_group(y):
