@@ -25,13 +25,17 @@ meaningful.
 
 Shapes: quaternions (*, 4) ``wxyz``; angles (*, n) for a sequence of n axes, in radians.
 These functions do not validate values (`lie.SO3.from_euler` / `as_euler` parse and check).
+Each is `jax.jit`-compiled with the sequence static (one program when called eagerly,
+inlined inside a caller's trace).
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -83,6 +87,7 @@ def _elementary(axis: int, sin_half: Array, cos_half: Array) -> Array:
     return jnp.stack(parts, axis=-1)
 
 
+@functools.partial(jax.jit, static_argnums=0)
 def from_euler(seq: str, angles: Float[Array, "*batch n"]) -> Float[Array, "*batch 4"]:
     """Unit quaternions (w ≥ 0) from Euler angles in scipy's conventions.
 
@@ -119,6 +124,7 @@ def _wrap(angle: Array) -> Array:
     )
 
 
+@functools.partial(jax.jit, static_argnums=0)
 def as_euler(seq: str, q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
     """Euler angles of unit quaternions in scipy's conventions (three axes).
 
