@@ -364,7 +364,7 @@ def _points_and_weights(source: Any, target: Any, weights: Any) -> tuple[Array, 
     dtype = jnp.result_type(x.dtype, y.dtype)
     x, y = x.astype(dtype), y.astype(dtype)
     if weights is None:
-        w = jnp.ones(x.shape[:1], dtype)
+        w: Any = np.ones(x.shape[:1], np.dtype(dtype))  # a constant: no program of its own
     else:
         w = checks.as_float_array(weights, "weights").astype(dtype)
         if w.shape != x.shape[:1]:
@@ -373,8 +373,9 @@ def _points_and_weights(source: Any, target: Any, weights: Any) -> tuple[Array, 
             wn = np.asarray(w)
             if not np.all(np.isfinite(wn) & (wn >= 0)) or not wn.sum() > 0:
                 raise ValueError("`weights` must be finite, non-negative and not all zero")
-    # Traced weights cannot raise: negative ones, or all zero, make the whole fit NaN.
-    w = jnp.where(jnp.all(w >= 0) & (jnp.sum(w) > 0), w, jnp.nan)
+    if not checks.is_concrete(w):
+        # Traced weights cannot raise: negative ones, or all zero, make the whole fit NaN.
+        w = jnp.where(jnp.all(w >= 0) & (jnp.sum(w) > 0), w, jnp.nan)
     x = checks.check_finite(x, "source")
     y = checks.check_finite(y, "target")
     return x, y, w
@@ -489,9 +490,11 @@ class Sim3(eqx.Module):
         s = checks.as_float_array(scale, "scale")
         if s.shape != ():
             raise ValueError(f"`scale` must be a scalar, got shape {s.shape}")
-        if checks.is_concrete(s) and not float(s) > 0:
-            raise ValueError(f"`scale` must be positive, got {float(s)}")
-        s = jnp.where(s > 0, s, jnp.nan)  # traced: a non-positive scale becomes NaN
+        if checks.is_concrete(s):
+            if not float(s) > 0:
+                raise ValueError(f"`scale` must be positive, got {float(s)}")
+        else:
+            s = jnp.where(s > 0, s, jnp.nan)  # traced: a non-positive scale becomes NaN
         dtype = jnp.result_type(rotation.dtype, t.dtype, s.dtype)
         self.rotation = SO3(rotation.wxyz.astype(dtype))
         self.translation = t.astype(dtype)
@@ -667,7 +670,7 @@ def align(
     else:
         x, y = x[:count].astype(dtype), y[:count].astype(dtype)
     x, y, w = _points_and_weights(x, y, None if w_all is None else w_all[:count])
-    g = jnp.zeros(3, dtype)
+    g: Any = np.zeros(3, np.dtype(dtype))
     if method == "4dof":
         if count < 2:
             raise ValueError(f"a 4-DoF alignment needs at least 2 pose pairs, got {count}")
