@@ -153,15 +153,17 @@ class Group(eqx.Module):
         """Random elements (see the final classes for the distribution)."""
 
     # ---- batch ----------------------------------------------------------------------------
+    # Both read the parameter arrays' shapes and dtypes (`parameters()` would concatenate
+    # SE3's two arrays: a device copy, and a program compiled for each new shape).
     @property
     def batch_shape(self) -> tuple[int, ...]:
         """The batch shape (the leading axes of every parameter array)."""
-        return tuple(self.parameters().shape[:-1])
+        return tuple(jax.tree_util.tree_leaves(self)[0].shape[:-1])
 
     @property
     def dtype(self) -> Any:
         """The float dtype of the parameters."""
-        return self.parameters().dtype
+        return jnp.result_type(*(x.dtype for x in jax.tree_util.tree_leaves(self)))
 
     def _map_leaves(self: G, fn: Callable[[Array], Array]) -> G:
         """Applies `fn` to every parameter array, given with its trailing event axis last."""
