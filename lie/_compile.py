@@ -33,6 +33,8 @@ SMALL_ELEMENTS = 1 << 13
 #: After this many calls of one argument signature with `_QUICK`, `solver_jit` compiles
 #: that signature again without it (1.5–3× faster runs from then on).
 TIER_UP = 64
+#: Signatures counted per function at most (then the counts start again).
+_MAX_SIGNATURES = 4096
 
 #: LLVM's optimisation off: XLA's part of such a program's first call takes about half
 #: the time, and the program runs about 2× slower, which at this size is well under a
@@ -134,6 +136,8 @@ def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
         variant = fast
         if _QUICK.keys() <= options.keys():
             key = _signature(tree, leaves, arrays)
+            if key not in calls and len(calls) >= _MAX_SIGNATURES:
+                calls.clear()  # bounded memory (those signatures start their count again)
             calls[key] = calls.get(key, 0) + 1
             if calls[key] <= TIER_UP:
                 variant = lean
