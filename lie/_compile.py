@@ -14,7 +14,7 @@ import functools
 import importlib.metadata
 import os
 from collections.abc import Callable
-from typing import Any, TypeVar, cast, overload
+from typing import Any, TypeVar, cast
 
 import equinox as eqx
 import jax
@@ -37,8 +37,8 @@ TIER_UP = 64
 _MAX_SIGNATURES = 4096
 
 #: LLVM's optimisation off: XLA's part of such a program's first call takes about half
-#: the time, and the program runs about 2× slower, which at this size is well under a
-#: millisecond (docs/design.md §6.4).
+#: the time, and the program runs 1.5–3× longer, a few milliseconds at most at this size
+#: (docs/design.md §6.4).
 _QUICK = {"xla_backend_optimization_level": 0}
 
 
@@ -65,7 +65,8 @@ def compiler_options(elements: int | None = None) -> dict[str, Any]:
         elements: the number of array elements in the program's arguments, if known: up to
             2¹³ (`SMALL_ELEMENTS`) the (non-empty) options also turn LLVM's optimisation off
             (``"xla_backend_optimization_level": 0``), which halves XLA's compile time of
-            such a program and doubles its (sub-millisecond) run time.
+            such a program and makes it run 1.5–3× longer (`solver_jit` uses them for the
+            first `TIER_UP` calls of an argument signature).
 
     Returns:
         A new dict (empty, or the emitter option, or both options).
@@ -82,15 +83,7 @@ def compiler_options(elements: int | None = None) -> dict[str, Any]:
     return dict(_CLASSIC_EMITTERS)
 
 
-@overload
-def solver_jit(fn: F, *, quick: bool = True) -> F: ...
-
-
-@overload
-def solver_jit(fn: None = None, *, quick: bool = True) -> Callable[[F], F]: ...
-
-
-def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
+def solver_jit(fn: F, *, quick: bool = True) -> F:
     """`equinox.filter_jit` of `fn` whose top-level calls compile with `compiler_options`.
 
     For solver and precomputation programs (iterative loops, small batched linear
@@ -102,7 +95,6 @@ def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
 
     Arguments:
         fn: the function; arrays in its arguments are traced, everything else is static.
-            Without it, a decorator with the given `quick`.
         quick: calls whose array arguments hold at most 2¹³ elements in all
             also compile with LLVM's optimisation off (see `compiler_options`): a small
             solve's first call is mostly its compilation, which this halves, and its run
@@ -114,8 +106,6 @@ def solver_jit(fn: F | None = None, *, quick: bool = True) -> Any:
     Returns:
         The compiled function, with the signature of `fn`.
     """
-    if fn is None:
-        return functools.partial(solver_jit, quick=quick)
     plain = eqx.filter_jit(fn)
     jit: Any = eqx.filter_jit  # its stubs omit the keywords it passes to jax.jit
     # `compiler_options` is empty or one of two dicts: a variant for each.
