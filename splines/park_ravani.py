@@ -129,8 +129,8 @@ def _mv(a: Array, x: Array) -> Array:
     return out
 
 
-def _operators(r: Array) -> tuple[Array, Array, Array, Array, Array]:
-    """J_r(r_i), J_r(r_i)⁻¹, N_i (S, 3, 3), f₂(θ_i) (S,) and the coefficients (5, S).
+def _operators(r: Array) -> tuple[Array, Array, Array, Array]:
+    """J_r(r_i), J_r(r_i)⁻¹, N_i (S, 3, 3) and the coefficients (f₁, f₂, g₁, g₂, h) (5, S).
 
     From one set of coefficients (`lie.kinematics.jacobian_coefficients`), with K = [r]×:
     J_r = I − f₁K + f₂K², J_r⁻¹ = I + ½K + hK², and C(r, x) = (rᵀx) N x + f₂|x|² r with
@@ -145,7 +145,7 @@ def _operators(r: Array) -> tuple[Array, Array, Array, Array, Array]:
     jr = eye - f1 * k + f2 * k2
     jr_inv = eye + 0.5 * k + h * k2
     bend = g2 * k2 - g1 * k - f2 * eye
-    return jr, jr_inv, bend, coef[1], coef
+    return jr, jr_inv, bend, coef
 
 
 def _mm_t(a: Array, b: Array) -> Array:
@@ -347,7 +347,7 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
     total = h[:-1] + h[1:]
     w_start = jnp.concatenate([one, h[:-1] / total, 0.0 * one])
     w_end = jnp.concatenate([0.0 * one, h[1:] / total, one])
-    jr, jr_inv, bend, f2, coef = _operators(r)
+    jr, jr_inv, bend, coef = _operators(r)
     axis, plane = _local_constants(r, coef, w_end[1:] * h)
     # Rows without a quadratic term (row 0, clamped ends) read 4ω = b: the split with
     # j = 1, γ = μ = 0 and any axis.
@@ -364,7 +364,7 @@ def _system(r: Array, h: Array, ends: Array | None) -> _System:
             jnp.pad(x[:-1], 1, constant_values=v) for x, v in zip(plane, lin, strict=True)
         )
     bend = h[:, None, None] * bend
-    return _System(r, h, jr, jr_inv, bend, h * f2, w_start, w_end, ends, axis, plane)
+    return _System(r, h, jr, jr_inv, bend, h * coef[1], w_start, w_end, ends, axis, plane)
 
 
 def _residual(w: Array, sys: _System) -> Array:
@@ -487,7 +487,7 @@ def _local_constants(r: Array, coef: Array, m: Array) -> tuple[Array, tuple[Arra
     μ/m = θf₂, all without cancellation (the coefficients are series near θ = 0).
     """
     dtype = r.dtype
-    t2 = jnp.sum(r * r, axis=-1)
+    t2 = _dot(r, r)
     moving = t2 > 0.0
     t = jnp.sqrt(jnp.where(moving, t2, 1.0))
     axis = jnp.where(moving[:, None], r / t[:, None], jnp.asarray([1.0, 0.0, 0.0], dtype))
