@@ -7,14 +7,13 @@
 - `bezier`: de Casteljau's algorithm with slerp (Shoemake 1985), any degree.
 
 Batch shapes broadcast like numpy; quaternions on output have w ≥ 0. The raw-array forms
-(`slerp_wxyz`, `screw_wxyz`, `de_casteljau`) work on equal batch shapes and are what the
+(`slerp_wxyz`, `screw_wxyz`) work on equal batch shapes and are what the
 time-indexed splines call.
 """
 
 from __future__ import annotations
 
 import functools
-import itertools
 from typing import Any
 
 import jax
@@ -28,7 +27,6 @@ from lie import quaternion as quat
 
 __all__ = [
     "bezier",
-    "de_casteljau",
     "scaled",
     "screw_wxyz",
     "se3_decoupled",
@@ -285,21 +283,6 @@ def _decoupled_program(parts, w, c, pair, shape, dtype):
     q = slerp_wxyz(q1, quat.log_relative(q1, q2), w)
     centre_w = c1 + w[..., None] * (c2 - c1)
     return q, centre_w - quat.rotate(q, c)
-
-
-def de_casteljau(points: list[Quaternion], u: Float[Array, "*batch"]) -> Quaternion:
-    """de Casteljau with slerp over control quaternions (each (*, 4)) at u (*,); w ≥ 0.
-
-    Level by level, neighbours are replaced by p exp(u log(p⁻¹q)) until one point is left
-    (Shoemake 1985). Raw arrays of equal batch shapes.
-    """
-    u1 = u[..., None]
-    while len(points) > 1:
-        points = [
-            quat.multiply(p, quat.exp(u1 * quat.log_relative(p, q)))
-            for p, q in itertools.pairwise(points)
-        ]
-    return quat.canonical(points[0])
 
 
 def bezier(control: lie.SO3, u: ArrayLike) -> lie.SO3:
