@@ -520,7 +520,7 @@ def _local_solve(w: Array, sys: _System) -> Array:
     j_re, j_im, g_re, g_im, mu = sys.plane
     # Per component on (S,) vectors: stacking components along a last axis of length 3
     # makes a larger program.
-    b_par = axis[:, 0] * b[:, 0] + axis[:, 1] * b[:, 1] + axis[:, 2] * b[:, 2]
+    b_par = _dot(axis, b)
     (perp,) = _stored(b - b_par[:, None] * axis)
     axis2, b2 = jnp.concatenate([axis, axis], -1), jnp.concatenate([b, b], -1)
     turned = axis2[:, 1:4] * b2[:, 2:5] - axis2[:, 2:5] * b2[:, 1:4]  # r̂ × b = r̂ × b_⊥
@@ -529,7 +529,7 @@ def _local_solve(w: Array, sys: _System) -> Array:
     z2 = z_re * z_re + z_im * z_im
     z_abs, g_abs = jnp.sqrt(z2), jnp.sqrt(g_re * g_re + g_im * g_im)
     cos_phi = (g_re * z_re + g_im * z_im) / jnp.maximum(g_abs * z_abs, jnp.finfo(dtype).tiny)
-    k = mu * (perp[:, 0] * perp[:, 0] + perp[:, 1] * perp[:, 1] + perp[:, 2] * perp[:, 2])
+    k = mu * _dot(perp, perp)
     cos_phi, kappa = _stored(cos_phi, k * g_abs / (4.0 * z2 * z_abs))
     (sigma,) = _stored(_largest_root(cos_phi, kappa))
     # s from σ, or (σ < 1/2, where 1 − 2σ cos φ + σ² ≥ 1/4) from 4 s |z(u)|² = κ's numerator.

@@ -26,7 +26,12 @@ from lie import kinematics as kin
 from lie import quaternion as quat
 
 from ._base import AbstractKnotSpline, Segment, compiled, prepare_keys, segment_table
-from .park_ravani import _refuse_non_finite, _refuse_unconverged, park_ravani_coefficients
+from .park_ravani import (
+    _DIRECT_ROWS,
+    _refuse_non_finite,
+    _refuse_unconverged,
+    park_ravani_coefficients,
+)
 
 __all__ = ["SE3Spline", "natural_cubic_coefficients"]
 
@@ -56,15 +61,13 @@ def _natural_one(knots: Array, p: Array) -> tuple[Array, Array, Array]:
     return e, f, g
 
 
-#: Up to this many rows the tridiagonal system is solved by a scan (XLA's LAPACK call costs
-#: 0.12 s of lowering in a program's first call); longer ones by `tridiagonal_solve`.
-_SCAN_ROWS = 128
-
-
 def _tridiagonal(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
     """Solves the tridiagonal system (n,) × 3 (lower[0] = upper[n − 1] = 0) for rhs (n, k);
     diagonally dominant (the natural cubic's), so without pivoting."""
-    if diag.shape[0] > _SCAN_ROWS:
+    # Up to `_DIRECT_ROWS` rows (the Park–Ravani solve's limit for one sequential
+    # elimination) a scan: XLA's LAPACK call costs 0.12 s of lowering in a program's first
+    # call; longer ones `tridiagonal_solve`.
+    if diag.shape[0] > _DIRECT_ROWS:
         return jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs)
 
     def forward(carry, row):  # Thomas: eliminate the lower diagonal
