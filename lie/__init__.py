@@ -8,12 +8,14 @@ Layers, bottom up: `lie.quaternion` and `lie.kinematics` (raw-array kernels, the
 place where quaternion and rotation-vector arithmetic is written), the groups `SO3` and
 `SE3` (one abstract base, `lie.Group`), `lie.manifold` (retractions for optimisers),
 `lie.checks` (validation), `lie.euler` (Euler-angle kernels), `lie.interop` (scipy and
-jaxlie conversions), `lie.io` (trajectory files) and `lie.align` (comparison).
+jaxlie conversions), `lie.io` (trajectory files) and `lie.align` (comparison);
+`lie.compilation` makes every compiled function of the packages.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
 from . import checks as checks
+from . import compilation as compilation
 from . import euler as euler
 from . import interop as interop
 from . import kinematics as kinematics
@@ -22,8 +24,6 @@ from . import quaternion as quaternion
 from ._base import Group as Group
 from ._base import concatenate as concatenate
 from ._base import stack as stack
-from ._compile import compiler_options as compiler_options
-from ._compile import solver_jit as solver_jit
 from ._numerics import tolerance as tolerance
 from ._polar import nearest_rotation_matrix as nearest_rotation_matrix
 from .manifold import rminus as rminus
@@ -52,7 +52,7 @@ __all__ = [
     "SO3",
     "Group",
     "checks",
-    "compiler_options",
+    "compilation",
     "concatenate",
     "euler",
     "geodesic_distance",
@@ -72,7 +72,6 @@ __all__ = [
     "so3_left_jacobian_inverse",
     "so3_right_jacobian",
     "so3_right_jacobian_inverse",
-    "solver_jit",
     "stack",
     "tolerance",
     "vee",

@@ -40,6 +40,7 @@ from . import quaternion as quat
 from ._base import Group
 from ._numerics import tolerance
 from ._padding import bucket_size, call_padded, pad_rows
+from .compilation import kernel
 from .io import Trajectory, _derived_report
 from .se3 import SE3
 from .so3 import SO3, geodesic_distance
@@ -430,7 +431,7 @@ def align_umeyama(
     return SE3(SO3(q), t), scale
 
 
-@functools.partial(jax.jit, static_argnames="method")
+@functools.partial(kernel, static_argnames="method")
 def _fit(x: Array, y: Array, w: Array, g: Array, method: str):
     """(wxyz, t, s, singular values) of the se3 / sim3 / 4dof fit of y ≈ s R x + t."""
     if method == "4dof":
@@ -585,7 +586,7 @@ class Sim3(eqx.Module):
         return f"Sim3(scale={float(self.scale):.6g}, rotation {angle:.3f}°, translation={t})"
 
 
-@jax.jit
+@kernel
 def _move(q_s: Array, t_s: Array, s: Array, q: Array, t: Array) -> tuple[Array, Array]:
     """Poses (q, t) (*batch) moved by the similarity (q_s, t_s, s), in the poses' dtype."""
     qs = jnp.broadcast_to(q_s, q.shape).astype(q.dtype)

@@ -35,12 +35,12 @@ import functools
 import itertools
 import math
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
 from . import quaternion as quat
+from .compilation import kernel
 
 __all__ = ["as_euler", "from_euler", "parse_sequence"]
 
@@ -87,7 +87,7 @@ def _elementary(axis: int, sin_half: Array, cos_half: Array) -> Array:
     return jnp.stack(parts, axis=-1)
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(kernel, static_argnums=0)
 def from_euler(seq: str, angles: Float[Array, "*batch n"]) -> Float[Array, "*batch 4"]:
     """Unit quaternions (w ≥ 0) from Euler angles in scipy's conventions.
 
@@ -124,7 +124,7 @@ def _wrap(angle: Array) -> Array:
     )
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(kernel, static_argnums=0)
 def as_euler(seq: str, q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
     """Euler angles of unit quaternions in scipy's conventions (three axes).
 

@@ -36,6 +36,7 @@ import numpy as np
 from . import checks
 from . import quaternion as quat
 from ._padding import call_padded
+from .compilation import kernel
 from .se3 import SE3
 from .so3 import SO3
 
@@ -681,8 +682,8 @@ def _cast(values: np.ndarray, dtype: Any, path: str, lines: np.ndarray, what: st
 
 
 # Compiled once per power-of-two size class (at least 256 rows), not once per file length.
-_normalize = jax.jit(quat.normalize)
-_nearest_rotation_wxyz = jax.jit(lambda m: SO3.from_matrix(m, project=True).wxyz)
+_normalize = kernel(quat.normalize)
+_nearest_rotation_wxyz = kernel(lambda m: SO3.from_matrix(m, project=True).wxyz)
 _IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
 

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 from typing import cast
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
+from .compilation import kernel
 
 __all__ = [
     "exp_rates",
@@ -43,7 +43,7 @@ Vector = Float[Array, "*batch 3"]
 Matrix = Float[Array, "*batch 3 3"]
 
 
-@jax.jit
+@kernel
 def hat(omega: Vector) -> Matrix:
     """[ω]×, the skew-symmetric matrix with [ω]× p = ω × p; (*, 3) → (*, 3, 3)."""
     x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
@@ -77,14 +77,14 @@ def _jr_derivative_apply(p: Vector, pd: Vector, g1: Array, g2: Array, f2: Array)
     return -dp * g1 * pxd + dp * g2 * jnp.cross(p, pxd) + f2 * jnp.cross(pd, pxd)
 
 
-@jax.jit
+@kernel
 def left_jacobian(omega: Vector) -> Matrix:
     """J_l(ω), shape (*, 3, 3); J_r(ω) = J_l(−ω)."""
     c = nm.coefficients(_theta2(omega), "one_minus_cos", "t_minus_sin")
     return _matrix(omega, c[0], c[1])
 
 
-@jax.jit
+@kernel
 def left_jacobian_inverse(omega: Vector) -> Matrix:
     """J_l⁻¹(ω), shape (*, 3, 3); J_r⁻¹(ω) = J_l⁻¹(−ω)."""
     t2 = _theta2(omega)
@@ -92,14 +92,14 @@ def left_jacobian_inverse(omega: Vector) -> Matrix:
     return _matrix(omega, jnp.full_like(t2, -0.5), h)
 
 
-@jax.jit
+@kernel
 def jr_apply(p: Vector, v: Vector) -> Vector:
     """J_r(p) v = v − (1 − cos θ)/θ² p × v + (θ − sin θ)/θ³ p × (p × v)."""
     f1, f2 = nm.coefficients(_theta2(p), "one_minus_cos", "t_minus_sin", stacked=False)
     return _jr_apply(p, v, f1[..., None], f2[..., None])
 
 
-@jax.jit
+@kernel
 def jr_inv_apply(p: Vector, v: Vector) -> Vector:
     """J_r⁻¹(p) v = v + ½ p × v + (1 − (θ/2) cot(θ/2))/θ² p × (p × v)."""
     h = nm.coefficients(_theta2(p), "left_jacobian_inverse", stacked=False)[0][..., None]
@@ -107,19 +107,19 @@ def jr_inv_apply(p: Vector, v: Vector) -> Vector:
     return v + 0.5 * pxv + h * jnp.cross(p, pxv)
 
 
-@jax.jit
+@kernel
 def jl_apply(omega: Vector, v: Vector) -> Vector:
     """J_l(ω) v = J_r(−ω) v (e.g. the translation t = J_l(ω) v of SE(3)'s exp)."""
     return jr_apply(-omega, v)
 
 
-@jax.jit
+@kernel
 def jl_inv_apply(omega: Vector, v: Vector) -> Vector:
     """J_l⁻¹(ω) v = J_r⁻¹(−ω) v (e.g. v = J_l⁻¹(ω) t of SE(3)'s log)."""
     return jr_inv_apply(-omega, v)
 
 
-@jax.jit
+@kernel
 def jr_derivative_apply(p: Vector, pd: Vector) -> Vector:
     """C(p, ṗ) = (d/ds J_r(p(s))) ṗ, the quadratic term of the angular acceleration.
 
@@ -131,7 +131,7 @@ def jr_derivative_apply(p: Vector, pd: Vector) -> Vector:
     return _jr_derivative_apply(p, pd, c[0][..., None], c[1][..., None], c[2][..., None])
 
 
-@jax.jit
+@kernel
 def jacobian_coefficients(p: Vector) -> Array:
     """The scalar coefficients of J_r(p), J_r(p)⁻¹ and C(p, ·), from one θ and one sincos.
 
@@ -152,7 +152,7 @@ def jacobian_coefficients(p: Vector) -> Array:
     return cast(Array, nm.coefficients(_theta2(p), *names))
 
 
-@jax.jit
+@kernel
 def exp_rates(p: Vector, pd: Vector, pdd: Vector) -> tuple[Vector, Vector]:
     """Body angular velocity and acceleration of R₀ exp([p(s)]×) from p, ṗ, p̈.
 

@@ -43,6 +43,7 @@ from jaxtyping import Array
 from . import checks
 from . import quaternion as quat
 from ._base import Group
+from .compilation import kernel
 
 __all__ = ["grad", "normalize_all", "rminus", "rplus", "value_and_grad", "zero_tangents"]
 
@@ -111,12 +112,12 @@ def rplus(tree: T, delta: Any) -> T:
 # Each group leaf's ⊕ and ⊖ is one compiled program (called eagerly, their steps ran as
 # about ten separate programs: 1.4 s of first call for an SE3 rplus and rminus); inside a
 # caller's trace they inline.
-@jax.jit
+@kernel
 def _rplus_group(g: Group, d: Any) -> Group:
     return _retract(g, d, "delta").normalize()
 
 
-@jax.jit
+@kernel
 def _rminus_group(x: Group, y: Group) -> Array:
     x, y = x._broadcast_pair(y, ("a", "b"))
     return y._inverse()._compose(x)._log()

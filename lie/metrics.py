@@ -35,6 +35,7 @@ from . import quaternion as quat
 from ._numerics import tolerance
 from ._padding import call_padded
 from .align import ALIGNMENTS, Sim3, align, associate_trajectories, estimate_offset
+from .compilation import kernel
 from .io import Trajectory
 from .se3 import SE3
 
@@ -173,13 +174,13 @@ def _between(qa: jax.Array, ta: jax.Array, qb: jax.Array, tb: jax.Array):
     return quat.relative(qa, qb), quat.rotate_inverse(qa, tb - ta)
 
 
-@jax.jit
+@kernel
 def _ape_kernel(q_est, t_est, q_ref, t_ref):
     # E = P⁻¹ Q (evo's APE).
     return _relation_values(*_between(q_est, t_est, q_ref, t_ref))
 
 
-@jax.jit
+@kernel
 def _rpe_kernel(qi, ti, qj, tj, pi, pti, pj, ptj):
     # E = (Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j) (evo's RPE).
     q_ref, t_ref = _between(qi, ti, qj, tj)

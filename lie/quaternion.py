@@ -18,11 +18,11 @@ its neighbours as usual.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
+from .compilation import kernel
 
 __all__ = [
     "angle",
@@ -45,19 +45,19 @@ Quaternion = Float[Array, "*batch 4"]
 Vector = Float[Array, "*batch 3"]
 
 
-@jax.jit
+@kernel
 def canonical(q: Quaternion) -> Quaternion:
     """Flips q to −q where w < 0 (the canonical sign w ≥ 0); (*, 4) → (*, 4)."""
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
-@jax.jit
+@kernel
 def conjugate(q: Quaternion) -> Quaternion:
     """The conjugate (the inverse of a unit quaternion); (*, 4) → (*, 4)."""
     return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
-@jax.jit
+@kernel
 def multiply(p: Quaternion, q: Quaternion) -> Quaternion:
     """Hamilton product p ⊗ q of (*, 4) arrays (sign not made canonical)."""
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
@@ -73,13 +73,13 @@ def multiply(p: Quaternion, q: Quaternion) -> Quaternion:
     )
 
 
-@jax.jit
+@kernel
 def relative(p: Quaternion, q: Quaternion) -> Quaternion:
     """p⁻¹ ⊗ q for unit quaternions (the rotation from p to q in p's frame); (*, 4)."""
     return multiply(conjugate(p), q)
 
 
-@jax.jit
+@kernel
 def normalize(q: Quaternion) -> Quaternion:
     """q/‖q‖ with the canonical sign w ≥ 0; (*, 4) → (*, 4).
 
@@ -109,7 +109,7 @@ def _norm(q: Quaternion) -> Float[Array, "*batch 1"]:
     return jnp.sqrt(w * w + x * x + y * y + z * z)
 
 
-@jax.jit
+@kernel
 def exp(omega: Vector) -> Quaternion:
     """exp: rotation vector (*, 3) → unit quaternion (*, 4) with w ≥ 0; NaN-free gradients.
 
@@ -143,7 +143,7 @@ def exp(omega: Vector) -> Quaternion:
     return jnp.stack(nm.materialize((c, s * x, s * y, s * z)), axis=-1)
 
 
-@jax.jit
+@kernel
 def log_factor(w: Float[Array, "*batch"], n2: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
     """s = θ/‖v‖ for a quaternion (w, v) with w ≥ 0 and ‖v‖² = n2, so that log(q) = s · v.
 
@@ -161,7 +161,7 @@ def log_factor(w: Float[Array, "*batch"], n2: Float[Array, "*batch"]) -> Float[A
     return nm.log_factor(w, n2)
 
 
-@jax.jit
+@kernel
 def log(q: Quaternion) -> Vector:
     """log: quaternion (*, 4), any sign and non-zero norm → rotation vector (*, 3), angle ≤ π.
 
@@ -176,7 +176,7 @@ def log(q: Quaternion) -> Vector:
     return jnp.stack(nm.materialize((factor * x, factor * y, factor * z)), axis=-1)
 
 
-@jax.jit
+@kernel
 def log_relative(p: Quaternion, q: Quaternion) -> Vector:
     """log(p⁻¹ q): the rotation vector from p to q in p's frame, angle ≤ π; (*, 4) → (*, 3).
 
@@ -186,7 +186,7 @@ def log_relative(p: Quaternion, q: Quaternion) -> Vector:
     return log(relative(p, q))
 
 
-@jax.jit
+@kernel
 def angle(q: Quaternion) -> Float[Array, "*batch"]:
     """The rotation angle θ = 2 atan2(‖v‖, |w|) ∈ [0, π] of q (*, 4), any positive scale.
 
@@ -202,7 +202,7 @@ def angle(q: Quaternion) -> Float[Array, "*batch"]:
     return jnp.where(finite, out, jnp.nan)
 
 
-@jax.jit
+@kernel
 def as_matrix(q: Quaternion) -> Float[Array, "*batch 3 3"]:
     """Rotation matrices of unit quaternions; (*, 4) → (*, 3, 3)."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -226,7 +226,7 @@ def as_matrix(q: Quaternion) -> Float[Array, "*batch 3 3"]:
     return m.reshape((*q.shape[:-1], 3, 3))
 
 
-@jax.jit
+@kernel
 def from_matrix(m: Float[Array, "*batch 3 3"]) -> Quaternion:
     """Unit quaternions (w ≥ 0) of rotation matrices by Shepperd's method; (*, 3, 3) → (*, 4).
 
@@ -257,7 +257,7 @@ def from_matrix(m: Float[Array, "*batch 3 3"]) -> Quaternion:
     return canonical(q / _norm(q))
 
 
-@jax.jit
+@kernel
 def rotate(q: Quaternion, p: Vector) -> Vector:
     """Rotates points, R p; q (*, 4) unit, p (*, 3), equal batch shapes."""
     # p' = p + w t + v × t with t = 2 v × p (unit q).
@@ -267,7 +267,7 @@ def rotate(q: Quaternion, p: Vector) -> Vector:
     return p + w * t + jnp.cross(v, t)
 
 
-@jax.jit
+@kernel
 def rotate_inverse(q: Quaternion, p: Vector) -> Vector:
     """Rotates points by the inverse of q, Rᵀ p; q (*, 4) unit, p (*, 3)."""
     w = q[..., :1]

@@ -19,6 +19,7 @@ from . import checks
 from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
+from .compilation import kernel
 from .so3 import SO3
 
 __all__ = [
@@ -405,7 +406,7 @@ def _rotation_parts(xi: Array, *names: str) -> tuple[_Block, _Block, tuple[Array
     return _skew(x, y, z), _skew_squared(x, y, z), tuple(c)
 
 
-@jax.jit
+@kernel
 def _left(xi: Array) -> Array:
     """[[J_l(ω), Q(v, ω)], [0, J_l(ω)]]."""
     skew, skew2, (c_cos, c_sin, alpha1, q3) = _rotation_parts(xi, *_Q_COEFFICIENTS)
@@ -413,7 +414,7 @@ def _left(xi: Array) -> Array:
     return _blocks(j, _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin, alpha1, q3), xi), j)
 
 
-@jax.jit
+@kernel
 def _left_inverse(xi: Array) -> Array:
     """[[J_l⁻¹, −J_l⁻¹ Q J_l⁻¹], [0, J_l⁻¹]]."""
     skew, skew2, (c_cos, c_sin, alpha1, q3, h) = _rotation_parts(

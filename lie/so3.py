@@ -28,6 +28,7 @@ from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
 from ._polar import nearest_rotation_matrix
+from .compilation import kernel
 
 __all__ = [
     "SO3",
@@ -364,7 +365,7 @@ class SO3(Group):
 # Refusing non-rotations.
 
 
-@functools.partial(jax.jit, static_argnames=("tol", "project"))
+@functools.partial(kernel, static_argnames=("tol", "project"))
 def _from_matrix(m: Array, tol: float, project: bool) -> Array:
     """Quaternions of rotation matrices; refused elements (see `SO3.from_matrix`) are NaN."""
     bad = checks.non_rotation_mask(m, tol, project)

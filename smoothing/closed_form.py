@@ -26,6 +26,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 import lie
 from lie import quaternion as quat
+from lie.compilation import jit
 
 from ._input import build_group, mask_bad_weights, nan_where, prepare, translation_mean
 from ._reduce import fused_sums
@@ -164,7 +165,7 @@ def _closed_form(kernel):
         w, _, bad = mask_bad_weights(w)
         return nan_where(bad, kernel(q, w)), translation_mean(t, w, bad)
 
-    return lie.solver_jit(run)
+    return jit(run, solver=True)
 
 
 _quaternion_kernel = _closed_form(quaternion_mean_wxyz)

@@ -33,6 +33,7 @@ from jaxtyping import Array, ArrayLike, Float
 import lie
 from lie import kinematics as kin
 from lie import quaternion as quat
+from lie.compilation import jit
 
 from ._input import (
     finish,
@@ -397,7 +398,7 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
 # the solver compile options, docs/design.md §6.4) traces array
 # arguments and treats everything else (solver objects, adjoints, flags) as static, so any
 # optimistix solver can be passed without a hand-written "hashable or not" fallback.
-@lie.solver_jit
+@jit(solver=True)
 def _geodesic_kernel(q, w, t, q_init, cfg):
     init_mode, solver, max_steps, rtol, atol, adjoint, throw, structured, return_info = cfg
     w, scale, bad = mask_bad_weights(w)
@@ -570,7 +571,7 @@ def manton_steps(q: Array, wn: Array, q0: Array, max_steps: int, tol: float, bad
     return quat.canonical(qm), n, (size < tol) & finite_rows(qm)
 
 
-@lie.solver_jit
+@jit(solver=True)
 def _manton_kernel(q, w, t, q_init, cfg):
     init_mode, max_steps, tol = cfg
     w, _, bad = mask_bad_weights(w)

@@ -24,6 +24,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 import lie
 from lie import quaternion as quat
+from lie.compilation import jit
 
 from ._input import (
     finish,
@@ -105,7 +106,7 @@ def irls_steps(q, w, x0, skip, params, max_steps: int, rtol: float, atol: float)
 
 # The one compiled entry point of this module (`lie.solver_jit`: arrays traced, the
 # configuration static).
-@lie.solver_jit
+@jit(solver=True)
 def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     init_mode, max_steps, rtol, atol, throw = cfg
     w, _, bad = mask_bad_weights(w)

@@ -30,6 +30,7 @@ from jaxtyping import ArrayLike, Float
 
 import lie
 from lie import quaternion as quat
+from lie.compilation import jit
 from lie.io import Trajectory
 
 from . import _time
@@ -102,7 +103,7 @@ class SigmaSelection:
         return "\n".join([*lines, summary])
 
 
-@lie.solver_jit
+@jit(solver=True)
 def _scores(q, t, tw: _time.TimeWindows, sigmas, valid, inner, cfg: _Config):
     """The cross-validation scores, one program for all candidates.
 

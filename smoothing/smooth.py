@@ -46,6 +46,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 import lie
 from lie import quaternion as quat
+from lie.compilation import jit
 from lie.io import Trajectory
 
 from ._input import (
@@ -378,7 +379,7 @@ def _run(q, t, spec, cfg: _Config):
 # with the solver compile options, docs/design.md §6.4) traces the arrays and
 # keys the compilation on everything else (the configuration, including the options of
 # the window means, which may be optimistix solver objects).
-@lie.solver_jit
+@jit(solver=True)
 def _smooth_kernel(q, spec, t, cfg: _Config):
     if isinstance(spec, TimeWindows):
         spec, bad = mask_bad_time_window(spec)

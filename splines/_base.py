@@ -37,15 +37,15 @@ the output, where one program holds 5–22×; docs/memory.md). The chunk size is
 trace time from the shapes; smaller evaluations are one program, as before. The same
 holds under `jit`, `vmap` and `grad`.
 
-Compilation: `compiled` (`equinox.filter_jit`) is the one place in the package that
-compiles. It wraps the evaluation core and each kind's precomputation, so that eager calls
-run one cached program each instead of dispatching (and compiling) every primitive
-separately; inside a caller's `jit` they inline. The evaluation core never reads `t_ref`
+Compilation: the evaluation core and each kind's precomputation are compiled with
+`lie.compilation.jit` (`equinox.filter_jit`; the precomputations as solver programs), so
+that eager calls run one cached program each instead of dispatching (and compiling) every
+primitive separately; inside a caller's `jit` they inline. The evaluation core never reads `t_ref`
 (it sees offsets only), so it runs on a copy with ``t_ref = 0``: splines that differ only
 in their reference time share one program.
 
 Constructors validate their concrete arguments on the host (errors show the caller's
-values), then precompute their segment tables with plain `jax.numpy` in a `compiled`
+values), then precompute their segment tables with plain `jax.numpy` in a compiled
 function.
 """
 
@@ -53,10 +53,9 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
-from typing import Any, NamedTuple, TypeVar, cast
+from typing import Any, NamedTuple, TypeVar
 
 import equinox as eqx
 import jax
@@ -65,6 +64,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 import lie
+from lie.compilation import jit
 
 __all__ = [
     "EXTRAPOLATE",
@@ -75,7 +75,6 @@ __all__ = [
     "check_extrapolate",
     "check_keys",
     "check_vector",
-    "compiled",
     "key_times",
     "prepare_keys",
     "reference_time",
@@ -98,11 +97,6 @@ DIRECT_POINTS = 1 << 18
 #: Up to this many (points × knots) an evaluation finds its segments by comparing every
 #: point with every knot (`KnotSpline._locate`), beyond it by binary search.
 COMPARE_ALL = 1 << 17
-#: Evaluations of at most this many points compile with `lie.compiler_options` (XLA's
-#: classic CPU code generator: about half the compile time; its code for long elementwise
-#: kernels is 2–4× slower, which at this size is a few microseconds next to the call's
-#: overhead). Larger ones keep XLA's defaults.
-SMALL_POINTS = 1 << 12
 #: Points per chunk of a large evaluation (see `DIRECT_POINTS`): small enough that a chunk's
 #: intermediates stay in the CPU's caches. At 10⁶ times (SO3 keys, float64), chunks of 2¹⁴
 #: points ran R(t) of every kind 1.05–1.2× faster than chunks of 2¹² (the SE3 B-spline
@@ -111,24 +105,6 @@ CHUNK_POINTS = 1 << 14
 
 S = TypeVar("S", bound="AbstractSpline")
 F = TypeVar("F", bound=Callable[..., Any])
-
-
-def compiled(fn: F | None = None, *, build: bool = False) -> Any:
-    """Compiles `fn` once per argument structure (`equinox.filter_jit`): arrays are traced,
-    everything else (methods, tolerances, solver objects) is static.
-
-    The one compile wrapper of the package: the evaluation core and each kind's
-    precomputation use it. Eagerly, JAX would otherwise dispatch and compile every
-    primitive separately (seconds for a spline's first call); inside a caller's `jit` the
-    wrapped function inlines into the caller's program. ``build=True`` (as a decorator
-    ``@compiled(build=True)``) compiles top-level calls with `lie.compiler_options`
-    (`lie.solver_jit`): for the constructors' precomputations and solves,
-    which compile about twice as fast with them on the CPU and run as fast; evaluation
-    kernels keep XLA's defaults, which run them faster (docs/design.md §6.4).
-    """
-    if fn is None:
-        return functools.partial(compiled, build=build)
-    return lie.solver_jit(fn) if build else cast(F, eqx.filter_jit(fn))
 
 
 class Segment(NamedTuple):
@@ -505,11 +481,7 @@ class AbstractSpline(eqx.Module):
         self, t: Any, order: int, linear: bool = False, chunking: tuple[int, int] | None = None
     ):
         s = self._offsets(t)
-        points = math.prod(jnp.broadcast_shapes(self.batch_shape, s.shape[: s.ndim - 1])) * (
-            s.shape[-1] if s.ndim else 1
-        )
-        kernel = _evaluate_small if points <= SMALL_POINTS else _evaluate_compiled
-        return kernel(self._for_compiled(), s, order, linear, chunking)
+        return _evaluate_compiled(self._for_compiled(), s, order, linear, chunking)
 
     # ---- the public methods --------------------------------------------------------------
     def evaluate(self, t: ArrayLike) -> Any:
@@ -593,10 +565,7 @@ def _evaluate_points(
     return spline._points(s, order, linear, chunking)
 
 
-_evaluate_compiled = compiled(_evaluate_points)
-#: Evaluations of at most `SMALL_POINTS` points compile like the constructors (their run
-#: time is the call's overhead; their first call is compilation).
-_evaluate_small = lie.solver_jit(_evaluate_points, quick=False)
+_evaluate_compiled = jit(_evaluate_points)
 
 
 def _in_chunks(points: Callable, s2: Array, b: Array | None, lo: Array, hi: Array, chunk: int):

@@ -24,6 +24,7 @@ from jaxtyping import Array, ArrayLike
 
 import lie
 from lie import quaternion as quat
+from lie.compilation import jit
 
 from ._base import (
     SPACING_RTOL,
@@ -31,7 +32,6 @@ from ._base import (
     Segment,
     check_extrapolate,
     check_keys,
-    compiled,
     reference_time,
     row_values,
 )
@@ -98,7 +98,7 @@ def _grid(t0: Any, dt: Any, batch: tuple[int, ...], span: int, dtype):
     return t_ref, jnp.asarray(off), end, dt_out
 
 
-@compiled(build=True)
+@jit(solver=True)
 def _bspline_table(q: Array, p: Array | None) -> Array:
     """Rows [q_i, d_i, d_{i+1}, d_{i+2}(, p_i, Δp_i, Δp_{i+1}, Δp_{i+2})] per segment i of
     control points (*batch, M): (*batch, M − 3, 13 or 25)."""

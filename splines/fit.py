@@ -40,6 +40,7 @@ from jaxtyping import Array, Bool, Float, Int
 import lie
 from lie import kinematics
 from lie import quaternion as quat
+from lie.compilation import kernel
 
 from .banded_lm import (
     BandedLevenbergMarquardt,
@@ -456,17 +457,8 @@ def _solve(q0, p0, data, settings, token, *, n_blocks: int, se3: bool, report: b
 
 
 _STATIC = ("n_blocks", "se3", "report")
-_solve_jit: dict[tuple, Any] = {}
-
-
-def _run(*args, **static):
-    """`_solve`, compiled with `lie.compiler_options` (about half the compile time of this
-    program on the CPU, same run time: examples/benchmarks/bench_fit.py)."""
-    options = lie.compiler_options()
-    key = tuple(sorted(options.items()))
-    if key not in _solve_jit:
-        _solve_jit[key] = jax.jit(_solve, static_argnames=_STATIC, compiler_options=options or None)
-    return _solve_jit[key](*args, **static)
+#: `_solve` compiled as a solver program (`lie.compilation`).
+_run = kernel(_solve, static_argnames=_STATIC, solver=True)
 
 
 def _device(x, dtype) -> Array:
@@ -723,7 +715,7 @@ def _residual_args(t, poses, dt, sigma_r, sigma_p, lam_r, lam_p, init):
     )
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4))
+@functools.partial(kernel, static_argnums=(2, 3, 4))
 def _optimistix_solve(step0, args, solver, max_steps: int, throw: bool):
     """`optimistix.least_squares` on `_residuals`, one compiled program per solver (equal
     solvers hash equal), step limit, `throw` and shapes."""

@@ -13,7 +13,6 @@ time-indexed splines call.
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import jax
@@ -24,6 +23,7 @@ from jaxtyping import Array, ArrayLike, Float
 import lie
 from lie import kinematics as kin
 from lie import quaternion as quat
+from lie.compilation import kernel
 
 __all__ = [
     "bezier",
@@ -190,9 +190,9 @@ def slerp(a: lie.SO3, b: lie.SO3, w: ArrayLike) -> lie.SO3:
 
 
 # The public two-point maps are each one compiled program (called eagerly, their steps
-# would otherwise compile and run as a dozen separate programs: 0.6–1.1 s of first call);
-# inside a caller's trace they inline. Shapes and dtype are static.
-_static = functools.partial(jax.jit, static_argnames=("pair", "shape", "dtype"))
+# would otherwise compile and run as a dozen separate programs); inside a caller's trace
+# they inline. Shapes and dtype are static.
+_static = kernel(static_argnames=("pair", "shape", "dtype"))
 
 
 @_static
@@ -312,7 +312,7 @@ def bezier(control: lie.SO3, u: ArrayLike) -> lie.SO3:
     return lie.SO3(_bezier_program(control.wxyz, u, shape))
 
 
-@functools.partial(jax.jit, static_argnames="shape")
+@kernel(static_argnames="shape")
 def _bezier_program(wxyz, u, shape):
     n1 = wxyz.shape[-2]
     pts = jnp.broadcast_to(wxyz, (*shape, n1, 4))

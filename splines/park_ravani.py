@@ -52,12 +52,12 @@ from jaxtyping import Array, ArrayLike
 import lie
 from lie import kinematics as kin
 from lie import quaternion as quat
+from lie.compilation import jit
 
 from ._base import (
     AbstractKnotSpline,
     Segment,
     check_vector,
-    compiled,
     prepare_keys,
     segment_table,
 )
@@ -798,7 +798,7 @@ def park_ravani_coefficients(
     return jax.tree.map(lambda x: x.reshape(*batch, *x.shape[1:]), out)
 
 
-@compiled(build=True)
+@jit(solver=True)
 def _park_ravani_tables(knots, q, ends, method, tol, max_steps, solver):
     """a, b, c, the knot velocities, the solve's info and the rows [t_i, 1/h_i, q_i, a, b, c]."""
     a, b, c, w, info = park_ravani_coefficients(knots, q, ends, method, tol, max_steps, solver)

@@ -27,8 +27,9 @@ from jaxtyping import Array, ArrayLike
 import lie
 from lie import kinematics as kin
 from lie import quaternion as quat
+from lie.compilation import jit
 
-from ._base import AbstractKnotSpline, Segment, compiled, prepare_keys, segment_table
+from ._base import AbstractKnotSpline, Segment, prepare_keys, segment_table
 
 __all__ = ["Slerp"]
 
@@ -41,7 +42,7 @@ def centre_array(centre: ArrayLike, batch: tuple[int, ...]) -> Array:
     return c
 
 
-@compiled(build=True)
+@jit(solver=True)
 def _slerp_table(knots: Array, q: Array, p: Array | None, centre: Array | None) -> Array:
     """Rows [t_i, 1/h_i, q_i, ω_i(, p_i, v_i | c_i, c_{i+1} − c_i, c)] per segment:
     (*batch, N − 1, 9, 15 or 18)."""

@@ -24,8 +24,9 @@ from jaxtyping import Array, ArrayLike
 import lie
 from lie import kinematics as kin
 from lie import quaternion as quat
+from lie.compilation import jit
 
-from ._base import AbstractKnotSpline, Segment, compiled, prepare_keys, segment_table
+from ._base import AbstractKnotSpline, Segment, prepare_keys, segment_table
 from .park_ravani import (
     _DIRECT_ROWS,
     _refuse_non_finite,
@@ -109,7 +110,7 @@ def natural_cubic_coefficients(knots: Array, p: Array) -> tuple[Array, Array, Ar
     return tuple(x.reshape(*batch, *x.shape[1:]) for x in out)  # type: ignore[return-value]
 
 
-@compiled(build=True)
+@jit(solver=True)
 def _se3_tables(knots, q, p, tol, max_steps):
     """Rotation coefficients, solve info and rows [t_i, 1/h_i, q_i, a, b, c, p_i, e, f, g]."""
     a, b, c, w, info = park_ravani_coefficients(knots, q, None, "global", tol, max_steps)

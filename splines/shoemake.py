@@ -20,11 +20,11 @@ from jaxtyping import Array, ArrayLike
 
 import lie
 from lie import quaternion as quat
+from lie.compilation import jit
 
 from ._base import (
     AbstractKnotSpline,
     Segment,
-    compiled,
     prepare_keys,
     segment_table,
 )
@@ -112,7 +112,7 @@ class Squad(AbstractKnotSpline):
         return Segment(quat.canonical(value), None, rates, ())
 
 
-@compiled(build=True)
+@jit(solver=True)
 def _squad_table(knots: Array, q: Array) -> Array:
     """Rows [t_i, 1/h_i, q_i, a_i, r_i, m_i] (*batch, N − 1, 16) of keys q (*batch, N, 4)."""
     a, r, m = _squad_points(jnp.broadcast_to(knots, q.shape[:-1]), q)
@@ -167,7 +167,7 @@ def _bezier_control(q: Array) -> tuple[Array, Array]:
     return jnp.stack([q[..., :-1, :], a, b, q[..., 1:, :]], axis=-2), logs
 
 
-@compiled(build=True)
+@jit(solver=True)
 def _bezier_tables(knots: Array, q: Array) -> tuple[Array, Array]:
     """Control points (*batch, N − 1, 4, 4) and the rows [t_i, 1/h_i, P₀, P₁, P₂, L₀, L₁,
     L₂] with the level-1 logs L_k = log(P_k⁻¹P_{k+1}) of de Casteljau's first level."""

@@ -216,8 +216,8 @@ def test_chunks_keep_epoch_times_exact_and_refuse_bad_sizes():
     spline = splines.Slerp(times, keys)
     t = 1.3e9 + np.linspace(0.0, 4.0, 37)
     # Not NaN: the chunks get offsets from t_ref, not epoch seconds. The two are different
-    # programs (a small direct evaluation compiles with lie.compiler_options, the chunked
-    # one with XLA's defaults): equal to the last bit or two, not bitwise.
+    # programs (one direct evaluation, one loop over chunks): equal to the last bit or two,
+    # not bitwise.
     out = splines.evaluate_in_chunks(spline.evaluate, t, chunk_size=8)
     np.testing.assert_allclose(out.wxyz, spline.evaluate(t).wxyz, rtol=0, atol=4e-16)
     rates = splines.evaluate_in_chunks(spline.angular_velocity, t, chunk_size=8)

@@ -262,9 +262,9 @@ def main(argv=None):
     t_len = 100_000
     if args.part in ("all", "means"):
         print_means(bench_means([100, 10_000], repeats), ", jitted with XLA's defaults")
-        options = lie.compiler_options()
+        options = lie.compilation.solver_options()
         if options:
-            label = f", jitted with lie.compiler_options() = {options}"
+            label = f", jitted with lie.compilation.solver_options() = {options}"
             print_means(bench_means([100, 10_000], repeats, options), label)
     if args.part in ("all", "smooth"):
         rows, t_scipy, count = bench_smoothing(t_len, args.quick, repeats)
