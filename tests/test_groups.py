@@ -27,8 +27,6 @@ from harness import (
     central_points,
     random_rotvecs,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import lie
@@ -152,77 +150,146 @@ def _homogeneous_apply(m, p):
     return rp + m[..., :3, 3] if m.shape[-1] == 4 else rp
 
 
-@settings(max_examples=2)
-@given(seed=st.integers(0, 2**31 - 1))
-@with_groups
-@with_shapes
-@with_dtypes
-def test_group_axioms(spec, shape, dtype, seed):
-    out = jax.tree.map(np.asarray, _axioms(jax.random.PRNGKey(seed), spec.group, shape, dtype))
-    tol = {np.float32: 2e-5, np.float64: 1e-12}[dtype]
-    m = spec.group.matrix_dim
-    eye = np.broadcast_to(np.eye(m), (*shape, m, m))
-    f64 = {k: np.asarray(v, np.float64) for k, v in out.items() if not isinstance(v, dict)}
-    Ma, Mb, Mc, Md = f64["Ma"], f64["Mb"], f64["Mc"], f64["Md"]
+class _Axioms:
+    """The outputs of `_axioms` for one case, as numpy arrays, and what the checks share."""
 
-    def close(got, want, what, factor=1.0):
-        np.testing.assert_allclose(got, want, atol=factor * tol, rtol=0, err_msg=what)
+    def __init__(self, spec, shape, dtype, seed):
+        self.spec, self.shape, self.dtype = spec, shape, dtype
+        key = jax.random.PRNGKey(seed)
+        self.out = jax.tree.map(np.asarray, _axioms(key, spec.group, shape, dtype))
+        self.tol = {np.float32: 2e-5, np.float64: 1e-12}[dtype]
+        m = spec.group.matrix_dim
+        self.eye = np.broadcast_to(np.eye(m), (*shape, m, m))
+        self.f = {
+            k: np.asarray(v, np.float64) for k, v in self.out.items() if not isinstance(v, dict)
+        }
 
-    # dtypes and shapes
-    for k, v in out.items():
+    def close(self, got, want, what, factor=1.0):
+        np.testing.assert_allclose(got, want, atol=factor * self.tol, rtol=0, err_msg=what)
+
+
+@functools.cache
+def _case(spec, shape, dtype, seed):
+    """Computed once per case and shared by the axiom tests below (one test per axiom)."""
+    return _Axioms(spec, shape, dtype, seed)
+
+
+# Two explicit PRNG seeds per case.
+with_cases = pytest.mark.parametrize("seed", [0, 1])
+axiom_case = [with_groups, with_shapes, with_dtypes, with_cases]
+
+
+def _axiom_test(fn):
+    for mark in reversed(axiom_case):
+        fn = mark(fn)
+    return fn
+
+
+@_axiom_test
+def test_maps_keep_the_dtype_and_batch_shape(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    for k, v in c.out.items():
         if not isinstance(v, dict):
             assert v.dtype == dtype, k
             assert v.shape[: len(shape)] == shape or k in ("D", "Md", "p0"), k
-    assert out["A"].shape == (*shape, spec.group.parameter_dim)
-    assert out["log"].shape == (*shape, spec.dim)
-    assert out["ad"].shape == (*shape, spec.dim, spec.dim)
-    # identity
-    close(f64["ae"], f64["A"], "a e = a")
-    close(f64["ea"], f64["A"], "e a = a")
-    np.testing.assert_array_equal(out["e_log"], 0.0)
-    np.testing.assert_array_equal(out["e_matrix"], eye)
-    np.testing.assert_array_equal(out["e_apply"], out["p"])
-    # inverse
-    close(f64["a_ainv"], eye, "a a⁻¹ = e")
-    close(f64["ainv_a"], eye, "a⁻¹ a = e")
-    close(f64["ainv_inv"], f64["A"], "(a⁻¹)⁻¹ = a")
-    close(f64["ab_inv"], f64["binv_ainv"], "(ab)⁻¹ = b⁻¹a⁻¹")
-    close(f64["ainv_matrix"], np.linalg.inv(Ma), "M(a⁻¹) = M(a)⁻¹", 4)
-    # associativity and the matrix representation
-    close(f64["ab_c"], f64["a_bc"], "(ab)c = a(bc)", 4)
-    close(f64["ab_matrix"], Ma @ Mb, "M(ab) = M(a) M(b)")
-    close(f64["ab_c"], Ma @ Mb @ Mc, "M(abc)", 4)
-    close(f64["ad_matrix"], Ma @ Md, "broadcast a d")
-    close(f64["da_matrix"], Md @ Ma, "broadcast d a")
-    np.testing.assert_array_equal(out["compose_method"], out["ab"])
-    close(f64["apply"], _homogeneous_apply(Ma, f64["p"]), "apply = matrix")
-    close(f64["apply_one_point"], _homogeneous_apply(Ma, f64["p0"]), "apply one point")
-    close(f64["apply_broadcast"], _homogeneous_apply(Md, f64["p"]), "apply broadcast")
-    # exp and log
-    close(f64["exp_log"], Ma, "exp(log a) = a", 4)
-    close(f64["log_exp"], f64["delta"], "log(exp δ) = δ", 4)
-    assert np.all(np.linalg.norm(f64["log"][..., -3:], axis=-1) <= np.pi + 4 * tol)
-    close(f64["from_matrix"], f64["A"], "from_matrix(M(a)) = a", 4)
-    close(f64["normalize"], f64["A"], "normalize(a) = a")
-    # adjoint: a exp(δ) a⁻¹ = exp(Ad_a δ) and M(a) δ^ M(a)⁻¹ = (Ad_a δ)^
-    close(f64["conjugated_exp"], f64["exp_ad"], "a exp(δ) a⁻¹ = exp(Ad δ)", 4)
-    ad_delta = np.einsum("...ij,...j->...i", f64["ad"], f64["delta"])
-    close(Ma @ spec.hat(f64["delta"]) @ np.linalg.inv(Ma), spec.hat(ad_delta), "Ad hat", 4)
-    # retractions
-    close(f64["rplus_rminus"], Ma, "b ⊕ (a ⊖ b) = a", 4)
-    close(f64["rminus_rplus"], f64["delta"], "(a ⊕ δ) ⊖ a = δ", 4)
-    close(f64["rminus_self"], 0.0, "a ⊖ a = 0")
-    close(f64["rplus"], Ma @ spec.exp_matrix(f64["delta"]).reshape(Ma.shape), "a ⊕ δ", 4)
-    close(f64["rplus_broadcast"], Md @ spec.exp_matrix(f64["delta"]).reshape(Ma.shape), "d ⊕ δ", 4)
-    # generic parts and broadcasting
-    np.testing.assert_array_equal(out["from_parts"], out["A"])
-    np.testing.assert_array_equal(out["broadcast_to"], np.broadcast_to(out["D"], out["A"].shape))
-    # unit quaternions with w ≥ 0 from every map
+    assert c.out["A"].shape == (*shape, spec.group.parameter_dim)
+    assert c.out["log"].shape == (*shape, spec.dim)
+    assert c.out["ad"].shape == (*shape, spec.dim, spec.dim)
+
+
+@_axiom_test
+def test_identity_is_neutral(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    c.close(c.f["ae"], c.f["A"], "a e = a")
+    c.close(c.f["ea"], c.f["A"], "e a = a")
+    np.testing.assert_array_equal(c.out["e_log"], 0.0)
+    np.testing.assert_array_equal(c.out["e_matrix"], c.eye)
+    np.testing.assert_array_equal(c.out["e_apply"], c.out["p"])
+
+
+@_axiom_test
+def test_inverse_inverts(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    c.close(c.f["a_ainv"], c.eye, "a a⁻¹ = e")
+    c.close(c.f["ainv_a"], c.eye, "a⁻¹ a = e")
+    c.close(c.f["ainv_inv"], c.f["A"], "(a⁻¹)⁻¹ = a")
+    c.close(c.f["ab_inv"], c.f["binv_ainv"], "(ab)⁻¹ = b⁻¹a⁻¹")
+    c.close(c.f["ainv_matrix"], np.linalg.inv(c.f["Ma"]), "M(a⁻¹) = M(a)⁻¹", 4)
+
+
+@_axiom_test
+def test_composition_is_associative_and_matches_matrices(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    Ma, Mb, Mc, Md = c.f["Ma"], c.f["Mb"], c.f["Mc"], c.f["Md"]
+    c.close(c.f["ab_c"], c.f["a_bc"], "(ab)c = a(bc)", 4)
+    c.close(c.f["ab_matrix"], Ma @ Mb, "M(ab) = M(a) M(b)")
+    c.close(c.f["ab_c"], Ma @ Mb @ Mc, "M(abc)", 4)
+    c.close(c.f["ad_matrix"], Ma @ Md, "broadcast a d")
+    c.close(c.f["da_matrix"], Md @ Ma, "broadcast d a")
+    np.testing.assert_array_equal(c.out["compose_method"], c.out["ab"])
+
+
+@_axiom_test
+def test_apply_is_the_matrix_action(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    c.close(c.f["apply"], _homogeneous_apply(c.f["Ma"], c.f["p"]), "apply = matrix")
+    c.close(c.f["apply_one_point"], _homogeneous_apply(c.f["Ma"], c.f["p0"]), "apply one point")
+    c.close(c.f["apply_broadcast"], _homogeneous_apply(c.f["Md"], c.f["p"]), "apply broadcast")
+
+
+@_axiom_test
+def test_exp_and_log_invert_each_other(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    c.close(c.f["exp_log"], c.f["Ma"], "exp(log a) = a", 4)
+    c.close(c.f["log_exp"], c.f["delta"], "log(exp δ) = δ", 4)
+    assert np.all(np.linalg.norm(c.f["log"][..., -3:], axis=-1) <= np.pi + 4 * c.tol)
+    c.close(c.f["from_matrix"], c.f["A"], "from_matrix(M(a)) = a", 4)
+    c.close(c.f["normalize"], c.f["A"], "normalize(a) = a")
+
+
+@_axiom_test
+def test_adjoint_moves_a_perturbation_across(spec, shape, dtype, seed):
+    # a exp(δ) a⁻¹ = exp(Ad_a δ) and M(a) δ^ M(a)⁻¹ = (Ad_a δ)^
+    c = _case(spec, shape, dtype, seed)
+    Ma = c.f["Ma"]
+    c.close(c.f["conjugated_exp"], c.f["exp_ad"], "a exp(δ) a⁻¹ = exp(Ad δ)", 4)
+    ad_delta = np.einsum("...ij,...j->...i", c.f["ad"], c.f["delta"])
+    c.close(Ma @ spec.hat(c.f["delta"]) @ np.linalg.inv(Ma), spec.hat(ad_delta), "Ad hat", 4)
+
+
+@_axiom_test
+def test_retractions_invert_each_other(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    Ma, Md = c.f["Ma"], c.f["Md"]
+    expd = spec.exp_matrix(c.f["delta"]).reshape(Ma.shape)
+    c.close(c.f["rplus_rminus"], Ma, "b ⊕ (a ⊖ b) = a", 4)
+    c.close(c.f["rminus_rplus"], c.f["delta"], "(a ⊕ δ) ⊖ a = δ", 4)
+    c.close(c.f["rminus_self"], 0.0, "a ⊖ a = 0")
+    c.close(c.f["rplus"], Ma @ expd, "a ⊕ δ", 4)
+    c.close(c.f["rplus_broadcast"], Md @ expd, "d ⊕ δ", 4)
+
+
+@_axiom_test
+def test_parts_and_broadcast_to_round_trip(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    np.testing.assert_array_equal(c.out["from_parts"], c.out["A"])
+    np.testing.assert_array_equal(
+        c.out["broadcast_to"], np.broadcast_to(c.out["D"], c.out["A"].shape)
+    )
+
+
+@_axiom_test
+def test_every_map_returns_unit_quaternions_with_w_nonnegative(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
     for k in ("A", "B", "ab", "exp_delta", "from_matrix", "normalize", "ainv_inv"):
-        _assert_unit_canonical(out[k], dtype, k)
-    # vmap over the elements agrees with the batched computation
-    for k, v in out["batched"].items():
-        np.testing.assert_allclose(out["vmapped"][k], v, atol=tol, rtol=0, err_msg=f"vmap {k}")
+        _assert_unit_canonical(c.out[k], dtype, k)
+
+
+@_axiom_test
+def test_vmap_agrees_with_the_batched_maps(spec, shape, dtype, seed):
+    c = _case(spec, shape, dtype, seed)
+    for k, v in c.out["batched"].items():
+        np.testing.assert_allclose(c.out["vmapped"][k], v, atol=c.tol, rtol=0, err_msg=f"vmap {k}")
 
 
 # ---------------------------------------------------------------------------------------
