@@ -2,14 +2,13 @@
 
 Each case runs in a fresh Python process with JAX's persistent compilation cache off (the
 environment variable JAX_COMPILATION_CACHE_DIR is removed as well), so the first call
-compiles from nothing; the table shows the median of the runs, and the load average of
-the machine before and after. The workload is the one of `examples/smooth_trajectory.py`:
-the embedded TUM fr1/xyz ground truth (3000 poses), seeded noise of 1° and 1 cm per axis,
+compiles from nothing; the table shows the median of the runs. The workload is the one of
+`examples/smooth_trajectory.py`: the embedded TUM fr1/xyz ground truth (3000 poses), seeded noise of 1° and 1 cm per axis,
 knots every 0.1 s, smoothness (1e-3, 1e-2). Columns:
 
 - first call: the wall time of the first `fit_bspline` call, from the call to the
   returned spline (blocked on), compilation and the solver's run included;
-- warm call: the same call again (median of three);
+- warm call (the time column): the same call again (median of three);
 - compiles (first): XLA compilations during the first call (the solver's program, and
   what the returned `CumulativeBSpline` compiles for itself);
 - compiles (same class): solver compilations for a second problem in the same size classes
@@ -17,6 +16,8 @@ knots every 0.1 s, smoothness (1e-3, 1e-2). Columns:
   recompilation.
 
 Run:  python examples/benchmarks/bench_fit.py [--runs 3] [--quick] [--case NAME ...]
+
+No peer: none of scipy, jaxlie or evo fits a Lie-group spline.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
+sys.path.insert(0, str(HERE))
+from _timing import fmt_time, print_rows, row  # noqa: E402
 
 CASES = {
     "SE3 float64, 3000 poses": dict(x64=True, n=None, se3=True),
@@ -112,72 +115,69 @@ def child(case: str) -> None:
     )
 
 
-def run(case: str) -> dict:
+def child_env() -> dict:
+    """The environment of a cold child: no compilation cache; an outer PYTHONPATH (another
+    source tree, see report.py --tree) comes before this checkout."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [env.get("PYTHONPATH"), str(ROOT)]))
+    return env
+
+
+def run(case: str) -> dict:
     out = subprocess.run(
         [sys.executable, __file__, "--child", case],
         check=True,
         capture_output=True,
         text=True,
-        env=env,
+        env=child_env(),
         cwd=ROOT,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def rows(quick: bool = False, runs: int = 3, cases=None) -> list[dict]:
+    """One row per case: the warm call's time, the first call's and the solver's counts."""
+    cases = cases or (list(CASES)[:2] if quick else list(CASES))
+    runs = 1 if quick else runs
+    out = []
+    for case in cases:
+        results = [run(case) for _ in range(runs)]
+        first = statistics.median(r["first"] for r in results)
+        warm = statistics.median(r["warm"] for r in results)
+        r0 = results[0]
+        name, size = case.split(", ", 1)
+        out.append(
+            row(
+                "fit",
+                f"fit_bspline, {name}",
+                size,
+                warm,
+                **{
+                    "first call": fmt_time(first),
+                    "compilations (first call)": r0["compiles_first"],
+                    "recompilations (same size class)": max(
+                        r["solver_compiles_same_class"] for r in results
+                    ),
+                    "steps": r0["steps"],
+                    "converged": r0["converged"],
+                },
+            )
+        )
+    return out
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=3, help="cold runs per case (median)")
-    p.add_argument("--quick", action="store_true", help="the first case only, one run")
+    p.add_argument("--quick", action="store_true", help="two cases, one run")
     p.add_argument("--case", action="append", choices=list(CASES), help="run only these cases")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child is not None:
         child(args.child)
         return
-    cases = args.case or (list(CASES)[:1] if args.quick else list(CASES))
-    runs = 1 if args.quick else args.runs
-    load_before = os.getloadavg()
-    rows = []
-    for case in cases:
-        results = [run(case) for _ in range(runs)]
-        med = {k: statistics.median(r[k] for r in results) for k in ("first", "warm")}
-        r0 = results[0]
-        rows.append(
-            [
-                case,
-                f"{med['first']:.2f}",
-                f"{med['warm']:.3f}",
-                f"{r0['compiles_first']} ({r0['solver_compiles_first']} solver)",
-                str(max(r["solver_compiles_same_class"] for r in results)),
-                f"{r0['steps']} / {r0['converged']}",
-                " ".join(f"{r['first']:.2f}" for r in results),
-            ]
-        )
-    load_after = os.getloadavg()
-    header = [
-        "case",
-        "first call [s]",
-        "warm call [s]",
-        "compiles (first)",
-        "compiles (same class)",
-        "steps / converged",
-        "first calls [s]",
-    ]
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
-    print(f"fit_bspline latency, cold processes, median of {runs} run(s)")
-    print("| " + " | ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + " |")
-    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
-    for r in rows:
-        print("| " + " | ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) + " |")
-    print(
-        "load average (1, 5, 15 min) before: "
-        + ", ".join(f"{x:.2f}" for x in load_before)
-        + "; after: "
-        + ", ".join(f"{x:.2f}" for x in load_after)
-        + f"; {os.cpu_count()} CPUs"
-    )
+    print_rows(rows(args.quick, args.runs, args.case))
 
 
 if __name__ == "__main__":

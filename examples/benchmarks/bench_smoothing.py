@@ -1,279 +1,166 @@
-"""Benchmark: rotation averages and trajectory smoothing (smoothing/), one run, CPU.
+"""Rotation averages and trajectory smoothing (`smoothing`) against scipy, in one process.
 
-Part 1, averages of one set of N rotations (N = 100 and 10⁴; float32 and float64; RMS
-spread 0.3 rad): quaternion, chordal, geodesic (the default Newton solver, and optimistix
-Gauss-Newton on the structured 3-residual problem for comparison), robust (Huber IRLS),
-Manton's fixed point, and scipy's ``Rotation.mean`` (Markley; float64 only). Every jax
-function is jit-compiled and timed after a warm-up call, all methods in turn in every
-round, best of the rounds (`best_times`); the geodesic/chordal ratio is taken within the
-same run.
+Run:  python examples/benchmarks/bench_smoothing.py           (means of 10², 10⁴; T = 10⁵)
+      python examples/benchmarks/bench_smoothing.py --quick   (means of 10², 10³; T = 10⁴)
 
-Part 2, smoothing one trajectory of T = 10⁵ poses with the 5-tap binomial kernel, mode
-"nearest": time per method, and the ratio against a straightforward scipy loop (one
-``Rotation.mean(weights=...)`` per window). With ``--quick`` the scipy loop runs over the
-first 5 000 windows only and is scaled to T (it is linear in T); the jax methods always
-run on the full trajectory.
+Means of one set of N rotations (RMS spread 0.3 rad), float32 and float64: quaternion,
+chordal, geodesic, robust (Huber) and Manton's iteration. The peer is scipy's
+``Rotation.mean`` (Markley's eigenvector method, float64), which gives the chordal mean:
+it is shown on the float64 chordal rows.
 
-Part 3, the time-aware path (``smooth(..., times=, sigma=)``) on the same trajectory at
-100 Hz with jittered timestamps and σ for 5-sample windows, against the kernel path of
-the same width (same run), and ``select_sigma`` on T = 3000 poses: its first call
-(compilation included, in this process) and a warm call.
+Smoothing one trajectory of T poses (a random walk plus noise) with the 5-tap binomial
+kernel, mode "nearest", each method; the peer is the straightforward scipy loop, one
+weighted ``Rotation.mean`` per window (timed on at most 5000 windows and scaled to T: it
+is linear in T). The time-aware path (``smooth(..., times=, sigma=)``, 100 Hz with jitter,
+σ for 5-sample windows) and ``select_sigma`` on 3000 SE3 poses follow.
 
-Run:  python examples/benchmarks/bench_smoothing.py [--quick] [--part means|smooth|time]
-
-The load average is printed before and after (timings on a loaded machine are noisy).
+Warm times: the median of the repeats after a warm-up call, blocked on. Public API only.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
-from scipy.spatial.transform import Rotation
 
-import lie
-import smoothing
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import host_time, median_time, print_rows, row, sci
 
 jax.config.update("jax_enable_x64", True)
 
-
-def timeit(fn, *args, repeats=10, budget=2.0):
-    """Median wall time (s) of fn(*args) after one warm-up call."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    start = time.perf_counter()
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-        if time.perf_counter() - start > budget:
-            break
-    return float(np.median(times))
+import lie  # noqa: E402
+import smoothing  # noqa: E402
 
 
-def best_times(fns: dict, *args, repeats=10, sample=2e-3):
-    """Best per-call time (s) of each fn(*args) over `repeats` samples, the functions taken
-    in turn in every round (so slow phases of the machine hit all of them alike). A sample
-    is the mean of enough back-to-back calls to take about `sample` seconds: for calls of
-    tens of microseconds the best sample is the least noisy estimate of their cost."""
-    number = {}
-    for name, fn in fns.items():
-        jax.block_until_ready(fn(*args))
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        number[name] = max(1, int(sample / max(time.perf_counter() - t0, 1e-7)))
-    best = dict.fromkeys(fns, float("inf"))
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            for _ in range(number[name]):
-                out = fn(*args)
-            jax.block_until_ready(out)
-            best[name] = min(best[name], (time.perf_counter() - t0) / number[name])
-    return best
+def _rotation():
+    try:
+        from scipy.spatial.transform import Rotation
+    except ImportError:
+        return None
+    return Rotation
 
 
-def sample_set(n, spread, seed=0):
+def _quats(n, spread, seed=0):
+    """n unit quaternions (wxyz, float64) spread around a random centre."""
     rng = np.random.default_rng(seed)
+    centre = lie.SO3.exp(jnp.asarray(rng.normal(size=3)))
     omega = spread / np.sqrt(3.0) * rng.standard_normal((n, 3))
-    centre = Rotation.random(random_state=seed)
-    return centre * Rotation.from_rotvec(omega)
+    return np.array((centre @ lie.SO3.exp(jnp.asarray(omega))).wxyz)
 
 
-def to_so3(rot: Rotation, dtype) -> lie.SO3:
-    return lie.SO3(jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1), dtype))
+MEANS = {
+    "quaternion_mean": smoothing.quaternion_mean,
+    "chordal_mean": smoothing.chordal_mean,
+    "geodesic_mean": smoothing.geodesic_mean,
+    "robust_mean": smoothing.robust_mean,
+    "manton_mean": smoothing.manton_mean,
+}
 
 
-def wxyz(x):
-    return x.wxyz
-
-
-def bench_means(sizes, repeats, options=None):
-    """Times of jitted calls; `options`: the outer jit's compiler options (None: XLA's)."""
-
-    def jit(f):
-        return jax.jit(f, compiler_options=options or None)
-
-    def gauss_newton(r):  # the previous default solver (float64 tolerances: optimistix's)
-        tol = np.float64(lie.tolerance(r.dtype, "solve"))
-        return smoothing.geodesic_mean(r, solver=optx.GaussNewton(rtol=tol, atol=tol))
-
-    fns = {
-        "quaternion": jit(lambda r: wxyz(smoothing.quaternion_mean(r))),
-        "chordal": jit(lambda r: wxyz(smoothing.chordal_mean(r))),
-        "geodesic (Newton, default)": jit(lambda r: wxyz(smoothing.geodesic_mean(r))),
-        "geodesic (optimistix GN)": jit(lambda r: wxyz(gauss_newton(r))),
-        "robust (Huber IRLS)": jit(lambda r: wxyz(smoothing.robust_mean(r))),
-        "Manton iteration": jit(lambda r: wxyz(smoothing.manton_mean(r))),
-    }
-    rows = []
+def mean_rows(sizes, repeats):
+    Rotation = _rotation()
+    out = []
     for n in sizes:
-        rot = sample_set(n, 0.3)
-        for dtype in (jnp.float32, jnp.float64):
-            r = to_so3(rot, dtype)
-            timed = dict(fns)
-            if dtype == jnp.float64:
-                timed["scipy Rotation.mean"] = lambda _, rot=rot: rot.mean()
-            times = best_times(timed, r, repeats=repeats)
-            _, info = smoothing.geodesic_mean(r, return_info=True)
-            tol = np.float64(lie.tolerance(r.dtype, "solve"))
-            _, gn_info = smoothing.geodesic_mean(
-                r, solver=optx.GaussNewton(rtol=tol, atol=tol), return_info=True
-            )
-            steps = (int(info["num_steps"]), int(gn_info["num_steps"]))
-            rows.append((n, jnp.dtype(dtype).name, times, steps))
-    return rows
+        q = _quats(n, 0.3)
+        scipy_t = None
+        if Rotation is not None:
+            rot = Rotation.from_quat(np.roll(q, -1, axis=-1))
+            scipy_t = host_time(rot.mean, repeats=repeats)
+        for dtype in (np.float32, np.float64):
+            r = lie.SO3(jnp.asarray(q, dtype))
+            for name, fn in MEANS.items():
+                t = median_time(jax.jit(lambda x, fn=fn: fn(x).wxyz), r, repeats=repeats)
+                peer = scipy_t if name == "chordal_mean" and dtype == np.float64 else None
+                size = f"{sci(n)}, {np.dtype(dtype).name}"
+                out.append(row("means", name, size, t, {"scipy Rotation.mean": peer}))
+    return out
 
 
-def print_means(rows, label=""):
-    names = list(rows[0][2]) + (["scipy Rotation.mean"] if "scipy" not in rows[0][2] else [])
-    names = list(dict.fromkeys(names))
-    print(
-        f"\n### Averages of N rotations (RMS spread 0.3 rad), µs per call (best of the rounds){label}\n"
-    )
-    head = (
-        "| N | dtype | "
-        + " | ".join(names)
-        + " | geodesic / chordal | chordal / scipy | Newton passes | GN steps |"
-    )
-    print(head)
-    print("|" + "---|" * (head.count("|") - 1))
-    for n, dtype, times, (newton, gn) in rows:
-        cells = [f"{1e6 * times[k]:.0f}" if k in times else "–" for k in names]
-        ratio = times["geodesic (Newton, default)"] / times["chordal"]
-        scipy = times.get("scipy Rotation.mean")
-        vs_scipy = f"{times['chordal'] / scipy:.2f}×" if scipy else "–"
-        print(
-            f"| {n} | {dtype} | "
-            + " | ".join(cells)
-            + f" | {ratio:.1f}× | {vs_scipy} | {newton} | {gn} |"
-        )
+def _trajectory(t_len, seed):
+    rng = np.random.default_rng(seed)
+    walk = np.cumsum(0.01 * rng.standard_normal((t_len, 3)), axis=0)
+    noise = 0.02 * rng.standard_normal((t_len, 3))
+    r = lie.SO3.exp(jnp.asarray(walk)) @ lie.SO3.exp(jnp.asarray(noise))
+    return np.array(r.wxyz), walk
 
 
-def scipy_smooth_loop(quat_xyzw, kernel, count):
-    """The straightforward reference: one Rotation.mean per window (mode "nearest")."""
+def _scipy_loop(Rotation, quat_xyzw, kernel, count):
+    """One weighted Rotation.mean per window (mode "nearest"), over the first `count`."""
     t_len, h = len(quat_xyzw), len(kernel) // 2
     rots = Rotation.from_quat(quat_xyzw)
-    out = []
     for t in range(count):
         idx = np.clip(np.arange(t - h, t + h + 1), 0, t_len - 1)
-        out.append(rots[idx].mean(weights=kernel).as_quat())
-    return np.array(out)
+        rots[idx].mean(weights=kernel)
 
 
-def bench_smoothing(t_len, quick, repeats):
-    rng = np.random.default_rng(1)
-    walk = np.cumsum(0.01 * rng.standard_normal((t_len, 3)), axis=0)
-    noisy = Rotation.from_rotvec(walk) * Rotation.from_rotvec(
-        0.02 * rng.standard_normal((t_len, 3))
-    )
+def smoothing_rows(t_len, repeats):
+    Rotation = _rotation()
+    q, walk = _trajectory(t_len, 1)
     kernel = np.asarray(smoothing.binomial_kernel(5))
-    rows = []
-    count = 5000 if quick else t_len
-    t0 = time.perf_counter()
-    scipy_smooth_loop(noisy.as_quat(), kernel, count)
-    t_scipy = (time.perf_counter() - t0) * t_len / count
-    for dtype in (jnp.float32, jnp.float64):
-        r = to_so3(noisy, dtype)
+    loop = None
+    if Rotation is not None:
+        count = min(t_len, 5000)
+        t0 = time.perf_counter()
+        _scipy_loop(Rotation, np.roll(q, -1, axis=-1), kernel, count)
+        loop = (time.perf_counter() - t0) * t_len / count
+    out = []
+    size = f"T = {sci(t_len)}"
+    for dtype in (np.float32, np.float64):
+        r = lie.SO3(jnp.asarray(q, dtype))
         k = jnp.asarray(kernel, dtype)
         for method in ("quaternion", "chordal", "geodesic", "robust"):
             f = jax.jit(lambda x, k=k, m=method: smoothing.smooth(x, k, method=m).wxyz)
-            reps = repeats if method in ("quaternion", "chordal") else 3
-            rows.append((jnp.dtype(dtype).name, method, timeit(f, r, repeats=reps)))
-    return rows, t_scipy, count
-
-
-def print_smoothing(rows, t_scipy, t_len, count):
-    print(f"\n### Smoothing T = {t_len} poses, 5-tap binomial kernel, mode 'nearest'\n")
-    scaled = "" if count == t_len else f" (timed on {count} windows, scaled to T)"
-    print(f"scipy loop (one Rotation.mean per window): {t_scipy:.2f} s{scaled}\n")
-    print("| dtype | method | time (ms) | speed-up vs scipy loop |")
-    print("|---|---|---|---|")
-    for dtype, method, t in rows:
-        print(f"| {dtype} | {method} | {1e3 * t:.1f} | {t_scipy / t:.0f}× |")
-
-
-def bench_time(t_len, repeats):
-    """(rows, selection timings): the time-aware path against the kernel path."""
+            t = median_time(f, r, repeats=repeats)
+            out.append(
+                row(
+                    "smoothing",
+                    f"smooth, {method}",
+                    f"{size}, {np.dtype(dtype).name}",
+                    t,
+                    {"scipy loop": loop},
+                )
+            )
+    # The time-aware path: concrete times on the host, so not one jitted program.
     rng = np.random.default_rng(2)
-    walk = np.cumsum(0.01 * rng.standard_normal((t_len, 3)), axis=0)
-    rot = Rotation.from_rotvec(walk) * Rotation.from_rotvec(0.02 * rng.standard_normal((t_len, 3)))
     times = 1.7e9 + 0.01 * (np.arange(t_len) + 0.1 * rng.random(t_len))
     sigma = 0.01 * 2 / 3  # radius 3σ = 2 steps: 5-sample windows
-    kernel = np.exp(-0.5 * (np.arange(-2, 3) * 0.01 / sigma) ** 2)
-    rows = []
-    for dtype in (jnp.float32, jnp.float64):
-        r = to_so3(rot, dtype)
-        k = jnp.asarray(kernel, dtype)
-        for method in ("quaternion", "chordal", "geodesic"):
-            reps = repeats if method != "geodesic" else 3
-            f_k = jax.jit(lambda x, k=k, m=method: smoothing.smooth(x, k, method=m).wxyz)
-            t_k = timeit(f_k, r, repeats=reps)
-            try:
-                t_t = timeit(
-                    lambda x, m=method: (
-                        smoothing.smooth(x, times=times, sigma=sigma, method=m).wxyz
-                    ),
-                    r,
-                    repeats=reps,
-                )
-            except ValueError as e:  # a refusal is reported, not hidden
-                t_t = float("nan")
-                print(f"{jnp.dtype(dtype).name} time-aware {method}: refused ({str(e)[:60]}…)")
-            rows.append((jnp.dtype(dtype).name, method, t_k, t_t))
-    n = 3000
-    r = lie.SE3(to_so3(rot[:n], jnp.float64), jnp.asarray(walk[:n]))
-    t0 = time.perf_counter()
-    smoothing.select_sigma(r, times[:n])
-    first = time.perf_counter() - t0
-    warm = timeit(lambda x: smoothing.select_sigma(x, times[:n]).sigma_rotation, r, repeats=repeats)
-    return rows, (n, first, warm)
-
-
-def print_time(rows, sel, t_len):
-    print(f"\n### Time-aware smoothing, T = {t_len} at 100 Hz (jittered), 5-sample windows\n")
-    print("| dtype | method | kernel path (ms) | time-aware (ms) | ratio |")
-    print("|---|---|---|---|---|")
-    for dtype, method, t_k, t_t in rows:
-        print(f"| {dtype} | {method} | {1e3 * t_k:.1f} | {1e3 * t_t:.1f} | {t_t / t_k:.2f}× |")
-    n, first, warm = sel
-    print(
-        f"\nselect_sigma, T = {n} SE3 poses, 14 candidates: first call {first:.2f} s "
-        f"(compilation included), warm {1e3 * warm:.0f} ms"
+    for method in ("quaternion", "chordal", "geodesic"):
+        r = lie.SO3(jnp.asarray(q))
+        t = median_time(
+            lambda x, m=method: smoothing.smooth(x, times=times, sigma=sigma, method=m).wxyz,
+            r,
+            repeats=repeats,
+        )
+        out.append(row("smoothing", f"smooth(times=, sigma=), {method}", f"{size}, float64", t))
+    n = min(3000, t_len)
+    poses = lie.SE3(lie.SO3(jnp.asarray(q[:n])), jnp.asarray(walk[:n]))
+    t = median_time(
+        lambda x: smoothing.select_sigma(x, times[:n]).sigma_rotation,
+        poses,
+        repeats=max(3, repeats // 2),
     )
+    out.append(row("smoothing", "select_sigma (SE3)", f"T = {n}, float64", t))
+    return out
+
+
+def rows(quick: bool = False) -> list[dict]:
+    repeats = 5 if quick else 15
+    sizes = (100, 1000) if quick else (100, 10_000)
+    t_len = 10_000 if quick else 100_000
+    return mean_rows(sizes, repeats) + smoothing_rows(t_len, max(3, repeats // 2))
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer repeats, short scipy loop")
-    parser.add_argument("--part", choices=["all", "means", "smooth", "time"], default="all")
+    parser.add_argument("--quick", action="store_true", help="small sizes, few repeats")
     args = parser.parse_args(argv)
-    repeats = 5 if args.quick else 20
-    print(
-        f"jax {jax.__version__}, {platform.processor() or platform.machine()}, "
-        f"{jax.devices()[0].platform}; one run; load average {os.getloadavg()[0]:.2f}"
-    )
-    t_len = 100_000
-    if args.part in ("all", "means"):
-        print_means(bench_means([100, 10_000], repeats), ", jitted with XLA's defaults")
-        options = lie.compilation.solver_options()
-        if options:
-            label = f", jitted with lie.compilation.solver_options() = {options}"
-            print_means(bench_means([100, 10_000], repeats, options), label)
-    if args.part in ("all", "smooth"):
-        rows, t_scipy, count = bench_smoothing(t_len, args.quick, repeats)
-        print_smoothing(rows, t_scipy, t_len, count)
-    if args.part in ("all", "time"):
-        rows, sel = bench_time(t_len, repeats)
-        print_time(rows, sel, t_len)
-    print(f"\nload average after: {os.getloadavg()[0]:.2f}")
+    print_rows(rows(args.quick))
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -1,7 +1,8 @@
 """First call (cold: fresh process, no compilation cache) vs warm call of each public entry point.
 
 Run:  python examples/benchmarks/compile_times.py            (every entry point, 3 cold runs)
-      python examples/benchmarks/compile_times.py --quick    (1 cold run each)
+      python examples/benchmarks/compile_times.py --quick    (every sixth, 1 cold run)
+      python examples/benchmarks/compile_times.py --main-job (also the whole main job)
       python examples/benchmarks/compile_times.py --only fit_bspline smooth
       python examples/benchmarks/compile_times.py --classic-emitter   (the examples' setting)
 
@@ -9,11 +10,11 @@ Each entry point runs in its own fresh Python process with JAX's persistent comp
 cache off, so its first call pays tracing and compilation exactly as a new user's first
 call does. The setup (imports, data) is not timed. Printed: the median over the cold runs
 of the first call (wall and CPU seconds of the process: the CPU time is less sensitive to
-other load on a shared machine) and of the second (warm) call, and the load average when
-the run ended. XLA's default CPU code generator is used unless ``--classic-emitter`` adds
-``--xla_cpu_use_fusion_emitters=false`` to XLA_FLAGS (what the examples do on jaxlib 0.10).
-The target of the latency issue is a first call within 1 s for every public map, spline
-build and evaluation and mean (fit_bspline: 3 s, warm run included).
+other load on a shared machine) and of the second (warm) call. XLA's default CPU code
+generator is used unless ``--classic-emitter`` adds ``--xla_cpu_use_fusion_emitters=false``
+to XLA_FLAGS (what the examples do on jaxlib 0.10).
+The target: a first call within 1 s for every public map, spline build and evaluation
+and mean (fit_bspline: 3 s, its run included).
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ import textwrap
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import fmt_time, print_rows, row  # noqa: E402
 
 COMMON = """
 import time, json, sys
@@ -140,6 +143,18 @@ ENTRIES: dict[str, tuple[str, str]] = {
 CLASSIC_EMITTER = "--xla_cpu_use_fusion_emitters=false"
 
 
+def child_env(classic: bool = False) -> dict:
+    """A cold child's environment: no compilation cache; an outer PYTHONPATH (another
+    source tree, see report.py --tree) comes before this checkout."""
+    env = dict(os.environ)
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [env.get("PYTHONPATH"), str(ROOT)]))
+    if classic:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + CLASSIC_EMITTER).strip()
+    return env
+
+
 def _child(name: str, classic: bool) -> dict:
     setup, call = ENTRIES[name]
     code = (
@@ -152,48 +167,89 @@ t0 = time.perf_counter(); jax.block_until_ready({call}); warm = time.perf_counte
 print(json.dumps({{"first": first, "cpu": cpu, "warm": warm}}))
 """
     )
-    env = dict(os.environ)
-    env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    if classic:
-        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + CLASSIC_EMITTER).strip()
     out = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env=child_env(classic),
+        capture_output=True,
+        text=True,
     )
     if out.returncode != 0:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else "failed"}
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _median(values):
+    return sorted(values)[len(values) // 2]
+
+
+def rows(quick: bool = False, runs: int = 3, only=None, classic: bool = False) -> list[dict]:
+    """One row per entry point: the first call (median over cold processes), its CPU time
+    and the warm (second) call."""
+    runs = 1 if quick else runs
+    names = [n for n in ENTRIES if not only or any(s in n for s in only)]
+    if quick and not only:
+        names = names[::6]  # every sixth entry point
+    out = []
+    for name in names:
+        results = [_child(name, classic) for _ in range(runs)]
+        errors = [r["error"] for r in results if "error" in r]
+        if errors:
+            out.append(row("latency", name, "", None, error=errors[0][:80]))
+            continue
+        first = _median([r["first"] for r in results])
+        cpu = _median([r["cpu"] for r in results])
+        warm = _median([r["warm"] for r in results])
+        out.append(
+            row(
+                "latency",
+                name,
+                "",
+                first,
+                **{"first call, CPU": fmt_time(cpu), "warm call": fmt_time(warm)},
+            )
+        )
+    return out
+
+
+def main_job_rows(quick: bool = False, runs: int = 3) -> list[dict]:
+    """The main job, ``examples/smooth_trajectory.py --no-cache``, as a whole cold process
+    (imports, data, select_sigma, smoothing, the B-spline fit and the figure)."""
+    import tempfile
+    import time
+
+    runs = 1 if quick else runs
+    times = []
+    with tempfile.TemporaryDirectory() as out_dir:
+        cmd = [sys.executable, str(ROOT / "examples" / "smooth_trajectory.py"), "--no-cache"]
+        cmd += ["--out", out_dir] + (["--quick"] if quick else [])
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, cwd=ROOT, env=child_env(), capture_output=True, text=True)
+            times.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                err = proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
+                return [row("latency", "main job", "", None, error=err[:80])]
+    op = "main job: examples/smooth_trajectory.py --no-cache" + (" --quick" if quick else "")
+    return [row("latency", op, "whole process", _median(times))]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="one cold run per entry point")
+    p.add_argument("--quick", action="store_true", help="one cold run of every sixth entry")
     p.add_argument("--runs", type=int, default=3, help="cold runs per entry point")
     p.add_argument("--only", nargs="*", help="substrings of entry point names to run")
+    p.add_argument("--main-job", action="store_true", help="also time the main job")
     p.add_argument(
         "--classic-emitter",
         action="store_true",
         help=f"add {CLASSIC_EMITTER} to XLA_FLAGS (XLA's classic CPU code generator)",
     )
     args = p.parse_args()
-    runs = 1 if args.quick else args.runs
-    names = [n for n in ENTRIES if not args.only or any(s in n for s in args.only)]
-    setting = "classic CPU emitter" if args.classic_emitter else "XLA default flags"
-    print(f"XLA: {setting}, load average at the start: {os.getloadavg()[0]:.2f}\n")
-    print("| entry point | first call [s] | first call, CPU [s] | warm call [s] | runs |")
-    print("|---|---|---|---|---|")
-    for name in names:
-        results = [_child(name, args.classic_emitter) for _ in range(runs)]
-        errors = [r["error"] for r in results if "error" in r]
-        if errors:
-            print(f"| {name} | error: {errors[0][:60]} | | | |")
-            continue
-        first = sorted(r["first"] for r in results)[len(results) // 2]
-        cpu = sorted(r["cpu"] for r in results)[len(results) // 2]
-        warm = sorted(r["warm"] for r in results)[len(results) // 2]
-        print(f"| {name} | {first:.3f} | {cpu:.3f} | {warm:.4f} | {runs} |", flush=True)
-    print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
+    out = rows(args.quick, args.runs, args.only, args.classic_emitter)
+    if args.main_job:
+        out += main_job_rows(args.quick, args.runs)
+    print_rows(out)
 
 
 if __name__ == "__main__":
