@@ -4,16 +4,19 @@ Conventions: Hamilton quaternions stored scalar first (``wxyz``) with w ≥ 0 on
 SO(3) tangent = rotation vector ω; SE(3) twist ξ = (v, ω), translation first; right
 perturbations R exp(δ); batch axes lead and broadcast like numpy.
 
-Layers, bottom up: `lie.quaternion` and `lie.kinematics` (raw-array kernels, the only
-place where quaternion and rotation-vector arithmetic is written), the groups `SO3` and
-`SE3` (one abstract base, `lie.Group`), `lie.manifold` (retractions for optimisers),
-`lie.checks` (validation), `lie.euler` (Euler-angle kernels), `lie.interop` (scipy and
-jaxlie conversions), `lie.io` (trajectory files) and `lie.align` (comparison);
+Layers, bottom up: `lie.arrays` (dtypes, input conversion, batch shapes), `lie.quaternion`
+and `lie.kinematics` (raw-array kernels, the only place where quaternion and
+rotation-vector arithmetic is written), the groups `SO3` and `SE3` (one abstract base,
+`lie.Group`) with the similarity `lie.sim3.Sim3` beside them, `lie.manifold` (retractions
+for optimisers), `lie.checks` (validation), `lie.euler` (Euler-angle kernels),
+`lie.interop` (scipy and jaxlie conversions), `lie.trajectory` (timestamped poses),
+`lie.io` (trajectory files), `lie.align` and `lie.metrics` (comparison);
 `lie.compilation` makes every compiled function of the packages.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
+from . import arrays as arrays
 from . import checks as checks
 from . import compilation as compilation
 from . import euler as euler
@@ -51,6 +54,7 @@ __all__ = [
     "SE3",
     "SO3",
     "Group",
+    "arrays",
     "checks",
     "compilation",
     "concatenate",

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import checks
+from . import arrays, checks
 
 G = TypeVar("G", bound="Group")
 
@@ -172,11 +172,11 @@ class Group(eqx.Module):
     def broadcast_to(self: G, batch_shape: tuple[int, ...]) -> G:
         """The batch broadcast to `batch_shape` (like ``numpy.broadcast_to``)."""
         shape = tuple(batch_shape)
-        checks.broadcast_batch("self", self.batch_shape, "batch_shape", shape)
+        arrays.broadcast_batch("self", self.batch_shape, "batch_shape", shape)
         return self._map_leaves(lambda x: jnp.broadcast_to(x, (*shape, x.shape[-1])))
 
     def _broadcast_pair(self: G, other: G, names: tuple[str, str]) -> tuple[G, G]:
-        shape = checks.broadcast_batch(names[0], self.batch_shape, names[1], other.batch_shape)
+        shape = arrays.broadcast_batch(names[0], self.batch_shape, names[1], other.batch_shape)
         a = self if self.batch_shape == shape else self.broadcast_to(shape)
         b = other if other.batch_shape == shape else other.broadcast_to(shape)
         return a, b
@@ -243,8 +243,8 @@ class Group(eqx.Module):
         Returns:
             The transformed points, shape (*broadcast(batch, pbatch), 3).
         """
-        p = checks.check_finite(checks.as_float_array(points, "points", (3,)), "points")
-        shape = checks.broadcast_batch("self", self.batch_shape, "points", p.shape[:-1])
+        p = checks.check_finite(arrays.as_float_array(points, "points", (3,)), "points")
+        shape = arrays.broadcast_batch("self", self.batch_shape, "points", p.shape[:-1])
         g = self if self.batch_shape == shape else self.broadcast_to(shape)
         return g._apply(jnp.broadcast_to(p, (*shape, 3)).astype(jnp.result_type(p, self.dtype)))
 
@@ -369,7 +369,7 @@ def _check_index(index: tuple, shape: tuple[int, ...], what: str) -> None:
         if _is_bool_mask(i):
             axis += int(np.ndim(i))
             continue
-        if isinstance(i, slice) or not checks.is_concrete(i):
+        if isinstance(i, slice) or not arrays.is_concrete(i):
             axis += 1
             continue
         if isinstance(i, numbers.Integral) or (

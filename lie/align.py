@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import checks
+from . import arrays, checks
 from . import quaternion as quat
 from ._base import Group
 from ._numerics import tolerance
@@ -356,8 +356,8 @@ def _umeyama_core(xp: Any, x: Any, y: Any, w: Any, with_scale: bool):
 
 
 def _points_and_weights(source: Any, target: Any, weights: Any) -> tuple[Array, Array, Array]:
-    x = checks.as_float_array(source, "source", (3,))
-    y = checks.as_float_array(target, "target", (3,))
+    x = arrays.as_float_array(source, "source", (3,))
+    y = arrays.as_float_array(target, "target", (3,))
     if x.ndim != 2 or x.shape != y.shape:
         raise ValueError(
             f"`source` and `target` must both have shape (N, 3), got {x.shape} and {y.shape}"
@@ -367,14 +367,14 @@ def _points_and_weights(source: Any, target: Any, weights: Any) -> tuple[Array, 
     if weights is None:
         w: Any = np.ones(x.shape[:1], np.dtype(dtype))  # a constant: no program of its own
     else:
-        w = checks.as_float_array(weights, "weights").astype(dtype)
+        w = arrays.as_float_array(weights, "weights").astype(dtype)
         if w.shape != x.shape[:1]:
             raise ValueError(f"`weights` must have shape ({x.shape[0]},), got {w.shape}")
-        if checks.is_concrete(w):
+        if arrays.is_concrete(w):
             wn = np.asarray(w)
             if not np.all(np.isfinite(wn) & (wn >= 0)) or not wn.sum() > 0:
                 raise ValueError("`weights` must be finite, non-negative and not all zero")
-    if not checks.is_concrete(w):
+    if not arrays.is_concrete(w):
         # Traced weights cannot raise: negative ones, or all zero, make the whole fit NaN.
         w = jnp.where(jnp.all(w >= 0) & (jnp.sum(w) > 0), w, jnp.nan)
     x = checks.check_finite(x, "source")
@@ -386,7 +386,7 @@ def _check_fit(d: Array, x: Array, n_min: int, what: str) -> None:
     """Concrete input: refuses coincident points, warns when the rotation is undetermined."""
     if x.shape[0] < n_min:
         raise ValueError(f"{what} needs at least {n_min} point pairs, got {x.shape[0]}")
-    if not checks.is_concrete(d):
+    if not arrays.is_concrete(d):
         return
     dn = np.asarray(d)
     if not np.all(np.isfinite(dn)):
@@ -444,7 +444,7 @@ def _fit(x: Array, y: Array, w: Array, g: Array, method: str):
 def _run_fit(x: Array, y: Array, w: Array, g: Array, method: str):
     """`_fit`, with concrete points padded by zero-weight rows to a size class (one
     compilation for similar lengths); traced points go straight in."""
-    if not all(checks.is_concrete(a) for a in (x, y, w, g)):
+    if not all(arrays.is_concrete(a) for a in (x, y, w, g)):
         return _fit(x, y, w, g, method)
     size = bucket_size(x.shape[0])
     zero = np.zeros(3, x.dtype)
@@ -485,13 +485,13 @@ class Sim3(eqx.Module):
     def __init__(self, rotation: SO3, translation: Any, scale: Any = 1.0):
         if not isinstance(rotation, SO3) or rotation.batch_shape != ():
             raise ValueError("`rotation` must be an SO3 of batch shape ()")
-        t = checks.as_float_array(translation, "translation", (3,))
+        t = arrays.as_float_array(translation, "translation", (3,))
         if t.shape != (3,):
             raise ValueError(f"`translation` must have shape (3,), got {t.shape}")
-        s = checks.as_float_array(scale, "scale")
+        s = arrays.as_float_array(scale, "scale")
         if s.shape != ():
             raise ValueError(f"`scale` must be a scalar, got shape {s.shape}")
-        if checks.is_concrete(s):
+        if arrays.is_concrete(s):
             if not float(s) > 0:
                 raise ValueError(f"`scale` must be positive, got {float(s)}")
         else:
@@ -525,7 +525,7 @@ class Sim3(eqx.Module):
     def apply(self, points: Any) -> Float[Array, "*batch 3"]:
         """s R p + t for points of shape (*batch, 3)."""
         self._checked()
-        p = checks.as_float_array(points, "points", (3,))
+        p = arrays.as_float_array(points, "points", (3,))
         p = checks.check_finite(p, "points")
         q = jnp.broadcast_to(self.rotation.wxyz, (*p.shape[:-1], 4))
         return self.scale * quat.rotate(q, p) + jnp.broadcast_to(self.translation, p.shape)
@@ -554,7 +554,7 @@ class Sim3(eqx.Module):
         checks.check_group(poses, "poses")
         q, t = poses.rotation.wxyz, poses.translation
         args = (self.rotation.wxyz, self.translation, self.scale)
-        concrete = all(checks.is_concrete(a) for a in (q, t, *args))
+        concrete = all(arrays.is_concrete(a) for a in (q, t, *args))
         if concrete and len(poses.batch_shape) == 1:
             rows = [np.asarray(q), np.asarray(t)]
             fills = [np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)]
@@ -579,7 +579,7 @@ class Sim3(eqx.Module):
         return jnp.concatenate([top, jnp.asarray([[0.0, 0.0, 0.0, 1.0]], top.dtype)], axis=0)
 
     def __repr__(self) -> str:
-        if not checks.is_concrete(self.scale):
+        if not arrays.is_concrete(self.scale):
             return "Sim3(traced)"
         angle = np.rad2deg(float(quat.angle(self.rotation.wxyz)))
         t = np.asarray(self.translation, np.float64).round(4).tolist()
@@ -661,10 +661,10 @@ def align(
         return Sim3(SO3(q), t, jnp.ones((), dtype))
     x: Any = est.translation
     y: Any = ref.translation
-    w_all: Any = None if weights is None else checks.as_float_array(weights, "weights")
+    w_all: Any = None if weights is None else arrays.as_float_array(weights, "weights")
     if w_all is not None and w_all.shape != (total,):
         raise ValueError(f"`weights` must have shape ({total},), got {w_all.shape}")
-    if all(checks.is_concrete(a) for a in (x, y, w_all)):
+    if all(arrays.is_concrete(a) for a in (x, y, w_all)):
         # Host slices: an eager JAX slice would compile for every new length.
         x, y = np.asarray(x, dtype)[:count], np.asarray(y, dtype)[:count]
         w_all = None if w_all is None else np.asarray(w_all)
@@ -675,10 +675,10 @@ def align(
     if method == "4dof":
         if count < 2:
             raise ValueError(f"a 4-DoF alignment needs at least 2 pose pairs, got {count}")
-        g = checks.as_float_array(gravity, "gravity", (3,)).astype(dtype)
+        g = arrays.as_float_array(gravity, "gravity", (3,)).astype(dtype)
         if g.shape != (3,):
             raise ValueError(f"`gravity` must have shape (3,), got {g.shape}")
-        if checks.is_concrete(g):
+        if arrays.is_concrete(g):
             g_norm = float(np.linalg.norm(np.asarray(g, np.float64)))
             if not (np.isfinite(g_norm) and g_norm > 0):
                 raise ValueError(f"`gravity` must be a finite non-zero vector, got {g}")

@@ -39,12 +39,18 @@ leave validation on around code with collectives: a check that fails on one devi
 that device's program, the others wait at the next collective and XLA aborts the process
 after its rendezvous timeout. Validate the global arrays before `shard_map` and trace the
 body inside ``validation(False)`` (as `smoothing.smooth_sharded` does).
+
+The trace-time array utilities (`as_float_array`, `broadcast_batch`, `default_float`,
+`is_concrete`, `det3`) live in `lie.arrays`; they are re-exported here under their old
+names so that ``lie.checks.as_float_array`` and the like keep working.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -52,6 +58,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._numerics import tolerance
+from .arrays import as_float_array as as_float_array
+from .arrays import broadcast_batch as broadcast_batch
+from .arrays import default_float as default_float
+from .arrays import det3 as det3
+from .arrays import is_concrete as is_concrete
 
 Array = jax.Array
 
@@ -120,70 +131,6 @@ def default_atol(dtype) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-# Trace-time input handling (shapes and dtypes; always on, free at run time).
-
-
-def is_concrete(x) -> bool:
-    """True when `x` holds values now (not a tracer inside jit, vmap or grad)."""
-    return not isinstance(x, jax.core.Tracer)
-
-
-def default_float(dtype=None):
-    """The float dtype to use when the caller gave none (float64 only if x64 is on)."""
-    return jnp.result_type(float) if dtype is None else jnp.dtype(dtype)
-
-
-def as_float_array(x, name: str, trailing: tuple[int, ...] = ()) -> Array:
-    """Converts `x` to a floating JAX array and checks its trailing dimensions.
-
-    Arguments:
-        x: array-like input.
-        name: the argument's name, used in error messages.
-        trailing: the required trailing shape, e.g. ``(3,)`` or ``(3, 3)``.
-
-    Returns:
-        `x` as a JAX array. Integer and boolean input is promoted to the default float
-        dtype; floating input keeps its dtype.
-
-    Raises:
-        ValueError: if the trailing shape is wrong or the dtype is not real numeric.
-    """
-    if isinstance(x, jax.Array) or (hasattr(x, "shape") and hasattr(x, "dtype")):
-        dtype = np.dtype(x.dtype)
-    else:
-        try:
-            x = np.asarray(x)
-        except Exception as e:  # ragged lists and the like
-            raise ValueError(f"`{name}` could not be converted to an array: {e}") from None
-        dtype = x.dtype
-    if dtype.kind in "biu":
-        x = jnp.asarray(x, dtype=jnp.result_type(float))
-    elif dtype.kind == "f":
-        x = jnp.asarray(x)
-    else:
-        raise ValueError(
-            f"`{name}` must have a real floating (or integer) dtype, got {dtype} "
-            f"with shape {tuple(np.shape(x))}"
-        )
-    k = len(trailing)
-    if x.ndim < k or tuple(x.shape[x.ndim - k :]) != tuple(trailing):
-        want = "(..., " + ", ".join(str(d) for d in trailing) + ")"
-        raise ValueError(f"`{name}` must have shape {want}, got shape {tuple(x.shape)}")
-    return x
-
-
-def broadcast_batch(name_a: str, shape_a: tuple, name_b: str, shape_b: tuple) -> tuple:
-    """Broadcasts two batch shapes like numpy, or raises a ValueError that names both."""
-    try:
-        return tuple(np.broadcast_shapes(tuple(shape_a), tuple(shape_b)))
-    except ValueError:
-        raise ValueError(
-            f"batch shapes do not broadcast: `{name_a}` has batch shape {tuple(shape_a)} "
-            f"and `{name_b}` has batch shape {tuple(shape_b)}"
-        ) from None
-
-
-# ---------------------------------------------------------------------------------------
 # Machinery: `bad` is a boolean array of the batch shape; report its first True entry.
 
 
@@ -226,11 +173,26 @@ def _float(x) -> Array:
     return x if jnp.issubdtype(x.dtype, jnp.inexact) else x.astype(jnp.result_type(float))
 
 
+def _array_check(check: Callable[..., None]) -> Callable[..., Any]:
+    """A check of one array: while validation is off it only returns its input; when on,
+    `check` receives the input as a float array and reports through `_report`. The input
+    is returned unchanged (the same object) either way."""
+
+    @functools.wraps(check)
+    def wrapper(x, /, *args, **kwargs):
+        if is_enabled():
+            check(_float(x), *args, **kwargs)
+        return x
+
+    return wrapper
+
+
 # ---------------------------------------------------------------------------------------
 # Checks. Each returns its input unchanged (the same object), so a hook is one line:
 # ``x = checks.check_finite(x, "x")``.
 
 
+@_array_check
 def check_finite(x, name: str = "x"):
     """Reports the first non-finite (NaN or ±inf) element of `x`.
 
@@ -241,13 +203,10 @@ def check_finite(x, name: str = "x"):
     Returns:
         `x`, unchanged.
     """
-    if not is_enabled():
-        return x
-    a = _float(x)
-    _report(a, ~jnp.isfinite(a), 0, name, "is not finite")
-    return x
+    _report(x, ~jnp.isfinite(x), 0, name, "is not finite")
 
 
+@_array_check
 def check_unit_quaternion(q, name: str = "wxyz", atol: float | None = None):
     """Reports the first quaternion that is non-finite or whose norm is not 1 ± `atol`.
 
@@ -259,16 +218,13 @@ def check_unit_quaternion(q, name: str = "wxyz", atol: float | None = None):
     Returns:
         `q`, unchanged.
     """
-    if not is_enabled():
-        return q
-    a = _float(q)
-    tol = default_atol(a.dtype) if atol is None else atol
-    norm = jnp.sqrt(jnp.sum(a * a, axis=-1))
+    tol = default_atol(q.dtype) if atol is None else atol
+    norm = jnp.sqrt(jnp.sum(q * q, axis=-1))
     bad = ~(jnp.abs(norm - 1.0) <= tol)  # NaN compares False, so NaN counts as bad
-    _report(a, bad, 1, name, f"is not a finite unit quaternion (tolerance {tol:.1e})")
-    return q
+    _report(q, bad, 1, name, f"is not a finite unit quaternion (tolerance {tol:.1e})")
 
 
+@_array_check
 def check_nonzero_quaternion(q, name: str = "wxyz"):
     """Reports the first quaternion that is non-finite or zero (cannot be normalised).
 
@@ -279,21 +235,9 @@ def check_nonzero_quaternion(q, name: str = "wxyz"):
     Returns:
         `q`, unchanged.
     """
-    if not is_enabled():
-        return q
-    a = _float(q)
     # No squared norm (it overflows for components above ~1e154, which normalise fine).
-    bad = jnp.all(a == 0, axis=-1) | jnp.any(~jnp.isfinite(a), axis=-1)
-    _report(a, bad, 1, name, "is not a finite non-zero quaternion")
-    return q
-
-
-def det3(m: Array) -> Array:
-    """Determinants of (*, 3, 3) matrices by cofactors (fuses; no LU library call)."""
-    a, b, c = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    d, e, f = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    g, h, i = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    bad = jnp.all(q == 0, axis=-1) | jnp.any(~jnp.isfinite(q), axis=-1)
+    _report(q, bad, 1, name, "is not a finite non-zero quaternion")
 
 
 def non_rotation_mask(m: Array, tol: float, project: bool) -> Array:
@@ -326,6 +270,7 @@ def non_rotation_mask(m: Array, tol: float, project: bool) -> Array:
     return ~ok
 
 
+@_array_check
 def check_rotation_matrix(
     m, name: str = "matrix", atol: float | None = None, orthogonal: bool = True
 ):
@@ -342,14 +287,10 @@ def check_rotation_matrix(
     Returns:
         `m`, unchanged.
     """
-    if not is_enabled():
-        return m
-    a = _float(m)
-    tol = tolerance(a.dtype, "rotation_matrix") if atol is None else atol
-    bad = non_rotation_mask(a, tol, project=not orthogonal)
+    tol = tolerance(m.dtype, "rotation_matrix") if atol is None else atol
+    bad = non_rotation_mask(m, tol, project=not orthogonal)
     what = f"(MᵀM = I ± {tol:.1e}, det > 0)" if orthogonal else "(finite, det > 0)"
-    _report(a, bad, 2, name, f"is not a rotation matrix {what}")
-    return m
+    _report(m, bad, 2, name, f"is not a rotation matrix {what}")
 
 
 def check_group(g: Any, name: str = "g"):
@@ -379,6 +320,7 @@ def check_group(g: Any, name: str = "g"):
     return g
 
 
+@_array_check
 def check_sorted(t, name: str = "times", strict: bool = True):
     """Reports non-finite entries and the first out-of-order step along the last axis.
 
@@ -391,15 +333,11 @@ def check_sorted(t, name: str = "times", strict: bool = True):
         `t`, unchanged. The reported index is that of the first element that is
         non-finite or not greater than (if not `strict`: less than) its predecessor.
     """
-    if not is_enabled():
-        return t
-    a = _float(t)
-    bad = ~jnp.isfinite(a)
-    if a.ndim > 0 and a.shape[-1] >= 2:
-        step = a[..., 1:] - a[..., :-1]
+    bad = ~jnp.isfinite(t)
+    if t.ndim > 0 and t.shape[-1] >= 2:
+        step = t[..., 1:] - t[..., :-1]
         down = ~(step > 0) if strict else ~(step >= 0)
         # Pad with False in front so that the index is the one of t[..., k + 1].
         bad = bad | jnp.concatenate([jnp.zeros_like(down[..., :1]), down], axis=-1)
     order = "strictly increasing" if strict else "sorted"
-    _report(a, bad, 0, name, f"is not finite and {order} (first bad element)")
-    return t
+    _report(t, bad, 0, name, f"is not finite and {order} (first bad element)")

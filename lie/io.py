@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import checks
+from . import arrays
 from . import quaternion as quat
 from ._padding import call_padded
 from .compilation import kernel
@@ -557,7 +557,7 @@ def _derived_report(report: TrajectoryReport, t: np.ndarray, note: str) -> Traje
 
 
 def _check_dtype(dtype: Any) -> Any:
-    dtype = checks.default_float(dtype)
+    dtype = arrays.default_float(dtype)
     if not jnp.issubdtype(dtype, jnp.floating):
         raise ValueError(
             f"`dtype` must be a floating dtype (float32 or float64), got {dtype}: integer "

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
+from .arrays import Matrix, Vector
 from .compilation import kernel
 
 __all__ = [
@@ -38,9 +39,6 @@ __all__ = [
     "left_jacobian",
     "left_jacobian_inverse",
 ]
-
-Vector = Float[Array, "*batch 3"]
-Matrix = Float[Array, "*batch 3 3"]
 
 
 @kernel

@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from . import checks
+from . import arrays
 from . import quaternion as quat
 from ._base import Group
 from .compilation import kernel
@@ -56,8 +56,8 @@ def _is_group(x: Any) -> bool:
 
 def _retract(g: Group, delta: Any, name: str) -> Group:
     """g exp(δ) with the batch shapes broadcast, without renormalising or validating."""
-    d = checks.as_float_array(delta, name, (g.tangent_dim,))
-    shape = checks.broadcast_batch("g", g.batch_shape, name, d.shape[:-1])
+    d = arrays.as_float_array(delta, name, (g.tangent_dim,))
+    shape = arrays.broadcast_batch("g", g.batch_shape, name, d.shape[:-1])
     dtype = jnp.result_type(g.dtype, d.dtype)
     g = g if g.batch_shape == shape else g.broadcast_to(shape)
     d = jnp.broadcast_to(d, (*shape, g.tangent_dim)).astype(dtype)

@@ -15,7 +15,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
-from . import checks
+from . import arrays, checks
 from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
@@ -66,7 +66,7 @@ class SE3(Group):
     def __init__(self, rotation: SO3, translation: Any):
         if not isinstance(rotation, SO3):
             raise ValueError(f"`rotation` must be an SO3, got {type(rotation).__name__}")
-        t = checks.as_float_array(translation, "translation", (3,))
+        t = arrays.as_float_array(translation, "translation", (3,))
         if tuple(t.shape[:-1]) != rotation.batch_shape:
             raise ValueError(
                 f"`rotation` has batch shape {rotation.batch_shape} but `translation` has "
@@ -173,8 +173,8 @@ class SE3(Group):
         """
         if not isinstance(rotation, SO3):
             raise ValueError(f"`rotation` must be an SO3, got {type(rotation).__name__}")
-        t = checks.as_float_array(translation, "translation", (3,))
-        shape = checks.broadcast_batch(
+        t = arrays.as_float_array(translation, "translation", (3,))
+        shape = arrays.broadcast_batch(
             "rotation", rotation.batch_shape, "translation", t.shape[:-1]
         )
         dtype = jnp.result_type(rotation.dtype, t.dtype)
@@ -191,7 +191,7 @@ class SE3(Group):
     @classmethod
     def from_translation(cls, translation: Any) -> SE3:
         """The pure translation (I, t); `translation` of shape (*batch, 3)."""
-        t = checks.as_float_array(translation, "translation", (3,))
+        t = arrays.as_float_array(translation, "translation", (3,))
         return cls._wrap(SO3.identity(t.shape[:-1], t.dtype).wxyz, t)
 
     @classmethod
@@ -211,8 +211,8 @@ class SE3(Group):
                 ``"rotation_matrix"`` tolerance) or whose rotation block is refused. Under
                 `jit` the last row is not read.
         """
-        m = checks.as_float_array(matrix, "matrix", (4, 4))
-        if checks.is_concrete(m):
+        m = arrays.as_float_array(matrix, "matrix", (4, 4))
+        if arrays.is_concrete(m):
             _refuse_bad_last_row(np.asarray(m))
         r = SO3.from_matrix(m[..., :3, :3], project=project)
         return cls._wrap(r.wxyz, m[..., :3, 3])
@@ -283,7 +283,7 @@ class SE3(Group):
         Returns:
             An `SE3` of batch shape (*batch,).
         """
-        xi = checks.check_finite(checks.as_float_array(xi, "xi", (6,)), "xi")
+        xi = checks.check_finite(arrays.as_float_array(xi, "xi", (6,)), "xi")
         return cls._exp(xi)
 
     @classmethod
@@ -437,7 +437,7 @@ def se3_left_jacobian(xi: Any) -> Float[Array, "*batch 6 6"]:
     Returns:
         shape (*batch, 6, 6).
     """
-    return _left(checks.as_float_array(xi, "xi", (6,)))
+    return _left(arrays.as_float_array(xi, "xi", (6,)))
 
 
 def se3_right_jacobian(xi: Any) -> Float[Array, "*batch 6 6"]:
@@ -449,7 +449,7 @@ def se3_right_jacobian(xi: Any) -> Float[Array, "*batch 6 6"]:
     Returns:
         shape (*batch, 6, 6).
     """
-    return _left(-checks.as_float_array(xi, "xi", (6,)))
+    return _left(-arrays.as_float_array(xi, "xi", (6,)))
 
 
 def se3_left_jacobian_inverse(xi: Any) -> Float[Array, "*batch 6 6"]:
@@ -463,7 +463,7 @@ def se3_left_jacobian_inverse(xi: Any) -> Float[Array, "*batch 6 6"]:
     Returns:
         shape (*batch, 6, 6).
     """
-    return _left_inverse(checks.as_float_array(xi, "xi", (6,)))
+    return _left_inverse(arrays.as_float_array(xi, "xi", (6,)))
 
 
 def se3_right_jacobian_inverse(xi: Any) -> Float[Array, "*batch 6 6"]:
@@ -478,7 +478,7 @@ def se3_right_jacobian_inverse(xi: Any) -> Float[Array, "*batch 6 6"]:
     Returns:
         shape (*batch, 6, 6).
     """
-    return _left_inverse(-checks.as_float_array(xi, "xi", (6,)))
+    return _left_inverse(-arrays.as_float_array(xi, "xi", (6,)))
 
 
 def _refuse_bad_last_row(m: np.ndarray) -> None:

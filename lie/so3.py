@@ -23,7 +23,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
-from . import checks, euler
+from . import arrays, checks, euler
 from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
@@ -74,7 +74,7 @@ class SO3(Group):
     wxyz: Float[Array, "*batch 4"]
 
     def __init__(self, wxyz: Any):
-        self.wxyz = checks.as_float_array(wxyz, "wxyz", (4,))
+        self.wxyz = arrays.as_float_array(wxyz, "wxyz", (4,))
 
     # ---- kernels ---------------------------------------------------------------------------
     @classmethod
@@ -140,7 +140,7 @@ class SO3(Group):
             batch_shape: the batch shape of the result.
             dtype: a float dtype (default: float64 with x64 enabled, else float32).
         """
-        q = jnp.zeros((*batch_shape, 4), checks.default_float(dtype)).at[..., 0].set(1.0)
+        q = jnp.zeros((*batch_shape, 4), arrays.default_float(dtype)).at[..., 0].set(1.0)
         return cls._from_parameters(q)
 
     @classmethod
@@ -155,13 +155,13 @@ class SO3(Group):
         Returns:
             An `SO3` of batch shape (*batch,), with w ≥ 0.
         """
-        omega = checks.check_finite(checks.as_float_array(omega, "omega", (3,)), "omega")
+        omega = checks.check_finite(arrays.as_float_array(omega, "omega", (3,)), "omega")
         return cls._exp(omega)
 
     @classmethod
     def from_rotvec(cls, rotvec: Any) -> SO3:
         """Rotation from rotation vectors (scipy's name for `SO3.exp`); shape (*batch, 3)."""
-        rotvec = checks.check_finite(checks.as_float_array(rotvec, "rotvec", (3,)), "rotvec")
+        rotvec = checks.check_finite(arrays.as_float_array(rotvec, "rotvec", (3,)), "rotvec")
         return cls._exp(rotvec)
 
     @classmethod
@@ -192,9 +192,9 @@ class SO3(Group):
             ValueError: for a wrong shape or dtype, or concrete matrices that are not
                 rotations (see above).
         """
-        m = checks.as_float_array(matrix, "matrix", (3, 3))
+        m = arrays.as_float_array(matrix, "matrix", (3, 3))
         tol = nm.tolerance(m.dtype, "rotation_matrix")
-        if checks.is_concrete(m):
+        if arrays.is_concrete(m):
             _refuse_non_rotations(np.asarray(m), tol, project)
         checks.check_rotation_matrix(m, "matrix", orthogonal=not project)
         return cls._from_parameters(_from_matrix(m, tol, project))
@@ -212,8 +212,8 @@ class SO3(Group):
         Returns:
             An `SO3` of batch shape (*batch,).
         """
-        q = checks.as_float_array(wxyz, "wxyz", (4,))
-        if checks.is_concrete(q):
+        q = arrays.as_float_array(wxyz, "wxyz", (4,))
+        if arrays.is_concrete(q):
             _refuse_zero_quaternions(np.asarray(q), "wxyz")
             q = _rescale_subnormal(q)
         checks.check_nonzero_quaternion(q, "wxyz")
@@ -229,8 +229,8 @@ class SO3(Group):
         Returns:
             An `SO3` of batch shape (*batch,), with w ≥ 0.
         """
-        q = checks.as_float_array(xyzw, "xyzw", (4,))
-        if checks.is_concrete(q):
+        q = arrays.as_float_array(xyzw, "xyzw", (4,))
+        if arrays.is_concrete(q):
             _refuse_zero_quaternions(np.asarray(q), "xyzw")
             q = _rescale_subnormal(q)
         checks.check_nonzero_quaternion(q, "xyzw")
@@ -247,7 +247,7 @@ class SO3(Group):
             batch_shape: the batch shape of the result.
             dtype: a float dtype (default: the default float dtype).
         """
-        q = jax.random.normal(key, (*batch_shape, 4), checks.default_float(dtype))
+        q = jax.random.normal(key, (*batch_shape, 4), arrays.default_float(dtype))
         return cls._from_parameters(quat.normalize(q))
 
     @classmethod
@@ -266,7 +266,7 @@ class SO3(Group):
             An `SO3` of batch shape (*batch,), with w ≥ 0.
         """
         axes, _ = euler.parse_sequence(seq)
-        a = checks.check_finite(checks.as_float_array(angles, "angles", (len(axes),)), "angles")
+        a = checks.check_finite(arrays.as_float_array(angles, "angles", (len(axes),)), "angles")
         if degrees:
             a = a * (math.pi / 180.0)
         return cls._from_parameters(euler.from_euler(seq, a))
@@ -449,7 +449,7 @@ def hat(omega: Any) -> Float[Array, "*batch 3 3"]:
     Returns:
         shape (*batch, 3, 3).
     """
-    return kin.hat(checks.as_float_array(omega, "omega", (3,)))
+    return kin.hat(arrays.as_float_array(omega, "omega", (3,)))
 
 
 def vee(matrix: Any) -> Float[Array, "*batch 3"]:
@@ -463,7 +463,7 @@ def vee(matrix: Any) -> Float[Array, "*batch 3"]:
     Returns:
         shape (*batch, 3).
     """
-    m = checks.as_float_array(matrix, "matrix", (3, 3))
+    m = arrays.as_float_array(matrix, "matrix", (3, 3))
     return 0.5 * jnp.stack(
         [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]],
         axis=-1,
@@ -481,7 +481,7 @@ def so3_left_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
     Returns:
         shape (*batch, 3, 3).
     """
-    return kin.left_jacobian(checks.as_float_array(omega, "omega", (3,)))
+    return kin.left_jacobian(arrays.as_float_array(omega, "omega", (3,)))
 
 
 def so3_right_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
@@ -493,7 +493,7 @@ def so3_right_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
     Returns:
         shape (*batch, 3, 3).
     """
-    return kin.left_jacobian(-checks.as_float_array(omega, "omega", (3,)))
+    return kin.left_jacobian(-arrays.as_float_array(omega, "omega", (3,)))
 
 
 def so3_left_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
@@ -507,7 +507,7 @@ def so3_left_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
     Returns:
         shape (*batch, 3, 3).
     """
-    return kin.left_jacobian_inverse(checks.as_float_array(omega, "omega", (3,)))
+    return kin.left_jacobian_inverse(arrays.as_float_array(omega, "omega", (3,)))
 
 
 def so3_right_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
@@ -519,7 +519,7 @@ def so3_right_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
     Returns:
         shape (*batch, 3, 3).
     """
-    return kin.left_jacobian_inverse(-checks.as_float_array(omega, "omega", (3,)))
+    return kin.left_jacobian_inverse(-arrays.as_float_array(omega, "omega", (3,)))
 
 
 def geodesic_distance(a: SO3, b: SO3) -> Float[Array, "*batch"]:
