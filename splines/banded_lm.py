@@ -49,6 +49,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from ._banded import solve_block_tridiagonal
+
 __all__ = [
     "BandedLevenbergMarquardt",
     "BandedProblem",
@@ -89,65 +91,6 @@ class BandedProblem(Protocol):
     def retract(self, y: Any, step: Float[Array, "nb *batch s"], args: Any) -> Any:
         """The point y ⊞ step."""
         ...
-
-
-def _mm(a: Array, b: Array) -> Array:
-    """a @ b for small matrices, as a broadcast product and a sum (XLA compiles each small
-    dot as a kernel of its own; this fuses with its neighbours)."""
-    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
-
-
-def _mtm(a: Array, b: Array) -> Array:
-    """aᵀ @ b for small matrices (see `_mm`)."""
-    return jnp.sum(a[..., :, :, None] * b[..., :, None, :], axis=-3)
-
-
-def solve_block_tridiagonal(
-    diagonal: Float[Array, "nb *batch s s"],
-    upper: Float[Array, "nb *batch s s"],
-    rhs: Float[Array, "nb *batch s"],
-) -> Float[Array, "nb *batch s"]:
-    """Solves A x = rhs for symmetric positive definite block-tridiagonal matrices A.
-
-    Block Cholesky (the block Thomas algorithm): a forward scan forms the Schur complements
-    Ŝᵢ = Dᵢ − Uᵢ₋₁ᵀ Cᵢ₋₁ with Cᵢ = Ŝᵢ⁻¹ Uᵢ and yᵢ = Ŝᵢ⁻¹ (bᵢ − Uᵢ₋₁ᵀ yᵢ₋₁), a backward scan
-    xᵢ = yᵢ − Cᵢ xᵢ₊₁; one S × S Cholesky factorisation per block and system. O(nb S³)
-    work in two `lax.scan` loops whose bodies are compiled once. Where a Schur complement
-    is not positive definite (A not SPD to working precision) the result is NaN.
-
-    Arguments:
-        diagonal: the diagonal blocks D, shape (nb, *batch, S, S): block i of each of the
-            independent systems indexed by the batch axes.
-        upper: U with ``U[i] = A[i, i + 1]`` (so ``A[i + 1, i] = U[i]ᵀ``), shape
-            (nb, *batch, S, S); ``U[nb − 1]`` couples to nothing (it multiplies zero, so it
-            must be finite; zero, typically).
-        rhs: the right-hand sides b, shape (nb, *batch, S).
-
-    Returns:
-        x, shape (nb, *batch, S).
-    """
-
-    def forward(carry, blocks):
-        c_prev, y_prev, u_prev = carry
-        d, u, b = blocks
-        chol = jnp.linalg.cholesky(d - _mtm(u_prev, c_prev))
-        rest = b - _mtm(u_prev, y_prev[..., None])[..., 0]
-        # One pair of triangular solves for Ŝ⁻¹ [U | b − Uᵀy].
-        both = jax.scipy.linalg.cho_solve((chol, True), jnp.concatenate([u, rest[..., None]], -1))
-        c, y = both[..., :-1], both[..., -1]
-        return (c, y, u), (c, y)
-
-    zero = jnp.zeros_like(diagonal[0])
-    init = (zero, jnp.zeros_like(rhs[0]), zero)
-    _, (c, y) = jax.lax.scan(forward, init, (diagonal, upper, rhs))
-
-    def backward(x_next, blocks):
-        c_i, y_i = blocks
-        x = y_i - _mm(c_i, x_next[..., None])[..., 0]
-        return x, x
-
-    _, x = jax.lax.scan(backward, jnp.zeros_like(rhs[0]), (c, y), reverse=True)
-    return x
 
 
 class LMState(NamedTuple):

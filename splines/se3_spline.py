@@ -26,9 +26,9 @@ from lie import kinematics as kin
 from lie import quaternion as quat
 from lie.compilation import jit
 
+from ._banded import tridiagonal
 from ._base import AbstractKnotSpline, Segment, prepare_keys, segment_table
 from .park_ravani import (
-    _DIRECT_ROWS,
     _refuse_non_finite,
     _refuse_unconverged,
     park_ravani_coefficients,
@@ -54,40 +54,12 @@ def _natural_one(knots: Array, p: Array) -> tuple[Array, Array, Array]:
         upper = jnp.concatenate([zero, hh[1:], zero])
         z3 = jnp.zeros((1, 3), dtype)
         rhs = jnp.concatenate([z3, 6.0 * (slope[1:] - slope[:-1]), z3])
-        m = _tridiagonal(lower, diag, upper, rhs)
+        m = tridiagonal(lower, diag, upper, rhs)
     h2 = h * h
     e = delta - h2 * (2.0 * m[:-1] + m[1:]) / 6.0
     f = 0.5 * h2 * m[:-1]
     g = h2 * (m[1:] - m[:-1]) / 6.0
     return e, f, g
-
-
-def _tridiagonal(lower: Array, diag: Array, upper: Array, rhs: Array) -> Array:
-    """Solves the tridiagonal system (n,) × 3 (lower[0] = upper[n − 1] = 0) for rhs (n, k);
-    diagonally dominant (the natural cubic's), so without pivoting."""
-    # Up to `_DIRECT_ROWS` rows (the Park–Ravani solve's limit for one sequential
-    # elimination) a scan: XLA's LAPACK call costs 0.12 s of lowering in a program's first
-    # call; longer ones `tridiagonal_solve`.
-    if diag.shape[0] > _DIRECT_ROWS:
-        return jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs)
-
-    def forward(carry, row):  # Thomas: eliminate the lower diagonal
-        c_prev, d_prev = carry
-        low, d, up, b = row
-        inv = 1.0 / (d - low * c_prev)
-        c, y = up * inv, (b - low * d_prev) * inv
-        return (c, y), (c, y)
-
-    zero = jnp.zeros((), diag.dtype)
-    _, (c, y) = jax.lax.scan(forward, (zero, jnp.zeros_like(rhs[0])), (lower, diag, upper, rhs))
-
-    def backward(nxt, row):
-        ck, yk = row
-        out = yk - ck * nxt
-        return out, out
-
-    _, x = jax.lax.scan(backward, jnp.zeros_like(rhs[0]), (c, y), reverse=True)
-    return x
 
 
 def natural_cubic_coefficients(knots: Array, p: Array) -> tuple[Array, Array, Array]:

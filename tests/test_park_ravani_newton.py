@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 import lie
 import splines
-from splines import park_ravani as _pr
+from splines import _banded
+from splines import _park_ravani_solve as _pr
 
 
 def _family(batch, n=40, lo=0.3, hi=3.0, ratio=1.0, seed=0):
@@ -102,7 +103,7 @@ def _stage(times, q, s, w):
     r = lie.quaternion.log_relative(q[:-1], q[1:])
     sys = _pr._system(s * r, jnp.diff(times), None)
     for _ in range(10):
-        w = w + _pr._block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
+        w = w + _banded.block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
     return w
 
 

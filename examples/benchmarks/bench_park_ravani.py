@@ -48,7 +48,8 @@ jax.config.update("jax_enable_x64", True)
 
 import lie  # noqa: E402
 import splines  # noqa: E402
-from splines import park_ravani as _pr  # noqa: E402
+from splines import _banded  # noqa: E402
+from splines import _park_ravani_solve as _pr  # noqa: E402
 
 
 def _keys(n, seed=0):
@@ -123,10 +124,10 @@ def _continuation_stage(t, q, s, w):
     sys = _pr._system(s * lie.quaternion.log_relative(q[:-1], q[1:]), t, None)
 
     def step(_, w):
-        return w + _pr._block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
+        return w + _banded.block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
 
     w = jax.lax.fori_loop(0, 10, step, w)
-    update = _pr._block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
+    update = _banded.block_solve(*_pr._jacobian(w, sys), -_pr._residual(w, sys))
     return w, jnp.max(jnp.max(jnp.abs(update), axis=-1) / _pr._scale(w, sys))
 
 
@@ -160,11 +161,11 @@ def _roots_table():
             ref, worst = _reference_roots(times, q)
             assert worst <= 1e-10, worst
             args = (jnp.asarray(times), jnp.asarray(q), None)
-            w = np.asarray(_pr.park_ravani_coefficients(*args)[3])
+            w = np.asarray(splines.park_ravani.park_ravani_coefficients(*args)[3])
             saved = _pr._ALPHAS
             _pr._ALPHAS = grid
             try:
-                w_grid = np.asarray(jax.jit(_pr.park_ravani_coefficients)(*args)[3])
+                w_grid = np.asarray(jax.jit(splines.park_ravani.park_ravani_coefficients)(*args)[3])
             finally:
                 _pr._ALPHAS = saved
             size = np.max(np.abs(ref), axis=(-2, -1))
@@ -177,7 +178,7 @@ def _roots_table():
 def _random_table(batches):
     print("\n| dtype | sequences | converged | median | p99 | max |")
     print("|---|---:|---:|---:|---:|---:|")
-    build = jax.jit(_pr.park_ravani_coefficients)
+    build = jax.jit(splines.park_ravani.park_ravani_coefficients)
     for dtype in (np.float64, np.float32):
         rng = np.random.default_rng(2026)
         steps, ok = [], 0
