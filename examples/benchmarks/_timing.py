@@ -92,13 +92,14 @@ def markdown(rows, peers=None) -> list[str]:
     if peers is None:
         peers = list(dict.fromkeys(p for r in rows for p in r["peers"]))
     extras = list(dict.fromkeys(k for r in rows for k in r["extra"]))
-    head = ["operation", "size", "lietraj"]
+    timed = any(r["time"] is not None for r in rows)
+    head = ["operation", "size"] + (["lietraj"] if timed else [])
     for p in peers:
         head += [p, f"lietraj / {p}"]
     head += extras
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells = [r["op"], r["size"], fmt_time(r["time"])]
+        cells = [r["op"], r["size"]] + ([fmt_time(r["time"])] if timed else [])
         for p in peers:
             t = r["peers"].get(p)
             cells += [fmt_time(t), fmt_ratio(r["time"], t)]

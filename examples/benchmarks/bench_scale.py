@@ -9,7 +9,7 @@ trajectory) and times the jitted call (best of several runs after a warm-up). Th
 host devices share the machine's cores, so on a 2-core machine nothing speeds up beyond
 2 devices: the table shows the partitioning overhead, not a scaling result. Then, in this
 process on one device, it times the same functions with `lie.checks` validation off and
-on. Prints markdown tables.
+on (the time column: checks off). Prints markdown tables.
 """
 
 import argparse
@@ -119,6 +119,44 @@ def validation_overhead(quick: bool):
     return rows
 
 
+def rows(quick: bool = False) -> list[dict]:
+    """Sharded throughput (one subprocess per device count) and validation overhead."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _timing import fmt_time, row
+
+    sizes = _sizes(quick)
+    results = []
+    for n in (1, 2, 4):
+        env = dict(os.environ)
+        env["XLA_FLAGS"] = (
+            env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={n}"
+        ).strip()
+        cmd = [sys.executable, __file__, "--worker"] + (["--quick"] if quick else [])
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    items = {name: count for name, (_, _, count) in _workloads(sizes).items()}
+    items["smooth_sharded (one trajectory, halo exchange)"] = sizes["long"]
+    out = []
+    for name, count in items.items():
+        extra = {f"{r['devices']} devices": fmt_time(r[name]) for r in results[1:]}
+        out.append(row("scale", name, f"{count}, float32", results[0][name], **extra))
+    for name, shape, off, on, same in validation_overhead(quick):
+        out.append(
+            row(
+                "validation",
+                name,
+                str(tuple(shape)),
+                off,
+                **{
+                    "checks on": fmt_time(on),
+                    "overhead": f"{(on / off - 1) * 100:+.0f}%",
+                    "same program when off": same,
+                },
+            )
+        )
+    return out
+
+
 def main():
     """Parent: one subprocess per device count, then the validation overhead here."""
     p = argparse.ArgumentParser()
@@ -128,34 +166,9 @@ def main():
     if a.worker:
         worker(a.quick)
         return
-    sizes = _sizes(a.quick)
-    results = []
-    for n in (1, 2, 4):
-        env = dict(os.environ)
-        env["XLA_FLAGS"] = (
-            env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={n}"
-        ).strip()
-        cmd = [sys.executable, __file__, "--worker"] + (["--quick"] if a.quick else [])
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
-        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-    items = {name: count for name, (_, _, count) in _workloads(sizes).items()}
-    items["smooth_sharded (one trajectory, halo exchange)"] = sizes["long"]
-    print(f"jax {jax.__version__}, {os.cpu_count()} CPU cores, float32, sizes {sizes}\n")
-    print("| workload | items | " + " | ".join(f"{r['devices']} dev" for r in results) + " |")
-    print("|---|---|" + "---|" * len(results))
-    for name, count in items.items():
-        cells = [f"{r[name] * 1e3:.1f} ms ({count / r[name] / 1e6:.1f} M/s)" for r in results]
-        print(f"| {name} | {count} | " + " | ".join(cells) + " |")
-    print(
-        "\n| function (1 device) | input shape | checks off | checks on | overhead |"
-        " HLO identical when off |"
-    )
-    print("|---|---|---|---|---|---|")
-    for name, shape, off, on, same in validation_overhead(a.quick):
-        print(
-            f"| {name} | {shape} | {off * 1e3:.2f} ms | {on * 1e3:.2f} ms | "
-            f"{(on / off - 1) * 100:+.0f}% | {same} |"
-        )
+    from _timing import print_rows
+
+    print_rows(rows(a.quick))
 
 
 if __name__ == "__main__":

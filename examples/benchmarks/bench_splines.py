@@ -1,11 +1,12 @@
 """Rotation splines in `splines` against scipy's `Slerp` and `RotationSpline`, in one process.
 
-Run:  python examples/benchmarks/bench_splines.py               (10⁶ times; 10²–10⁵ keys)
-      python examples/benchmarks/bench_splines.py --quick       (10⁵ times; 10², 10³ keys)
+Run:  python examples/benchmarks/bench_splines.py               (10⁶ times)
+      python examples/benchmarks/bench_splines.py --quick       (10⁵ times)
       python examples/benchmarks/bench_splines.py --smoothness  (∫‖ω̇‖² dt and jumps of ω)
 
 Evaluation: 100 keys at non-uniform times, float64, R(t) and (R, ω, ω̇) at sorted random
-times; construction: the jitted build of each spline from its keys. Peers: scipy's `Slerp`
+times; construction: the jitted build of each spline from 10³ keys (the global
+Park–Ravani build at 10²–10⁵ keys is bench_park_ravani.py's table). Peers: scipy's `Slerp`
 for `splines.Slerp`, scipy's `RotationSpline` (a C² cubic in rotation vectors) for the
 global Park–Ravani spline (C² as well), on the same keys and times. Warm times: the median
 of the repeats after a warm-up call, blocked on. Only the public API is used.
@@ -114,25 +115,21 @@ def _build(name):
     return jax.jit(lambda t, q, x: KINDS[name](t, lie.SO3(q), q.shape[0]))
 
 
-def construction_rows(sizes, repeats):
+def construction_rows(n, repeats):
+    """The jitted build of each kind from n keys (ParkRavani: bench_park_ravani.py)."""
     sc = _scipy()
+    times, keys = _keys(n, seed=2, step=0.3)
+    tj, qj = jnp.asarray(times), keys.wxyz
+    xj = _poses(keys).translation
     out = []
-    for n in sizes:
-        times, keys = _keys(n, seed=2, step=0.3)
-        tj, qj = jnp.asarray(times), keys.wxyz
-        xj = _poses(keys).translation
-        names = ["ParkRavani"] if n != sizes[0] else ["Slerp", "Squad", "BezierSpline"]
-        names += ["ParkRavani", "SE3Spline"] if n == sizes[0] else []
-        names = list(dict.fromkeys(names))
-        for name in names:
-            t = median_time(_build(name), tj, qj, xj, repeats=repeats)
-            p = None
-            if sc is not None and name in ("Slerp", "ParkRavani"):
-                Rotation, RotationSpline, Slerp = sc
-                rot = Rotation.from_quat(np.array(keys.as_xyzw()))
-                cls = Slerp if name == "Slerp" else RotationSpline
-                p = host_time(cls, times, rot, repeats=max(3, repeats // 2))
-            out.append(row("spline_build", name, f"{sci(n)} keys", t, {"scipy": p}))
+    for name in ("Slerp", "Squad", "BezierSpline", "SE3Spline"):
+        t = median_time(_build(name), tj, qj, xj, repeats=repeats)
+        p = None
+        if sc is not None and name == "Slerp":
+            Rotation, _, Slerp = sc
+            rot = Rotation.from_quat(np.array(keys.as_xyzw()))
+            p = host_time(Slerp, times, rot, repeats=max(3, repeats // 2))
+        out.append(row("spline_build", name, f"{sci(n)} keys", t, {"scipy": p}))
     return out
 
 
@@ -162,8 +159,7 @@ def smoothness_rows(n_keys=20, n_samples=200_001):
 def rows(quick: bool = False) -> list[dict]:
     repeats = 5 if quick else 9
     n_eval = 10**5 if quick else 10**6
-    sizes = (100, 1000) if quick else (100, 1000, 10_000, 100_000)
-    return evaluation_rows(100, n_eval, repeats) + construction_rows(sizes, repeats)
+    return evaluation_rows(100, n_eval, repeats) + construction_rows(1000, repeats)
 
 
 def main(argv=None):

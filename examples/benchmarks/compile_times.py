@@ -168,7 +168,9 @@ print(json.dumps({{"first": first, "cpu": cpu, "warm": warm}}))
 """
     )
     out = subprocess.run(
-        [sys.executable, "-c", code],
+        # -P: the working directory (this checkout, for the data files) is not put first
+        # on sys.path, so PYTHONPATH decides which tree is imported (report.py --tree).
+        [sys.executable, "-P", "-c", code],
         cwd=ROOT,
         env=child_env(classic),
         capture_output=True,

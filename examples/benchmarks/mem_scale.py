@@ -10,6 +10,8 @@ and the input are resident by then), and ``s`` the call's run time (compilation 
     PYTHONPATH=. /usr/bin/time -v python examples/benchmarks/mem_scale.py spline
     PYTHONPATH=. /usr/bin/time -v python examples/benchmarks/mem_scale.py none   # baseline
 
+(`--json` prints the result as one JSON line; `rows()` runs the report's cases.)
+
 Cases:
 
 - ``smooth``: `smoothing.smooth` of an SO3 trajectory of T poses with a 5-tap binomial
@@ -41,6 +43,7 @@ Every method, edge mode and spline kind (one process each):
 """
 
 import argparse
+import json
 import resource
 import time
 
@@ -122,7 +125,7 @@ def _outputs(out):
     return [x for x in jax.tree_util.tree_leaves(out) if x is not None]
 
 
-def main():
+def main(argv=None):
     """Builds the input, reports its size, runs the chosen case once, reports the output."""
     p = argparse.ArgumentParser()
     cases = ["smooth", "smooth_se3", "smooth_blocked", "smooth_time", "spline", "spline_map"]
@@ -137,7 +140,8 @@ def main():
     p.add_argument("--kind", default="bspline", choices=KINDS)
     p.add_argument("--rate", default="evaluate", choices=list(RATES))
     p.add_argument("--direct", action="store_true", help="spline: one program, no chunks")
-    a = p.parse_args()
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    a = p.parse_args(argv)
     se3 = a.se3 or a.case == "smooth_se3"
     label = f"case={a.case}"
     times = None
@@ -228,11 +232,91 @@ def main():
     peak = hwm_mb()
     out_mb = sum(leaf.nbytes for leaf in out) / 1e6
     op = peak - before
+    if a.json:
+        print(
+            json.dumps(
+                dict(
+                    label=label,
+                    n=a.n,
+                    input_mb=in_mb,
+                    output_mb=out_mb,
+                    temp_mb=temp,
+                    rss_before_mb=before,
+                    peak_mb=peak,
+                    op_peak_mb=op,
+                    seconds=seconds,
+                )
+            )
+        )
+        return
     print(
         f"{label} n={a.n} input={in_mb:.1f} MB output={out_mb:.1f} MB XLA_temp={temp:.1f} MB "
         f"rss_before={before:.1f} MB peak={peak:.1f} MB op_peak={op:.1f} MB = "
         f"{op / in_mb:.2f}x input = {op / out_mb:.2f}x output; {seconds:.2f} s"
     )
+
+
+#: The cases of the report: (operation, size label, arguments), quick ones first.
+REPORT_CASES = [
+    ("smooth, quaternion, nearest", "SO3", ["smooth"]),
+    ("CumulativeBSpline.evaluate", "times, 1000 keys", ["spline", "--kind", "bspline"]),
+    ("smooth(times=, sigma=), quaternion", "SO3 + float64 times", ["smooth_time"]),
+    ("ParkRavani.evaluate", "times, 1000 keys", ["spline", "--kind", "park_ravani"]),
+    ("smooth, geodesic, nearest", "SO3", ["smooth", "--method", "geodesic"]),
+    ("smooth, quaternion, nearest", "SE3", ["smooth", "--se3"]),
+    (
+        "CumulativeBSpline.angular_velocity",
+        "times, 1000 keys",
+        ["spline", "--kind", "bspline", "--rate", "angular_velocity"],
+    ),
+    ("Slerp.evaluate", "times, 1000 keys", ["spline", "--kind", "slerp"]),
+    ("SE3Spline.evaluate", "times, 1000 keys", ["spline", "--kind", "se3spline"]),
+]
+
+
+def rows(quick: bool = False) -> list[dict]:
+    """One process per case (peak RSS of the call above the RSS before it)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    sys.path.insert(0, str(here))
+    from _timing import row, sci
+
+    root = here.parent.parent
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [env.get("PYTHONPATH"), str(root)]))
+    n = 10**6 if quick else 10**7
+    out = []
+    for op, what, args in REPORT_CASES[:4] if quick else REPORT_CASES:
+        cmd = [sys.executable, __file__, *args, "--n", str(n), "--json"]
+        proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            err = proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
+            out.append(row("memory", op, f"{sci(n)} {what}", None, error=err[:80]))
+            continue
+        r = json.loads(proc.stdout.strip().splitlines()[-1])
+        temp = r["temp_mb"]
+        ratio = r["op_peak_mb"] / max(r["input_mb"], r["output_mb"])
+        out.append(
+            row(
+                "memory",
+                op,
+                f"{sci(n)} {what}, float32",
+                r["seconds"],
+                **{
+                    "arguments": "`" + " ".join(args) + "`",
+                    "input": f"{r['input_mb']:.0f} MB",
+                    "output": f"{r['output_mb']:.0f} MB",
+                    "peak RSS increase": f"{r['op_peak_mb']:.0f} MB",
+                    "× max(input, output)": f"{ratio:.2f}",
+                    "XLA temporaries": "—" if temp != temp else f"{temp:.1f} MB",
+                },
+            )
+        )
+    return out
 
 
 if __name__ == "__main__":

@@ -95,5 +95,34 @@ def main(argv=None) -> dict:
     }
 
 
+SLAM = Path(__file__).resolve().parents[3] / "shared" / "data"
+
+
+def rows(quick: bool = False) -> list[dict]:
+    """The chosen σ's errors on the embedded data (and on the fr2/desk ORB-SLAM estimate
+    where ../shared/data has it), against no smoothing and the best fixed σ."""
+    import contextlib
+    import io
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _timing import row
+
+    cases = [("embedded fr1/xyz + 1°, 1 cm noise", [])]
+    ref, est = SLAM / "fr2_desk_groundtruth.txt", SLAM / "fr2_desk_ORB.txt"
+    if ref.exists() and est.exists() and not quick:
+        cases.append(("fr2/desk ORB-SLAM (SE(3)-aligned)", ["--ref", str(ref), "--est", str(est)]))
+    out = []
+    for name, argv in cases:
+        with contextlib.redirect_stdout(io.StringIO()):
+            r = main(argv)
+        cells = {}
+        for k, what in enumerate(("rotation [deg]", "translation [cm]")):
+            cells[f"{what}: none → chosen (best fixed σ)"] = (
+                f"{r['none'][k]:.4g} → {r['chosen'][k]:.4g} ({r['best'][k]:.4g})"
+            )
+        out.append(row("accuracy", "select_sigma + smooth(times=, sigma=)", name, None, **cells))
+    return out
+
+
 if __name__ == "__main__":
     main(sys.argv[1:])
