@@ -7,6 +7,7 @@ T exp(δ). Batch axes lead and broadcast like numpy.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, ClassVar, final
 
 import jax
@@ -15,7 +16,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
-from . import arrays, checks
+from . import _optional, arrays, checks
 from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
@@ -78,10 +79,9 @@ class SE3(Group):
     # ---- kernels ---------------------------------------------------------------------------
     @classmethod
     def _wrap(cls, wxyz: Array, translation: Array) -> SE3:
-        obj = object.__new__(cls)
-        object.__setattr__(obj, "rotation", SO3._from_parameters(wxyz))
-        object.__setattr__(obj, "translation", translation)
-        return obj
+        # Internal results skip `__init__` (which converts and checks user input) and come
+        # through the pytree path, as every SE3 that `jax.jit` returns does.
+        return _tree().unflatten((wxyz, translation))
 
     @classmethod
     def _from_parameters(cls, params: Array) -> SE3:
@@ -230,9 +230,14 @@ class SE3(Group):
         Raises:
             ImportError: if scipy (with `RigidTransform`) is not installed.
         """
-        from .interop import se3_from_scipy
-
-        return se3_from_scipy(transform)
+        if not isinstance(transform, _optional.scipy_rigid_transform("SE3.from_scipy")):
+            raise ValueError(
+                "`transform` must be a scipy.spatial.transform.RigidTransform, got "
+                f"{type(transform).__name__}"
+            )
+        translation, rotation = transform.as_components()
+        r = SO3.from_scipy(rotation)
+        return cls(r, np.asarray(translation, r.dtype))
 
     @classmethod
     def from_jaxlie(cls, transform: Any) -> SE3:
@@ -247,9 +252,10 @@ class SE3(Group):
         Raises:
             ImportError: if jaxlie is not installed.
         """
-        from .interop import se3_from_jaxlie
-
-        return se3_from_jaxlie(transform)
+        if not isinstance(transform, _optional.jaxlie("SE3.from_jaxlie").SE3):
+            raise ValueError(f"`transform` must be a jaxlie.SE3, got {type(transform).__name__}")
+        p = transform.wxyz_xyz
+        return cls(SO3.from_wxyz(p[..., :4]), p[..., 4:])
 
     @_checked
     def as_scipy(self) -> Any:
@@ -258,9 +264,11 @@ class SE3(Group):
         Raises:
             ImportError: if scipy (with `RigidTransform`, scipy ≥ 1.16) is not installed.
         """
-        from .interop import se3_as_scipy
-
-        return se3_as_scipy(self)
+        rigid = _optional.scipy_rigid_transform("SE3.as_scipy")
+        rotation = _optional.scipy_rotation("SE3.as_scipy").from_quat(
+            np.asarray(self.rotation.as_xyzw(), np.float64)
+        )
+        return rigid.from_components(np.asarray(self.translation, np.float64), rotation)
 
     @_checked
     def as_jaxlie(self) -> Any:
@@ -269,9 +277,7 @@ class SE3(Group):
         Raises:
             ImportError: if jaxlie is not installed.
         """
-        from .interop import se3_as_jaxlie
-
-        return se3_as_jaxlie(self)
+        return _optional.jaxlie("SE3.as_jaxlie").SE3(wxyz_xyz=self.parameters())
 
     @classmethod
     def exp(cls, xi: Any) -> SE3:
@@ -306,6 +312,13 @@ class SE3(Group):
         r = SO3.sample_uniform(k1, batch_shape, dtype)
         t = translation_scale * jax.random.normal(k2, (*batch_shape, 3), r.dtype)
         return cls._wrap(r.wxyz, t)
+
+
+@functools.cache
+def _tree() -> Any:
+    """SE3's pytree structure (leaves ``rotation.wxyz``, ``translation``), taken once from
+    an element built by `__init__`."""
+    return jax.tree_util.tree_structure(SE3(SO3.identity(()), np.zeros(3)))
 
 
 # ---------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
-from . import arrays, checks, euler
+from . import _optional, arrays, checks, euler
 from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
@@ -79,9 +79,9 @@ class SO3(Group):
     # ---- kernels ---------------------------------------------------------------------------
     @classmethod
     def _from_parameters(cls, params: Array) -> SO3:
-        obj = object.__new__(cls)
-        object.__setattr__(obj, "wxyz", params)
-        return obj
+        # Internal results skip `__init__` (which converts and checks user input) and come
+        # through the pytree path, as every SO3 that `jax.jit` returns does.
+        return _tree().unflatten((params,))
 
     @classmethod
     def _exp(cls, tangent: Array) -> SO3:
@@ -284,9 +284,12 @@ class SO3(Group):
         Raises:
             ImportError: if scipy is not installed.
         """
-        from .interop import so3_from_scipy
-
-        return so3_from_scipy(rotation)
+        if not isinstance(rotation, _optional.scipy_rotation("SO3.from_scipy")):
+            raise ValueError(
+                "`rotation` must be a scipy.spatial.transform.Rotation, got "
+                f"{type(rotation).__name__}"
+            )
+        return cls.from_xyzw(np.asarray(rotation.as_quat()))
 
     @classmethod
     def from_jaxlie(cls, rotation: Any) -> SO3:
@@ -301,9 +304,9 @@ class SO3(Group):
         Raises:
             ImportError: if jaxlie is not installed.
         """
-        from .interop import so3_from_jaxlie
-
-        return so3_from_jaxlie(rotation)
+        if not isinstance(rotation, _optional.jaxlie("SO3.from_jaxlie").SO3):
+            raise ValueError(f"`rotation` must be a jaxlie.SO3, got {type(rotation).__name__}")
+        return cls.from_wxyz(rotation.wxyz)
 
     # ---- conversions -----------------------------------------------------------------------
     @_checked
@@ -337,9 +340,8 @@ class SO3(Group):
         Raises:
             ImportError: if scipy is not installed.
         """
-        from .interop import so3_as_scipy
-
-        return so3_as_scipy(self)
+        rotation = _optional.scipy_rotation("SO3.as_scipy")
+        return rotation.from_quat(np.asarray(self.as_xyzw(), np.float64))
 
     @_checked
     def as_jaxlie(self) -> Any:
@@ -348,9 +350,7 @@ class SO3(Group):
         Raises:
             ImportError: if jaxlie is not installed.
         """
-        from .interop import so3_as_jaxlie
-
-        return so3_as_jaxlie(self)
+        return _optional.jaxlie("SO3.as_jaxlie").SO3(wxyz=self.wxyz)
 
     def as_xyzw(self) -> Float[Array, "*batch 4"]:
         """The quaternions in scalar-last order (scipy's), shape (*batch, 4)."""
@@ -359,6 +359,12 @@ class SO3(Group):
     def as_rotvec(self) -> Float[Array, "*batch 3"]:
         """Rotation vectors (scipy's name for `log`), shape (*batch, 3), angle in [0, π]."""
         return self.log()
+
+
+@functools.cache
+def _tree() -> Any:
+    """SO3's pytree structure (one leaf), taken once from an element built by `__init__`."""
+    return jax.tree_util.tree_structure(SO3(np.array([1.0, 0.0, 0.0, 0.0])))
 
 
 # ---------------------------------------------------------------------------------------
