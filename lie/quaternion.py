@@ -272,3 +272,42 @@ def rotate_inverse(q: Quaternion, p: Vector) -> Vector:
     v = -q[..., 1:]
     t = 2.0 * jnp.cross(v, p)
     return p + w * t + jnp.cross(v, t)
+
+
+@kernel
+def unit_log_terms(w: Float[Array, "*batch"]) -> tuple[Array, Array]:
+    """(s(w), κ(w)) of a *unit* quaternion (w, v), w = cos(θ/2) ∈ [0, 1], as polynomials.
+
+    s = θ/‖v‖ = 2 acos(w)/√(1 − w²) is `log_factor` (log(q) = s·v) and κ = (1 − s·w/2)/
+    (1 − w²) = c(θ)s² the coefficient of v vᵀ in the Hessian of ½θ² (docs/design.md §5.2).
+    Both are analytic near [0, 1] (singular at w = −1), so each is its Chebyshev
+    interpolant in x = 1 − 2w, in monomial form (computed in extended precision; positive
+    coefficients, so Horner's rule is well conditioned): no division, square root or branch,
+    which XLA's CPU backend fuses with the rest of a pass over the data (§6.2). Relative
+    accuracy on [0, 1]: s 6.6e-16 (degree 20, float64), 1.6e-7 (degree 8, float32); κ 5e-11
+    (degree 14), 1.5e-6 (degree 8). For ‖q‖ = 1 to rounding only (a deviation ε gives O(ε)).
+    """
+    s_c: tuple[float, ...]
+    k_c: tuple[float, ...]
+    if jnp.dtype(w.dtype).itemsize <= 4:
+        s_c = (2.4183991523122903, 0.5271987895457335, 0.13946590947165807, 0.03969404922428946,
+               0.011729537848781058, 0.0034761966789566326, 0.0010674077127573655,
+               0.00042710668675654, 0.0001342606967110374)  # fmt: skip
+        k_c = (0.52720028256257, 0.278927784907833, 0.11902113873979198, 0.04695886886039559,
+               0.017752311249746577, 0.006306109156891173, 0.0022894683417035273,
+               0.0011399400820759219, 0.0004032455567832413)  # fmt: skip
+    else:
+        s_c = (2.4183991523122907, 0.5272002825625717, 0.13946638410410991, 0.03967429384493588,
+               0.011723257949552668, 0.003545856921632065, 0.0010895479798993658,
+               0.00033861990660572074, 0.00010614738746549752, 3.349820118867104e-05,
+               1.0628630961913453e-05, 3.387605002969069e-06, 1.0836153665292007e-06,
+               3.470283205706981e-07, 1.116239145479175e-07, 3.696460188029224e-08,
+               1.1997443498728804e-08, 3.06439207175086e-09, 9.589908417393208e-10,
+               6.956451359123068e-10, 2.3490155586376597e-10)  # fmt: skip
+        k_c = (0.5272002825625698, 0.2789327684795331, 0.11902288162807369, 0.04689302170112585,
+               0.01772928114252772, 0.006537396083684132, 0.002370376438074399,
+               0.0008486709058199626, 0.0003013099474839891, 0.00010750005180946885,
+               3.767729795884055e-05, 1.1478121199447355e-05, 3.996287846990398e-06,
+               2.497969660155115e-06, 8.613550934000132e-07)  # fmt: skip
+    x = 1.0 - 2.0 * w
+    return nm.horner(x, s_c), nm.horner(x, k_c)
