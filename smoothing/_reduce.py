@@ -12,9 +12,9 @@ def fused_sums(*xs: Array) -> tuple[Array, ...]:
     """(Σ_n x[..., n] for x in xs): the sums over the last axis of arrays of equal shape.
 
     One variadic ``lax.reduce``: XLA's CPU backend computes it in a single loop over the
-    data, where separate ``jnp.sum`` calls each become their own loop (measured: the ten
-    sums of Markley's matrix at N = 10⁴ in 37 µs instead of 85 µs). Differentiable in
-    forward and reverse mode (the sums are linear; the tangents are plain sums).
+    data, where separate ``jnp.sum`` calls each become their own loop and read the data
+    once each. Differentiable in forward and reverse mode (the sums are linear; the
+    tangents are plain sums).
 
     Arguments:
         xs: arrays of the same shape (*b, N).

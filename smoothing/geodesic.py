@@ -1,5 +1,6 @@
-"""The geodesic (Karcher / maximum-likelihood) mean: Newton's method (or any optimistix
-solver), and Manton's iteration.
+"""The geodesic (Karcher / maximum-likelihood) mean: Newton's method (the optimistix root
+finder `_solvers.NewtonMean`, or any optimistix solver), and Manton's iteration
+(``optimistix.FixedPointIteration``).
 
 Conventions: Hamilton quaternions, scalar first (``wxyz``), w ≥ 0 on output; rotation
 vectors ω with ‖ω‖ = angle; right perturbation R·exp(δ). Every average reduces over the
@@ -10,18 +11,18 @@ when the data lie inside a geodesic ball of radius π/2 (Manton 2004; Hartley et
 Thm. 4); see docs/design.md §5.
 
 Per-sample work is written on the four quaternion components as separate (N,) arrays
-(`relative_logs`, `newton_pass`): elementwise code over them and plain sums fuse into one
-pass over the data on the CPU. The Newton pass evaluates the log and the Hessian's
-coefficient as polynomials in the relative quaternion's scalar part (no division or square
-root per sample, `_unit_log`), so that a Newton step costs about one chordal pass plus a
-log.
+(`relative_logs`, `_solvers.newton_pass`): elementwise code over them and plain sums fuse
+into one pass over the data on the CPU. The Newton pass evaluates the log and the
+Hessian's coefficient as polynomials in the relative quaternion's scalar part (no division
+or square root per sample, `lie.quaternion.unit_log_terms`), so that a Newton step costs
+about one chordal pass plus a log. Every solve works in the chart δ ↦ R₀·exp(δ) at its
+start and runs per set under ``jax.vmap`` (`_solve`).
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import equinox as eqx
@@ -44,8 +45,7 @@ from ._input import (
     unit,
 )
 from ._reduce import fused_sums
-from ._solve import finite_rows, implicit, solve_sym3, step_is_small
-from ._unit_log import HESSIAN_ACCURACY, unit_log_terms
+from ._solve import chart_compose, chart_point, finite_rows, solve_sym3
 from .closed_form import (
     QUATERNION_SQUARINGS,
     aligned_sum,
@@ -54,7 +54,7 @@ from .closed_form import (
     second_moments,
 )
 
-if TYPE_CHECKING:  # imported where used: optimistix adds ~0.13 s to `import`
+if TYPE_CHECKING:  # imported where a solve is traced, not at `import smoothing`
     import optimistix as optx
 
 __all__ = ["geodesic_mean", "manton_mean"]
@@ -128,182 +128,6 @@ def start_wxyz(
     else:
         x0 = chordal_from_moments(m)
     return x0 if unit_tol is None else (x0, count > 0)
-
-
-# ---------------------------------------------------------------------------------------
-# The default solver: Riemannian Newton with a descent safeguard, in one while_loop.
-
-# The Newton pass normalises each relative quaternion by two Newton steps for 1/‖a‖ from 1
-# (cheap operations that XLA fuses): exact to rounding for |‖q‖² − 1| ≤ _UNIT_TOL (the
-# error after them is about (3/8)·ε⁴ relative, 1e-13 at ε = 1e-3). Validation accepts 1e-6
-# (float64) and 3.5e-4 (float32); a set with a quaternion further off is not converged.
-_UNIT_TOL = 1e-3
-# The predicted-convergence test (`predicted_step`) is used only when no sample lies within
-# this angle of π (the log's cut locus, where a small move changes a log by 2π) and the
-# step is below _STEP_LIMIT rad (so that the neglected third-order terms are tiny).
-_CUT_MARGIN = 0.05
-_COS_CUT = math.sin(0.5 * _CUT_MARGIN)  # cos((π − margin)/2)
-_STEP_LIMIT = 1e-2
-
-
-class NewtonPass(NamedTuple):
-    """What one pass over the data gives at an estimate x, each (B,) (or tuples of them)."""
-
-    cost: Array  # Σ w_k θ_k²
-    step: tuple  # δ = H⁻¹ Σ w_k ω_k (three components)
-    hessian: tuple  # H's distinct entries (xx, xy, xz, yy, yz, zz)
-    floor: Array  # Σ w_k (θ_k/2)cot(θ_k/2) ≤ H's smallest eigenvalue
-    near_cut: Array  # Σ w_k over the samples with θ_k > π − _CUT_MARGIN
-
-
-def newton_pass(x: Array, q: Array, w: Array) -> NewtonPass:
-    """The cost, Newton step and Hessian at the estimates x (B, 4) for sets of unit
-    quaternions q (B, N, 4) with weights w (B, N): one fused pass over the data.
-
-    With ω_k = log(xᵀR_k), the gradient of f = ½ Σ w_k θ_k² along x·exp(δ) is −Σ w_k ω_k
-    and its Riemannian Hessian is H = Σ w_k (I + c_k K_k²) = Σ w_k [(1 − c_k θ_k²) I +
-    c_k ω_k ω_kᵀ], K_k = [ω_k]×, c = (1 − (θ/2)cot(θ/2))/θ² (the symmetric part of J_l⁻¹,
-    docs/design.md §5.2). H's eigenvalues per sample are 1 along ω_k and (θ_k/2)cot(θ_k/2)
-    ∈ (0, 1] across it, so H is positive definite and δ = H⁻¹ Σ w_k ω_k a descent
-    direction. On the relative quaternions (w_k, v_k) = x⁻¹q_k (w_k ≥ 0): ω_k = s(w_k) v_k,
-    1 − c_k θ_k² = s(w_k) w_k / 2 and c_k ω_k ω_kᵀ = κ(w_k) v_k v_kᵀ, with the polynomials
-    s and κ of `unit_log_terms`: no division, square root or branch per sample.
-    """
-    a = quat.relative(x[..., None, :], q)
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    # 1/‖a‖ by two Newton steps from 1 (see `_UNIT_TOL`), and the sign that makes w ≥ 0
-    # (log(a) = log(−a)).
-    m2 = aw * aw + ax * ax + ay * ay + az * az
-    y = 1.5 - 0.5 * m2
-    scale = jnp.where(aw < 0, -1.0, 1.0) * y * (1.5 - 0.5 * m2 * y * y)
-    aw, ax, ay, az = scale * aw, scale * ax, scale * ay, scale * az
-    s, kappa = unit_log_terms(aw)
-    wk, ws = w * kappa, w * s
-    near = jnp.where(aw < _COS_CUT, w, jnp.zeros_like(w))
-    hxx, hxy, hxz, hyy, hyz, hzz, gx, gy, gz, cost, floor, near_cut = fused_sums(
-        wk * ax * ax,
-        wk * ax * ay,
-        wk * ax * az,
-        wk * ay * ay,
-        wk * ay * az,
-        wk * az * az,
-        ws * ax,
-        ws * ay,
-        ws * az,
-        ws * s * (ax * ax + ay * ay + az * az),
-        ws * aw,
-        near,
-    )
-    floor = 0.5 * floor
-    h = (floor + hxx, hxy, hxz, floor + hyy, hyz, floor + hzz)
-    return NewtonPass(cost, solve_sym3(*h, gx, gy, gz), h, floor, near_cut)
-
-
-def predicted_step(p: NewtonPass, w_sum: Array, dtype) -> Array:
-    """A bound (B,) on the next Newton step after taking the step of `p`, from `p` alone
-    (so a solve can stop without another pass over the data), or +∞ where it is not valid.
-
-    After x₁ = x·exp(δ), with Hδ = Σ w_k ω_k, the gradient is Σ w_k log(exp(−δ)exp(ω_k)) =
-    ½ (Hδ) × δ + r: the first-order terms cancel (Σ_k w_k J_l⁻¹(ω_k) = H − ½[Hδ]×) and r
-    collects the second-order terms of each log in δ, ‖r_k‖ ≤ θ_k‖δ‖²/8 for θ_k < π − 0.05
-    (measured; ≤ θ/12 near 0). With Σ w_k θ_k ≤ (Σ w_k · Σ w_k θ_k²)^½ and ‖H⁻¹‖ ≤
-    1/floor, the next step is at most (½‖(Hδ) × δ‖ + ‖δ‖² (Σ w_k · cost)^½ / 6) / floor,
-    plus η·(Σ w_k / floor)‖δ‖ for the Hessian's relative accuracy η. The bound is doubled
-    (for H's change from x to x₁ and the third-order terms of ‖δ‖ ≤ 1e-2), and is +∞ when
-    a sample lies within 0.05 rad of the cut locus θ = π or ‖δ‖ > 1e-2.
-    """
-    dx, dy, dz = p.step
-    hxx, hxy, hxz, hyy, hyz, hzz = p.hessian
-    hx = hxx * dx + hxy * dy + hxz * dz
-    hy = hxy * dx + hyy * dy + hyz * dz
-    hz = hxz * dx + hyz * dy + hzz * dz
-    cx, cy, cz = hy * dz - hz * dy, hz * dx - hx * dz, hx * dy - hy * dx
-    d2 = dx * dx + dy * dy + dz * dz
-    eta = HESSIAN_ACCURACY[jnp.dtype(dtype).itemsize]
-    bound = (
-        0.5 * jnp.sqrt(cx * cx + cy * cy + cz * cz)
-        + d2 * jnp.sqrt(w_sum * p.cost) / 6.0
-        + eta * w_sum * jnp.sqrt(d2)
-    ) / p.floor
-    valid = (p.near_cut == 0) & (d2 <= _STEP_LIMIT**2)
-    return jnp.where(valid, 2.0 * bound, jnp.inf)
-
-
-def newton_steps(q, w, x0, skip, max_steps: int, rtol: float, atol: float):
-    """Newton's method for the geodesic means of sets of unit quaternions q (B, N, 4),
-    w (B, N) from x0 (B, 4).
-
-    Each iteration evaluates `newton_pass` once, at a trial point (the first is x0). A
-    trial is accepted when its cost does not exceed the current estimate's (up to
-    rounding): it becomes the estimate x, with its Newton step δ, and the next trial is
-    x·exp(δ). A refused trial halves the step from x. A set stops, converged, once an
-    accepted point's step, or the bound `predicted_step` on the step after it, is below the
-    tolerance (`step_is_small`); its result is that point moved by its step. A set whose
-    cost or step is not finite stops, not converged; sets flagged in `skip` (B,) are not
-    iterated.
-
-    Returns:
-        (means (B, 4), passes over the data per set (B,), converged (B,)).
-    """
-    # The two costs are sums of N terms: a trial may exceed the current cost by a few
-    # hundred ulps of rounding and still count as no increase.
-    slack = 1.0 + 256 * jnp.finfo(q.dtype).eps
-    batch = x0.shape[:-1]
-    w_sum = jnp.sum(w, axis=-1)
-
-    def cond(state):
-        i, *_, active, _ = state
-        return (i < max_steps) & jnp.any(active)
-
-    def body(state):
-        i, trial, x, f, d, y, alpha, steps, active, done = state
-        p = newton_pass(trial, q, w)
-        ft, dt = p.cost, p.step
-        # NaN or ±inf anywhere in the cost or the step makes this sum non-finite.
-        ok = jnp.isfinite(ft + dt[0] + dt[1] + dt[2])
-        accept = active & ok & (ft <= slack * f)
-        y = tuple(jnp.where(accept, yi + alpha * di, yi) for yi, di in zip(y, d, strict=True))
-        x = jnp.where(accept[..., None], trial, x)
-        f = jnp.where(accept, ft, f)
-        d = tuple(jnp.where(accept, a, b) for a, b in zip(dt, d, strict=True))
-        alpha = jnp.where(accept, jnp.ones_like(alpha), 0.5 * alpha)
-        bound = predicted_step(p, w_sum, q.dtype)
-        after = tuple(yi + di for yi, di in zip(y, dt, strict=True))
-        now = accept & (
-            step_is_small(dt, y, rtol, atol) | step_is_small((bound,) * 3, after, rtol, atol)
-        )
-        steps = steps + active.astype(steps.dtype)
-        active = active & ok & ~now
-        # The next trial; for a set that has just converged, its result.
-        moved = quat.multiply(x, quat.exp(jnp.stack([alpha * di for di in d], axis=-1)))
-        trial = jnp.where((active | now)[..., None], moved, trial)
-        return i + 1, trial, x, f, d, y, alpha, steps, active, done | now
-
-    # f = ∞ and δ = 0: the first trial is x0, accepted if its cost and step are finite.
-    zero = (jnp.zeros(batch, q.dtype),) * 3
-    inf = jnp.full(batch, jnp.inf, q.dtype)
-    steps0 = jnp.zeros(batch, jnp.int32)
-    state = (
-        jnp.asarray(0),
-        x0,
-        x0,
-        inf,
-        zero,
-        zero,
-        jnp.ones_like(inf),
-        steps0,
-        ~skip,
-        skip & False,
-    )
-    _, trial, x, *_, steps, _, done = jax.lax.while_loop(cond, body, state)
-    # Products of unit quaternions: unit to rounding, no renormalisation needed.
-    return quat.canonical(jnp.where(done[..., None], trial, x)), steps, done
-
-
-def geodesic_stationarity(m: Array, q: Array, w: Array, params: tuple) -> Array:
-    """Σ w_k log(mᵀR_k) (B, 3): zero at the geodesic mean (`implicit`'s Φ)."""
-    r = relative_logs(m, q)
-    return jnp.stack(fused_sums(w * r.x, w * r.y, w * r.z), axis=-1)
 
 
 def _reduced_step_impl(delta, q0, q, w):
@@ -394,12 +218,14 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
     return mean, info
 
 
-# The one compiled entry point of this module. `lie.solver_jit` (`equinox.filter_jit` with
-# the solver compile options, docs/design.md §6.4) traces array
-# arguments and treats everything else (solver objects, adjoints, flags) as static, so any
-# optimistix solver can be passed without a hand-written "hashable or not" fallback.
+# The one compiled entry point of this module: `jit(solver=True)` (`equinox.filter_jit`
+# with the solver compile options, docs/design.md §6.4) traces array arguments and treats
+# everything else (solver objects, adjoints, flags) as static, so any optimistix solver can
+# be passed without a hand-written "hashable or not" fallback.
 @jit(solver=True)
 def _geodesic_kernel(q, w, t, q_init, cfg):
+    import optimistix as optx
+
     init_mode, solver, max_steps, rtol, atol, adjoint, throw, structured, return_info = cfg
     w, scale, bad = mask_bad_weights(w)
     # R₀ is held fixed under differentiation: the mean does not depend on it, and the
@@ -407,28 +233,31 @@ def _geodesic_kernel(q, w, t, q_init, cfg):
     batch = q.shape[:-2]
     n = q.shape[-2]
     qf, wf, bf = q.reshape(-1, n, 4), w.reshape(-1, n), bad.reshape(-1)
+    qi = None if q_init is None else q_init.reshape(-1, 4)
     if solver is None:
-        qi = None if q_init is None else q_init.reshape(-1, 4)
-        x0, non_unit = jax.lax.stop_gradient(start_wxyz(init_mode, qi, qf, wf, _UNIT_TOL))
-        m, steps, ok = newton_steps(qf, wf, x0, bf, max_steps, rtol, atol)
-        ok = ok & ~non_unit
+        from . import _solvers
+
+        x0, non_unit = jax.lax.stop_gradient(start_wxyz(init_mode, qi, qf, wf, _solvers.UNIT_TOL))
+        delta, sol = jax.vmap(
+            lambda a, b, c, d: _solvers.newton_solve(a, b, c, d, (max_steps, rtol, atol))
+        )(x0, qf, wf, bf)
+        # Products of unit quaternions: unit to rounding, no renormalisation needed.
+        mean = quat.canonical(chart_point(x0, delta))
+        ok = (sol.result == optx.RESULTS.successful) & ~non_unit
         if throw:
-            m = eqx.error_if(
-                m,
+            mean = eqx.error_if(
+                mean,
                 ~(ok | bf),
                 "geodesic_mean: Newton's method did not converge (or a rotation is not a unit "
-                f"quaternion to {_UNIT_TOL:g})",
+                f"quaternion to {_solvers.UNIT_TOL:g})",
             )
-        mean = implicit(geodesic_stationarity, jax.lax.stop_gradient(m), qf, wf, ())
-        info = {"num_steps": steps, "converged": ok & finite_rows(mean)}
+        info = {"num_steps": sol.stats["num_steps"], "converged": ok & finite_rows(mean)}
     else:
-        import optimistix as optx
-
-        q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
+        q0 = jax.lax.stop_gradient(start_wxyz(init_mode, qi, qf, wf))
         reduced = structured and isinstance(solver, optx.GaussNewton)
         mean, info = jax.vmap(
             lambda a, b, c: _geodesic_solve(a, b, c, solver, max_steps, adjoint, throw, reduced)
-        )(q0.reshape(-1, 4), qf, wf)
+        )(q0, qf, wf)
     info = {k: v.reshape(batch) for k, v in info.items()}
     mean = mean.reshape((*batch, 4))
     info["converged"] = info["converged"] & ~bad
@@ -461,13 +290,14 @@ def geodesic_mean(
     inside a geodesic ball of radius π/2; for wider sets it is a local minimiser near
     `init`.
 
-    **Default solver** (``solver=None``): Newton's method on SO(3) from R₀ = `init`, in
-    one ``lax.while_loop``. Each iteration is one fused pass over the data at the current
-    estimate R: the logs ω_k = log(RᵀR_k), the cost Σ w_k θ_k², the gradient Σ w_k ω_k
-    and the exact Riemannian Hessian H = Σ w_k [(1 − c_k θ_k²) I + c_k ω_k ω_kᵀ],
-    c = (1 − (θ/2)cot(θ/2))/θ², which is positive definite for θ_k < π; the step is
-    R ← R exp(H⁻¹ Σ w_k ω_k). A step that would increase the cost is halved until it
-    does not. Newton converges quadratically: from the quaternion mean at an RMS spread of
+    **Default solver** (``solver=None``): Newton's method on SO(3) from R₀ = `init`, an
+    optimistix root finder of this package (``optimistix.root_find`` of Σ w_k ω_k = 0 in
+    the chart R₀·exp(δ); `smoothing._solvers.NewtonMean`). Each step is one fused pass over
+    the data at the current estimate R: the logs ω_k = log(RᵀR_k), the cost Σ w_k θ_k²,
+    the gradient Σ w_k ω_k and the exact Riemannian Hessian H = Σ w_k [(1 − c_k θ_k²) I +
+    c_k ω_k ω_kᵀ], c = (1 − (θ/2)cot(θ/2))/θ², which is positive definite for θ_k < π; the
+    step is R ← R exp(H⁻¹ Σ w_k ω_k). A step that would increase the cost is halved until
+    it does not. Newton converges quadratically: from the quaternion mean at an RMS spread of
     0.3 rad one update reaches about 1e-13 rad. The solve stops when a step is below the
     tolerance, or when a bound on the next step computed from the same pass is (valid
     when no sample is within 0.05 rad of π from the estimate; docs/design.md §5.2), and
@@ -487,8 +317,9 @@ def geodesic_mean(
     1e-10 rad.
 
     Gradients (w.r.t. the rotations and the weights) use implicit differentiation of the
-    stationarity condition Σ w_k ω_k = 0 at the solution (with the default solver a
-    ``jax.custom_jvp``, forward and reverse mode; with optimistix its `adjoint`).
+    stationarity condition Σ w_k ω_k = 0 at the solution (optimistix's
+    ``ImplicitAdjoint``, forward and reverse mode; with an optimistix solver its
+    `adjoint`).
 
     Arguments:
         R: an `SO3` of batch shape (*b, N), or an `SE3`.
@@ -503,8 +334,9 @@ def geodesic_mean(
             step when that pass finds convergence.
         rtol, atol: tolerances of the default solver (default
             ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32); the
-            solve stops once every component of the step is below atol + rtol·|y|, y the
-            sum of the steps taken from R₀. An optimistix solver has its own tolerances.
+            solve stops once every component of the step is below atol + rtol·|δ|, δ the
+            estimate's chart coordinate (R = R₀·exp(δ)). An optimistix solver has its own
+            tolerances.
         adjoint: optimistix adjoint of an optimistix solver, default
             ``optimistix.ImplicitAdjoint()``. The default solver differentiates implicitly
             and accepts only None or ``optimistix.ImplicitAdjoint()``.
@@ -519,15 +351,15 @@ def geodesic_mean(
             result).
         structured: with an optimistix Gauss–Newton solver, use the equivalent
             3-residual problem (default True); False hands optimistix the N residuals r_k
-            (same iterates, autodiff Jacobian and a QR solve: slower, kept for
-            comparison). Ignored by the default solver.
+            (same iterates, an autodiff Jacobian and a QR solve over the N residuals; kept
+            for comparison). Ignored by the default solver.
 
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
     p = prepare_iterative(R, weights, init, max_steps, rtol, atol, default_init="quaternion")
     if solver is not None or adjoint is not None:
-        import optimistix as optx  # only then: it adds ~0.13 s to the import of smoothing
+        import optimistix as optx  # here, not at `import smoothing` (see the top)
     if solver is None:
         if adjoint is not None and not isinstance(adjoint, optx.ImplicitAdjoint):
             raise ValueError(
@@ -543,42 +375,36 @@ def geodesic_mean(
     return finish(p.cls, mean, t_mean, info, return_info)
 
 
-def manton_steps(q: Array, wn: Array, q0: Array, max_steps: int, tol: float, bad: Array):
-    """Manton's iteration on sets q (*b, N, 4) with normalised weights wn (*b, N) from q0.
-
-    Returns (mean (*b, 4), iterations run (), converged (*b,)); sets flagged in `bad`
-    (*b,) do not hold the loop back.
-    """
-
-    def step(qm):
-        r = relative_logs(qm, q)
-        delta = jnp.stack(fused_sums(wn * r.x, wn * r.y, wn * r.z), axis=-1)
-        return quat.normalize(quat.multiply(qm, quat.exp(delta))), jnp.linalg.norm(delta, axis=-1)
-
-    def cond(state):
-        i, _, size = state
-        return (i < max_steps) & jnp.any(size >= tol)
-
-    def body(state):
-        i, qm, _ = state
-        qm, size = step(qm)
-        # A non-finite step (NaN input) ends the loop for that set: it is not converged.
-        size = jnp.where(bad | ~jnp.isfinite(size), jnp.zeros_like(size), size)
-        return i + 1, qm, size
-
-    size0 = jnp.full(q.shape[:-2], jnp.inf, q.dtype)
-    n, qm, size = jax.lax.while_loop(cond, body, (jnp.asarray(0), q0, size0))
-    return quat.canonical(qm), n, (size < tol) & finite_rows(qm)
+def _manton_map(delta: Array, args: tuple) -> Array:
+    """Manton's step in the chart at R₀: δ ↦ the chart coordinate of R exp(Σ w_k ω_k),
+    R = R₀·exp(δ), ω_k = log(RᵀR_k), for one set (args: R₀ (4,), q (N, 4), normalised
+    weights (N,))."""
+    q0, q, wn = args
+    r = relative_logs(chart_point(q0, delta), q)
+    return chart_compose(delta, jnp.stack(fused_sums(wn * r.x, wn * r.y, wn * r.z), axis=-1))
 
 
 @jit(solver=True)
 def _manton_kernel(q, w, t, q_init, cfg):
+    import optimistix as optx
+
+    from . import _solvers
+
     init_mode, max_steps, tol = cfg
     w, _, bad = mask_bad_weights(w)
-    q0 = start_wxyz(init_mode, q_init, q, w)
+    q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
     wn = w / jnp.sum(w, axis=-1, keepdims=True)
-    qm, n, converged = manton_steps(q, wn, q0, max_steps, tol, bad)
-    info = {"num_steps": n, "converged": converged & ~bad}
+    batch = q.shape[:-2]
+    n = q.shape[-2]
+    # A set stops once its step (the change of δ, 2-norm: the step angle to first order)
+    # is below tol.
+    solver_cfg = (max_steps, 0.0, tol, optx.two_norm)
+    sol = jax.vmap(
+        lambda *args: _solvers.fixed_point_solve(_manton_map, args, q.dtype, solver_cfg)
+    )(q0.reshape(-1, 4), q.reshape(-1, n, 4), wn.reshape(-1, n))
+    qm = quat.canonical(chart_point(q0, sol.value.reshape((*batch, 3))))
+    ok = (sol.result == optx.RESULTS.successful).reshape(batch) & finite_rows(qm)
+    info = {"num_steps": sol.stats["num_steps"].reshape(batch), "converged": ok & ~bad}
     return nan_where(bad, qm), translation_mean(t, w, bad), info
 
 
@@ -595,19 +421,21 @@ def manton_mean(
 
     The classic baseline for `geodesic_mean` (Manton 2004): it converges to the unique mean
     when the data lie inside a geodesic ball of radius π/2, linearly, at a rate that
-    grows with the spread. A ``lax.while_loop``: it supports ``jit``, ``vmap`` and
-    forward-mode differentiation, but not ``jax.grad`` (use `geodesic_mean` for that).
+    grows with the spread. ``optimistix.fixed_point`` with ``FixedPointIteration`` in the
+    chart R₀·exp(δ), per set under ``vmap``; differentiable (forward and reverse mode) by
+    optimistix's ``ImplicitAdjoint``.
 
     Arguments:
         R: an `SO3` of batch shape (*b, N), or an `SE3`.
         weights: non-negative weights of shape (*b, N), default uniform.
         init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
         max_steps: the iteration limit.
-        tol: stop when every set's step angle is below this (default
+        tol: a set stops when its step angle is below this (to first order: the 2-norm of
+            the step's change of the chart coordinate; default
             ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32).
-        return_info: also return a dict with ``num_steps`` of shape () (iterations run,
-            shared by the batch) and ``converged`` of shape (*b,) (False for a set whose
-            mean is not finite).
+        return_info: also return a dict with ``num_steps`` (the iterations, i.e. passes
+            over the data) and ``converged`` (False for a set whose mean is not finite),
+            each (*b,).
 
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).

@@ -5,9 +5,10 @@ averages reduce over the **last batch axis**; right perturbation R·exp(δ).
 
 argmin_R Σ w_k ρ(θ(R, R_k)) is found by iteratively reweighted least squares (Hartley et
 al. 2013, "Rotation averaging", §6 and Alg. 3): each iteration is a Manton step with the
-weights w_k ψ(θ_k)/θ_k (one fused pass over the data), in one ``lax.while_loop`` over the
-whole batch; gradients come from implicit differentiation of the stationarity condition
-Σ w_k ψ(θ_k)/θ_k ω_k = 0.
+weights w_k ψ(θ_k)/θ_k (one fused pass over the data): a fixed point, solved by
+``optimistix.fixed_point`` with ``FixedPointIteration`` in the chart R₀·exp(δ), per set
+under ``vmap`` (`_solve`); gradients come from optimistix's implicit differentiation of
+the fixed point, i.e. of the stationarity condition Σ w_k ψ(θ_k)/θ_k ω_k = 0.
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
@@ -35,7 +36,7 @@ from ._input import (
     translation_mean,
 )
 from ._reduce import fused_sums
-from ._solve import finite_rows, implicit, step_is_small
+from ._solve import chart_compose, chart_point, finite_rows
 from .geodesic import relative_logs, start_wxyz
 
 __all__ = ["robust_mean"]
@@ -58,56 +59,26 @@ def _irls_weights(theta2: Array, threshold: Array, l1: Array, eps: Array) -> Arr
     return jnp.where(l1 > 0, eps / theta, jnp.minimum(1.0, threshold / theta))
 
 
-def robust_stationarity(m: Array, q: Array, w: Array, params: tuple) -> Array:
-    """Σ w_k ψ(θ_k)/θ_k · log(mᵀR_k) (B, 3): zero at the robust mean (`implicit`'s Φ)."""
-    r = relative_logs(m, q)
+def _irls_map(delta: Array, args: tuple) -> Array:
+    """One IRLS step in the chart at R₀: δ ↦ the chart coordinate of R exp(Σ u_k ω_k / Σ u_k),
+    R = R₀·exp(δ), u_k = w_k ψ(θ_k)/θ_k, for one set (args: R₀ (4,), q (N, 4), w (N,),
+    the parameters of `_irls_weights`)."""
+    q0, q, w, params = args
+    r = relative_logs(chart_point(q0, delta), q)
     u = w * _irls_weights(r.theta2, *params)
-    return jnp.stack(fused_sums(u * r.x, u * r.y, u * r.z), axis=-1)
+    sx, sy, sz, total = fused_sums(u * r.x, u * r.y, u * r.z, u)
+    inv = 1.0 / total
+    return chart_compose(delta, jnp.stack([sx * inv, sy * inv, sz * inv], axis=-1))
 
 
-def irls_steps(q, w, x0, skip, params, max_steps: int, rtol: float, atol: float):
-    """IRLS for sets q (B, N, 4), w (B, N) from x0 (B, 4): R ← R exp(Σ u_k ω_k / Σ u_k),
-    u_k = w_k ψ(θ_k)/θ_k, one fused pass over the data per iteration, in a
-    ``lax.while_loop``. A set stops, converged, once its step is below the tolerance
-    (`step_is_small`; the step is applied); a set whose step is not finite stops, not
-    converged; sets flagged in `skip` (B,) are not iterated.
-
-    Returns:
-        (means (B, 4), passes over the data per set (B,), converged (B,)).
-    """
-    batch = x0.shape[:-1]
-
-    def cond(state):
-        i, *_, active, _ = state
-        return (i < max_steps) & jnp.any(active)
-
-    def body(state):
-        i, x, y, steps, active, done = state
-        r = relative_logs(x, q)
-        u = w * _irls_weights(r.theta2, *params)
-        sx, sy, sz, total = fused_sums(u * r.x, u * r.y, u * r.z, u)
-        inv = 1.0 / total
-        step = (sx * inv, sy * inv, sz * inv)
-        # NaN or ±inf in any component makes this sum non-finite.
-        move = active & jnp.isfinite(step[0] + step[1] + step[2])
-        x = jnp.where(move[..., None], quat.multiply(x, quat.exp(jnp.stack(step, -1))), x)
-        y = tuple(jnp.where(move, yi + si, yi) for yi, si in zip(y, step, strict=True))
-        now = move & step_is_small(step, y, rtol, atol)
-        steps = steps + active.astype(steps.dtype)
-        return i + 1, x, y, steps, move & ~now, done | now
-
-    zero = (jnp.zeros(batch, q.dtype),) * 3
-    steps0 = jnp.zeros(batch, jnp.int32)
-    state = (jnp.asarray(0), x0, zero, steps0, ~skip, skip & False)
-    _, x, _, steps, _, done = jax.lax.while_loop(cond, body, state)
-    # Products of unit quaternions: unit to rounding, no renormalisation needed.
-    return quat.canonical(x), steps, done
-
-
-# The one compiled entry point of this module (`lie.solver_jit`: arrays traced, the
+# The one compiled entry point of this module (`jit(solver=True)`: arrays traced, the
 # configuration static).
 @jit(solver=True)
 def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
+    import optimistix as optx
+
+    from . import _solvers
+
     init_mode, max_steps, rtol, atol, throw = cfg
     w, _, bad = mask_bad_weights(w)
     bad_threshold = ~(threshold > 0)  # NaN compares False; +inf is the L2 mean
@@ -119,15 +90,20 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
     batch = q.shape[:-2]
     n = q.shape[-2]
-    qf, wf, bf = q.reshape(-1, n, 4), w.reshape(-1, n), bad.reshape(-1)
-    m, steps, ok = irls_steps(qf, wf, q0.reshape(-1, 4), bf, params, max_steps, rtol, atol)
+    # A set stops once every component of its step is below atol + rtol·|δ| (the step is
+    # applied); optimistix differentiates the fixed point.
+    solver_cfg = (max_steps, rtol, atol, optx.max_norm)
+
+    def solve(a, b, c):
+        return _solvers.fixed_point_solve(_irls_map, (a, b, c, params), q.dtype, solver_cfg)
+
+    sol = jax.vmap(solve)(q0.reshape(-1, 4), q.reshape(-1, n, 4), w.reshape(-1, n))
+    mean = quat.canonical(chart_point(q0, sol.value.reshape((*batch, 3))))
+    ok = (sol.result == optx.RESULTS.successful).reshape(batch) & ~bad
     if throw:
-        m = eqx.error_if(m, ~(ok | bf), "robust_mean: the IRLS iteration did not converge")
-    # Gradients: implicit differentiation of the stationarity condition at the mean.
-    mean = implicit(robust_stationarity, jax.lax.stop_gradient(m), qf, wf, params)
-    ok = ok & finite_rows(mean)
-    info = {"num_steps": steps.reshape(batch), "converged": ok.reshape(batch) & ~bad}
-    return nan_where(bad, mean.reshape((*batch, 4))), translation_mean(t, w, bad), info
+        mean = eqx.error_if(mean, ~(ok | bad), "robust_mean: the IRLS iteration did not converge")
+    info = {"num_steps": sol.stats["num_steps"].reshape(batch), "converged": ok & finite_rows(mean)}
+    return nan_where(bad, mean), translation_mean(t, w, bad), info
 
 
 def _check_threshold(threshold: Any, dtype) -> Array:
@@ -163,11 +139,12 @@ def robust_mean(
     ``loss="l1"``: ρ(θ) = θ, the geodesic median, by the Weiszfeld algorithm on SO(3)
     (Hartley et al. 2013, Alg. 3). Each iteration takes a weighted Manton step with the
     IRLS weights w_k ψ(θ_k)/θ_k, R ← R exp(Σ u_k ω_k / Σ u_k), one fused pass over the
-    data, in one ``lax.while_loop``; the iteration stops when every component of a step is
-    below atol + rtol·|y| (y the sum of the steps from `init`; the step is applied).
+    data: ``optimistix.fixed_point`` with ``FixedPointIteration`` over the chart coordinate
+    δ of R = R₀·exp(δ) (R₀ = `init`); a set stops when every component of a step is below
+    atol + rtol·|δ| (the step is applied).
     Gradients (w.r.t. the rotations, the weights and the threshold) come from implicit
-    differentiation of the stationarity condition Σ w_k ψ(θ_k)/θ_k ω_k = 0 (a
-    ``jax.custom_jvp``: forward and reverse mode).
+    differentiation of the fixed point, i.e. of the stationarity condition
+    Σ w_k ψ(θ_k)/θ_k ω_k = 0 (optimistix's ``ImplicitAdjoint``: forward and reverse mode).
     The translations of an `SE3` input are averaged with the given (not the IRLS) weights.
     Distances below a small ε (1e-6 rad in float64, 1e-3 in float32) are clamped to ε in
     the IRLS weights, so a mean that lands on a data point stays finite.

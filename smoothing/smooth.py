@@ -75,8 +75,8 @@ _POWER_STEPS = 4
 # count K samples each.
 _BLOCK_ELEMENTS = 1 << 15
 # The geodesic and robust methods: window samples (L·K over the batch) per block, at most
-# 2¹⁵ windows. Fewer, larger blocks: each block's solve runs as long as its slowest window
-# (measured at T = 3000, K = 25: three blocks 2.7× the time of one).
+# 2¹⁵ windows. Fewer, larger blocks: each block's solve runs as long as its slowest window,
+# so every extra block adds the iterations of its own slowest window.
 _WINDOW_ELEMENTS = 1 << 19
 # The (L, K) windows of the geodesic and robust methods are stacked from static slices up
 # to this many taps, filled in a loop beyond.
@@ -163,8 +163,8 @@ def _taps(h: int, body, carry):
 
     A loop, also for short windows: its result is materialised once, where the same sum
     written out tap by tap is an elementwise chain that XLA recomputes inside every one of
-    its consumers (the ten moments feed the power iteration entry by entry; measured at
-    K = 25: a third of the compile time and less than half the run time). The first tap
+    its consumers (the ten moments feed the power iteration entry by entry), which costs
+    both compile time and run time. The first tap
     runs before the loop, so that the carry has the types of the body's output (inside
     `shard_map` the sums vary along the mesh axis, the zeros they start from do not).
     Windows of up to `_UNROLLED_TAPS` taps are written out with static offsets instead:
@@ -375,9 +375,9 @@ def _run(q, t, spec, cfg: _Config):
     return jax.lax.fori_loop(0, n_blocks, body, outs0)
 
 
-# The one compiled entry point of this module: `lie.solver_jit` (an `equinox.filter_jit`
-# with the solver compile options, docs/design.md §6.4) traces the arrays and
-# keys the compilation on everything else (the configuration, including the options of
+# The one compiled entry point of this module: `jit(solver=True)` of `lie.compilation` (an
+# `equinox.filter_jit` with the solver compile options, docs/design.md §6.4) traces the
+# arrays and keys the compilation on everything else (the configuration, including the options of
 # the window means, which may be optimistix solver objects).
 @jit(solver=True)
 def _smooth_kernel(q, spec, t, cfg: _Config):

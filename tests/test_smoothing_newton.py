@@ -232,7 +232,8 @@ def test_robust_loop_matches_its_reference(loss, dtype):
 def test_unit_log_polynomials_match_the_closed_forms(dtype):
     # s(w) = θ/‖v‖ and κ(w) = (1 − s·w/2)/(1 − w²) of a unit quaternion, w = cos(θ/2),
     # on [0, 1] with the ends (θ = π at w = 0, the identity at w = 1) and 1e-8 from them.
-    from smoothing._unit_log import HESSIAN_ACCURACY, unit_log_terms
+    from lie.quaternion import unit_log_terms
+    from smoothing._solvers import HESSIAN_ACCURACY
 
     w = np.concatenate([np.linspace(0.0, 1.0, 4001), [1e-8, 1 - 1e-8, 1 - 1e-16]])
     n = np.sqrt((1 - w) * (1 + w))
@@ -255,7 +256,8 @@ def test_the_bound_on_the_next_step_holds():
     # The bound of `predicted_step` after one Newton step from the quaternion mean, against
     # the true error of that step (float64 reference), over spreads 0.05–1.4 rad, 3 to 2000
     # samples and random weights: it must never be below the error it bounds.
-    from smoothing import geodesic as g
+    from smoothing import _solvers as g
+    from smoothing.geodesic import start_wxyz
 
     rng = np.random.default_rng(90)
     checked = 0
@@ -263,9 +265,9 @@ def test_the_bound_on_the_next_step_holds():
         q = sample_sets(91 + i, (4, n), spread)
         w = rng.uniform(0.05, 1.0, (4, n))
         qj, wj = jnp.asarray(q), jnp.asarray(w)
-        x0 = g.start_wxyz("quaternion", None, qj, wj)
+        x0 = start_wxyz("quaternion", None, qj, wj)
         p = g.newton_pass(x0, qj, wj)
-        bound = np.asarray(g.predicted_step(p, jnp.sum(wj, -1), qj.dtype))
+        bound = np.asarray(g.predicted_step(p, p.step, jnp.sum(wj, -1), qj.dtype))
         x1 = lie.quaternion.multiply(x0, lie.quaternion.exp(jnp.stack(p.step, -1)))
         for b in range(4):
             err = angle_np(np.asarray(x1[b]), irls_np(q[b], w[b]))
