@@ -76,17 +76,21 @@ def worker(quick: bool) -> None:
     n_dev = len(jax.devices())
     mesh = jax.make_mesh((n_dev,), ("d",), axis_types=(AxisType.Auto,))
     out = {"devices": n_dev}
-    for name, (f, x, _) in _workloads(sizes).items():
-        placed = jax.device_put(x, NamedSharding(mesh, P("d")))
-        out[name] = best_time(jax.jit(f), placed, repeats=sizes["repeats"])
-    long = _workloads(sizes)["smooth (one trajectory, time split)"][1]
-    placed = jax.device_put(long, NamedSharding(mesh, P("d")))
     kernel = smoothing.binomial_kernel(5, dtype=jnp.float32)
-    out["smooth_sharded (one trajectory, halo exchange)"] = best_time(
-        jax.jit(lambda r: smoothing.smooth_sharded(r, kernel, mesh, "d").wxyz),
-        placed,
-        repeats=sizes["repeats"],
+    work = _workloads(sizes)
+    long = work["smooth (one trajectory, time split)"][1]
+    cases = {name: (f, x) for name, (f, x, _) in work.items()}
+    cases["smooth_sharded (one trajectory, halo exchange)"] = (
+        lambda r: smoothing.smooth_sharded(r, kernel, mesh, "d").wxyz,
+        long,
     )
+    for name, (f, x) in cases.items():
+        placed = jax.device_put(x, NamedSharding(mesh, P("d")))
+        try:
+            out[name] = best_time(jax.jit(f), placed, repeats=sizes["repeats"])
+        except Exception as e:  # a failure is reported in the table, not hidden
+            out[name] = None
+            out.setdefault("errors", {})[name] = f"{type(e).__name__}: {str(e)[:70]}"
     print(json.dumps(out))
 
 
@@ -139,6 +143,9 @@ def rows(quick: bool = False) -> list[dict]:
     out = []
     for name, count in items.items():
         extra = {f"{r['devices']} devices": fmt_time(r[name]) for r in results[1:]}
+        errors = [r["errors"][name] for r in results if name in r.get("errors", {})]
+        if errors:
+            extra["error"] = f"{len(errors)} of {len(results)} device counts: {errors[0]}"
         out.append(row("scale", name, f"{count}, float32", results[0][name], **extra))
     for name, shape, off, on, same in validation_overhead(quick):
         out.append(

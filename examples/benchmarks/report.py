@@ -132,6 +132,10 @@ TABLES = {
 }
 
 
+#: Tables whose command takes no --quick (the quick run measures fewer or smaller cases).
+NO_QUICK = {"memory", "accuracy"}
+
+
 def worker(area: str, quick: bool) -> None:
     """Runs one area in this process and prints its rows as the last line (JSON)."""
     import importlib
@@ -242,11 +246,15 @@ def render(head: dict, rows: list[dict]) -> str:
         f"- Warm times: {WARM}, blocked on with `jax.block_until_ready`; host (scipy) "
         "calls the same way.",
     ]
+    if head.get("failed"):
+        lines.append(
+            f"- **Failed areas** (see the run's error output): {', '.join(head['failed'])}"
+        )
     for table, (title, command, text) in TABLES.items():
         selected = [r for r in rows if r["table"] == table]
         if not selected:
             continue
-        quick = " --quick" if head["mode"] == "quick" and table != "memory" else ""
+        quick = " --quick" if head["mode"] == "quick" and table not in NO_QUICK else ""
         commands = (command,) if isinstance(command, str) else command
         commands = " and ".join(f"`{c}{quick}`" for c in commands)
         lines += ["", f"## {title}", "", f"{commands}: {text}", ""]
@@ -269,17 +277,25 @@ def main(argv=None) -> None:
     tree = Path(args.tree).resolve()
     head = header(tree, args.quick)
     t0 = time.perf_counter()
-    rows = []
+    rows, failed = [], []
     for area in args.areas or list(AREAS):
-        out = run_area(area, tree, args.quick)
+        try:
+            out = run_area(area, tree, args.quick)
+        except RuntimeError as e:  # the other areas still run; the report says so
+            print(e, file=sys.stderr, flush=True)
+            failed.append(area)
+            continue
         print(f"{area}: {len(out['rows'])} rows in {out['s']:.0f} s", file=sys.stderr, flush=True)
         rows += out["rows"]
+    head["failed"] = failed
     head["run_s"] = time.perf_counter() - t0
     head["load_end"] = load()
     Path(args.output).write_text(render(head, rows))
     print(f"wrote {args.output}", file=sys.stderr)
     if args.json:
         Path(args.json).write_text(json.dumps({"header": head, "rows": rows}, indent=1))
+    if failed:
+        sys.exit(f"failed areas: {', '.join(failed)}")
 
 
 if __name__ == "__main__":
