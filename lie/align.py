@@ -41,7 +41,7 @@ from ._base import Group
 from ._numerics import tolerance
 from ._padding import bucket_size, call_padded, pad_rows
 from .compilation import kernel
-from .io import Trajectory, _derived_report
+from .trajectory import Trajectory, _derived_report
 from .se3 import SE3
 from .so3 import SO3, geodesic_distance
 

@@ -1,9 +1,11 @@
 """Reading and writing trajectory files: TUM RGB-D, EuRoC ground-truth csv and KITTI poses.
 
-Every loader returns a `Trajectory`: timestamps in seconds (float64 numpy: epoch times need
-float64, so they never go through JAX's default float32), the exact integer nanoseconds
-``stamps_ns`` (int64) when the file has them (EuRoC always; TUM when every decimal
-timestamp is exact to the nanosecond), and the poses as an `SE3` batch of shape (T,). The
+Every loader returns a `lie.trajectory.Trajectory` (also importable from here, with
+`TrajectoryReport`): timestamps in seconds (float64 numpy: epoch times need float64, so
+they never go through JAX's default float32), the exact integer nanoseconds ``stamps_ns``
+(int64) when the file has them (EuRoC always; TUM when every decimal timestamp is exact
+to the nanosecond, parsed without a float by `lie._decimal`), and the poses as an `SE3`
+batch of shape (T,). The
 loaders normalise the rotations, sort the rows by time, apply a policy for repeated
 timestamps, and report what they found (`Trajectory.report`): rows, repeated timestamps,
 out-of-order rows, gaps, and how far the stored rotations were from exact. Ordering and
@@ -21,11 +23,8 @@ T_world_body (body/camera coordinates → world).
 
 from __future__ import annotations
 
-import dataclasses
-import decimal
 import numbers
 import os
-import re
 from collections.abc import Iterator
 from typing import Any
 
@@ -35,10 +34,20 @@ import numpy as np
 
 from . import arrays
 from . import quaternion as quat
+from ._decimal import INT64_MAX, decimal_ns, format_ns, integer_ns
 from ._padding import call_padded
 from .compilation import kernel
 from .se3 import SE3
 from .so3 import SO3
+from .trajectory import (
+    Trajectory,
+    TrajectoryReport,
+    _finite_float,
+    _format_seconds,
+    _gaps,
+    _ns_to_seconds,
+    _require_concrete,
+)
 
 __all__ = [
     "Trajectory",
@@ -54,8 +63,6 @@ __all__ = [
 _TUM_COLUMNS = "timestamp tx ty tz qx qy qz qw"
 _EUROC_COLUMNS = "timestamp[ns] px py pz qw qx qy qz [...]"
 _KITTI_COLUMNS = "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz"
-_NS = 1_000_000_000
-_INT64_MAX = np.iinfo(np.int64).max
 # Fewer digits than this destroy rotations: rounding a quaternion component to p decimals
 # moves the rotation by up to 2·10⁻ᵖ rad (4 digits: 0.011°, the TUM ground truth's own).
 _MIN_PRECISION = 4
@@ -67,489 +74,6 @@ _KITTI_ORTHOGONALITY_TOL = 1e-2
 
 class TrajectoryFileError(ValueError):
     """A trajectory file that cannot be read: the message names the file and the line."""
-
-
-@dataclasses.dataclass(frozen=True)
-class TrajectoryReport:
-    """What a loader found in a file (and what was done to the trajectory since).
-
-    Attributes:
-        path: the file (``"<arrays>"`` for a trajectory built from arrays).
-        rows: data rows read.
-        out_of_order: rows whose timestamp was smaller than the one before (sorted).
-        repeated: timestamps that occurred more than once, with their first file lines.
-        dropped: rows removed by the repeated-timestamp policy.
-        policy: the policy applied to repeated timestamps.
-        gaps: (time, duration) of each step longer than `gap_factor` × the median step,
-            in the current rows.
-        median_dt: the median time step of the current rows, seconds.
-        max_norm_error: how far the stored rotations were from exact: max | ‖q‖ − 1 | of
-            the quaternions (TUM, EuRoC) or max |RᵀR − I| of the matrices (KITTI).
-        format: ``"tum"``, ``"euroc"``, ``"kitti"`` or ``"arrays"``.
-        time_source: where the times come from (exact ns stamps, float seconds, frame
-            indices, a times file).
-        gap_factor: the gap threshold, in median steps.
-        history: what was done since loading (slicing, cropping, interpolation, alignment),
-            oldest first.
-    """
-
-    path: str
-    rows: int
-    out_of_order: int
-    repeated: tuple[tuple[float, int], ...]
-    dropped: int
-    policy: str
-    gaps: tuple[tuple[float, float], ...]
-    median_dt: float
-    max_norm_error: float
-    format: str = "tum"
-    time_source: str = ""
-    gap_factor: float = 5.0
-    history: tuple[str, ...] = ()
-
-    def __str__(self) -> str:
-        what = "max |R^T R - I|" if self.format == "kitti" else "max | |q| - 1 |"
-        lines = [
-            f"{self.path}: {self.rows} rows, median dt {1e3 * self.median_dt:.2f} ms, "
-            f"{what} = {self.max_norm_error:.1e}"
-        ]
-        if self.time_source:
-            lines.append(f"  times: {self.time_source}")
-        if self.out_of_order:
-            lines.append(f"  {self.out_of_order} rows out of time order: sorted by time")
-        if self.repeated:
-            where = ", ".join(f"t={t:.4f} (line {ln})" for t, ln in self.repeated[:3])
-            more = f" and {len(self.repeated) - 3} more" if len(self.repeated) > 3 else ""
-            lines.append(
-                f"  {len(self.repeated)} repeated timestamps ({where}{more}): policy "
-                f"'{self.policy}', {self.dropped} rows dropped"
-            )
-        if self.gaps:
-            longest = max(self.gaps, key=lambda g: g[1])
-            lines.append(
-                f"  {len(self.gaps)} gaps longer than {self.gap_factor:g} median steps; the "
-                f"longest {longest[1]:.3f} s at t={longest[0]:.4f}"
-            )
-        lines.extend(f"  then: {h}" for h in self.history)
-        return "\n".join(lines)
-
-    def summary(self) -> str:
-        """One line: the file name, repeats, gaps and what was done since loading."""
-        parts = [os.path.basename(self.path) or self.path]
-        if self.repeated:
-            parts.append(f"{len(self.repeated)} repeated ({self.dropped} dropped)")
-        if self.out_of_order:
-            parts.append(f"{self.out_of_order} out of order")
-        parts.append(f"{len(self.gaps)} gaps")
-        parts.extend(self.history)
-        return "; ".join(parts)
-
-
-@dataclasses.dataclass(frozen=True, eq=False, repr=False)
-class Trajectory:
-    """Timestamped poses, as read from a file or built from arrays.
-
-    ``Trajectory(timestamps, poses)`` checks its arguments and builds a report;
-    ``Trajectory(None, poses, stamps_ns=ns)`` takes the times from integer nanoseconds.
-    ``len(traj)``, slicing (``traj[10:20]``), boolean masks and sorted integer index arrays
-    return trajectories whose timestamps, stamps, poses and report agree; `crop` keeps a
-    time range and `interpolate` evaluates the poses at other times.
-
-    Attributes:
-        timestamps: seconds, float64 numpy array of shape (T,), non-decreasing (strictly
-            increasing unless the loader's policy was "keep"). With ``stamps_ns`` it is the
-            float64 nearest to ``stamps_ns · 1e-9``.
-        poses: an `SE3` of batch shape (T,).
-        report: what the loader found (`TrajectoryReport`).
-        stamps_ns: the exact times in integer nanoseconds, int64 numpy array of shape (T,),
-            or None when the source had none (float seconds beyond ns precision, frame
-            indices).
-    """
-
-    timestamps: np.ndarray
-    poses: SE3
-    report: TrajectoryReport = None  # type: ignore[assignment]
-    stamps_ns: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        poses = self.poses
-        if not isinstance(poses, SE3) or len(poses.batch_shape) != 1:
-            shape = poses.batch_shape if isinstance(poses, SE3) else type(poses).__name__
-            raise ValueError(f"`poses` must be an SE3 of batch shape (T,), got {shape}")
-        _require_concrete(poses.translation, "poses", "Trajectory")
-        n = poses.batch_shape[0]
-        ns = None
-        if self.stamps_ns is not None:
-            ns = _as_ns_array(self.stamps_ns, n)
-        if self.timestamps is None:
-            if ns is None:
-                raise ValueError("`timestamps` is None: give the times or `stamps_ns`")
-            t = _ns_to_seconds(ns)
-        else:
-            _require_concrete(self.timestamps, "timestamps", "Trajectory")
-            t = np.array(self.timestamps, np.float64)
-            if t.shape != (n,):
-                raise ValueError(
-                    f"`timestamps` must have shape ({n},) to match `poses`, got {t.shape}"
-                )
-            if ns is not None:
-                exact = _ns_to_seconds(ns)
-                off = np.flatnonzero(np.abs(t - exact) > 2 * np.spacing(np.abs(exact)))
-                if off.size:
-                    i = int(off[0])
-                    raise ValueError(
-                        f"`timestamps` and `stamps_ns` disagree at index {i}: {t[i]!r} s vs "
-                        f"{int(ns[i])} ns (give only `stamps_ns` to derive the seconds)"
-                    )
-                t = exact
-        _check_times(t, "timestamps")
-        if ns is not None and np.any(np.diff(ns) < 0):
-            i = int(np.argmax(np.diff(ns) < 0)) + 1
-            raise ValueError(f"`stamps_ns` must be sorted: index {i} is before index {i - 1}")
-        object.__setattr__(self, "timestamps", _frozen(t, np.float64))
-        object.__setattr__(self, "stamps_ns", None if ns is None else _frozen(ns, np.int64))
-        if self.report is None:
-            time_source = "exact ns stamps" if ns is not None else "float seconds"
-            object.__setattr__(
-                self, "report", _arrays_report(t, poses.translation.shape[0], time_source)
-            )
-        elif not isinstance(self.report, TrajectoryReport):
-            raise ValueError(
-                f"`report` must be a TrajectoryReport or None, got {type(self.report).__name__}"
-            )
-
-    @classmethod
-    def _make(
-        cls, t: np.ndarray, poses: SE3, report: TrajectoryReport, ns: np.ndarray | None
-    ) -> Trajectory:
-        """Wraps consistent parts without checking them (the library's own results)."""
-        obj = object.__new__(cls)
-        t = _frozen(t, np.float64)
-        ns = None if ns is None else _frozen(ns, np.int64)
-        for name, value in (("timestamps", t), ("poses", poses), ("report", report)):
-            object.__setattr__(obj, name, value)
-        object.__setattr__(obj, "stamps_ns", ns)
-        return obj
-
-    # ---- sequence protocol ---------------------------------------------------------------
-    def __len__(self) -> int:
-        return int(self.timestamps.shape[0])
-
-    def __iter__(self) -> Iterator[Any]:
-        raise TypeError(
-            "a Trajectory is not iterable row by row: use traj.timestamps and traj.poses "
-            "(or zip(traj.timestamps, traj.poses))"
-        )
-
-    def __getitem__(self, index: Any) -> Trajectory:
-        """Rows as a new `Trajectory`: a slice, a boolean mask of shape (T,), or sorted
-        integer indices. A single integer raises `TypeError` (a trajectory of one row is
-        ``traj[i:i + 1]``; its parts are ``traj.timestamps[i]`` and ``traj.poses[i]``)."""
-        n = len(self)
-        if isinstance(index, numbers.Integral):
-            raise TypeError(
-                f"traj[{index}]: index a Trajectory with a slice, a mask or an index array "
-                f"(traj[{index}:{index}+1] is one row); traj.poses[{index}] is one pose"
-            )
-        if isinstance(index, slice):
-            start, stop, step = index.indices(n)
-            if step < 0:
-                raise ValueError("a Trajectory slice cannot reverse time (negative step)")
-            rows = np.arange(start, stop, step)
-            note = f"rows [{index.start}:{index.stop}" + (f":{step}]" if step != 1 else "]")
-            note = note.replace("None", "")
-            return self._take(rows, index, f"{note}: {rows.size} of {n} rows")
-        _require_concrete(index, "index", "Trajectory.__getitem__")
-        idx = np.asarray(index)
-        if idx.dtype == np.bool_:
-            if idx.shape != (n,):
-                raise IndexError(f"a boolean mask must have shape ({n},), got {idx.shape}")
-            rows = np.flatnonzero(idx)
-            return self._take(rows, rows, f"mask: {rows.size} of {n} rows")
-        if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
-            raise TypeError(
-                "index a Trajectory with a slice, a boolean mask (T,) or a 1-D integer array; "
-                f"got {type(index).__name__} with dtype {idx.dtype} and shape {idx.shape}"
-            )
-        if idx.size and (idx.min() < -n or idx.max() >= n):
-            bad = int(idx[np.argmax((idx < -n) | (idx >= n))])
-            raise IndexError(f"index {bad} is out of bounds for a Trajectory of {n} rows")
-        rows = np.where(idx < 0, idx + n, idx)
-        if np.any(np.diff(rows) <= 0):
-            raise ValueError(
-                "integer indices of a Trajectory must be strictly increasing (rows stay in "
-                "time order and are not repeated)"
-            )
-        return self._take(rows, rows, f"{rows.size} of {n} rows by index")
-
-    def _take(self, rows: np.ndarray, index: Any, note: str) -> Trajectory:
-        t = self.timestamps[rows]
-        ns = None if self.stamps_ns is None else self.stamps_ns[rows]
-        # Host-side gathers: JAX would compile a gather for every new row count.
-        q, p = np.asarray(self.poses.rotation.wxyz), np.asarray(self.poses.translation)
-        poses = SE3(SO3(jnp.asarray(q[index])), jnp.asarray(p[index]))
-        return Trajectory._make(t, poses, _derived_report(self.report, t, note), ns)
-
-    # ---- time ----------------------------------------------------------------------------
-    def crop(self, t_start: float | None = None, t_end: float | None = None) -> Trajectory:
-        """The rows with t_start ≤ t ≤ t_end (both inclusive; None: no bound).
-
-        Arguments:
-            t_start, t_end: seconds, in the trajectory's own time base (epoch seconds for
-                TUM/EuRoC files, frame indices for KITTI without times).
-
-        Returns:
-            A `Trajectory` with those rows.
-
-        Raises:
-            ValueError: a non-finite bound, t_start > t_end, or a range that holds no row
-                (the message shows the trajectory's span).
-        """
-        _require_concrete(t_start, "t_start", "Trajectory.crop")
-        _require_concrete(t_end, "t_end", "Trajectory.crop")
-        lo = -np.inf if t_start is None else _finite_float(t_start, "t_start")
-        hi = np.inf if t_end is None else _finite_float(t_end, "t_end")
-        if lo > hi:
-            raise ValueError(f"`t_start` ({lo!r}) is after `t_end` ({hi!r})")
-        t = self.timestamps
-        rows = np.flatnonzero((t >= lo) & (t <= hi))
-        if rows.size == 0:
-            span = f"[{t[0]!r}, {t[-1]!r}]" if t.size else "empty"
-            raise ValueError(
-                f"crop to [{lo!r}, {hi!r}] s keeps no row: the trajectory spans {span} s "
-                f"(times are in the file's time base, e.g. epoch seconds)"
-            )
-        s = slice(int(rows[0]), int(rows[-1]) + 1)
-        bounds = f"[{_format_seconds(lo)}, {_format_seconds(hi)}]"
-        return self._take(rows, s, f"crop to {bounds} s: {rows.size} of {len(self)} rows")
-
-    def interpolate(self, t: Any, *, extrapolate: str = "nan") -> Trajectory:
-        """The poses at other times, by `splines.Slerp` (screw motion between the rows).
-
-        Arguments:
-            t: times in seconds (same time base), a sorted array of shape (M,), or another
-                `Trajectory` (its times and exact stamps are used).
-            extrapolate: outside the trajectory's time range: ``"nan"`` (default: NaN
-                poses), ``"clamp"`` or ``"extrapolate"``, as `splines.Slerp`.
-
-        Returns:
-            A `Trajectory` of M rows.
-
-        Raises:
-            ValueError: repeated timestamps (interpolation needs strictly increasing
-                times), or times that are not finite and sorted.
-        """
-        import splines  # lazily: data flows from lie to splines, never back at import
-
-        if isinstance(t, Trajectory):
-            times, ns = t.timestamps, t.stamps_ns
-        else:
-            _require_concrete(t, "t", "Trajectory.interpolate")
-            times, ns = np.asarray(t, np.float64), None
-            if times.ndim != 1:
-                raise ValueError(f"`t` must have shape (M,), got {times.shape}")
-            _check_times(times, "t")
-        if np.any(np.diff(self.timestamps) <= 0):
-            raise ValueError(
-                "interpolation needs strictly increasing timestamps; this trajectory has "
-                "repeated ones (load it with duplicates='first' or 'last')"
-            )
-        slerp = splines.Slerp(  # type: ignore[attr-defined,unused-ignore]
-            self.timestamps, self.poses, extrapolate=extrapolate
-        )
-        poses = slerp.evaluate(times)
-        note = f"interpolated at {times.size} times (Slerp, extrapolate={extrapolate!r})"
-        return Trajectory._make(times, poses, _derived_report(self.report, times, note), ns)
-
-    @property
-    def duration(self) -> float:
-        """t[-1] − t[0], seconds (0 for fewer than two rows)."""
-        t = self.timestamps
-        return float(t[-1] - t[0]) if t.size > 1 else 0.0
-
-    def __repr__(self) -> str:
-        n = len(self)
-        if n == 0:
-            return f"Trajectory(0 rows; {self.report.summary()})"
-        t = self.timestamps
-        rate = f", {1.0 / self.report.median_dt:.4g} Hz" if self.report.median_dt > 0 else ""
-        stamps = ", exact ns stamps" if self.stamps_ns is not None else ""
-        return (
-            f"Trajectory({n} rows, t = {t[0]:.3f} … {t[-1]:.3f} s ({self.duration:.2f} s)"
-            f"{rate}{stamps}, {self.poses.dtype}; {self.report.summary()})"
-        )
-
-
-# ---------------------------------------------------------------------------------------
-# Time helpers.
-
-
-def _frozen(x: Any, dtype: Any) -> np.ndarray:
-    """A read-only array of x (copied unless it is already a read-only array of dtype, so a
-    caller's array is never frozen or shared)."""
-    a = np.asarray(x)
-    if a.dtype == dtype and not a.flags.writeable:
-        return a
-    a = np.array(a, dtype, copy=True)
-    a.setflags(write=False)
-    return a
-
-
-def _ns_to_seconds(stamps_ns: Any) -> np.ndarray:
-    """Integer nanoseconds → the nearest float64 seconds (correctly rounded, not ns·1e-9).
-
-    Arguments:
-        stamps_ns: integers, shape (T,).
-
-    Returns:
-        float64 seconds, shape (T,).
-    """
-    ns = np.asarray(stamps_ns, np.int64)
-    if ns.size == 0 or np.max(np.abs(ns)) <= 2**53:
-        return ns.astype(np.float64) / 1e9  # exact operands: one correctly rounded division
-    # Python's int / int rounds correctly at any size.
-    return np.array([int(v) / _NS for v in ns.tolist()], np.float64)
-
-
-_PLAIN_DECIMAL = re.compile(r"([+-]?)([0-9]{0,12})(?:\.([0-9]{0,9}))?")
-
-
-def _decimal_ns(text: str) -> int | None:
-    """The exact integer ns of a decimal seconds string, or None if not exact to the ns."""
-    plain = _PLAIN_DECIMAL.fullmatch(text)
-    if plain is not None:  # the common case, "1305031102.175304", without Decimal
-        sign, whole, frac = plain.groups()
-        value = int(whole or "0") * _NS + int((frac or "").ljust(9, "0"))
-        value = -value if sign == "-" else value
-        return value if -_INT64_MAX <= value <= _INT64_MAX else None
-    exact = _decimal_integer(text, 9, 20)
-    return exact if exact is not None and -_INT64_MAX <= exact <= _INT64_MAX else None
-
-
-def _integer_ns(text: str) -> int | None:
-    """An exact integer (any decimal notation with an integral value), or None."""
-    return _decimal_integer(text, 0, 40)
-
-
-def _decimal_integer(text: str, shift_digits: int, max_digits: int) -> int | None:
-    """The decimal `text` times 10^shift_digits as an exact int, or None when it is not a
-    finite decimal or not integral after the shift; a value with more than `max_digits`
-    digits gives 10^max_digits (too large, reported by the caller)."""
-    try:
-        d = decimal.Decimal(text)
-    except decimal.InvalidOperation:
-        return None
-    if not d.is_finite():
-        return None
-    sign, digits, exponent = d.as_tuple()
-    assert isinstance(exponent, int)
-    mantissa = int("".join(map(str, digits))) if digits else 0
-    shift = exponent + shift_digits
-    if mantissa == 0:
-        return 0
-    if shift >= 0:
-        if len(digits) + shift > max_digits:  # avoids huge powers of ten
-            return 10**max_digits
-        value = mantissa * 10**shift
-    elif -shift > len(digits):  # a non-zero fraction after the shift
-        return None
-    else:
-        q, r = divmod(mantissa, 10**-shift)
-        if r:
-            return None
-        value = q
-    return -value if sign else value
-
-
-def _format_ns(ns: int) -> str:
-    """Exact decimal seconds of an integer ns, without trailing zeros ("12.5", "-0.000001")."""
-    sign = "-" if ns < 0 else ""
-    whole, frac = divmod(abs(int(ns)), _NS)
-    digits = f"{frac:09d}".rstrip("0") or "0"
-    return f"{sign}{whole}.{digits}"
-
-
-def _format_seconds(t: float) -> str:
-    """The shortest positional decimal that reads back as the same float64."""
-    return np.format_float_positional(t, unique=True, trim="0")
-
-
-def _check_times(t: np.ndarray, name: str) -> None:
-    """Finite and non-decreasing, or ValueError naming the first bad index."""
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        i = int(bad[0])
-        raise ValueError(f"`{name}` must be finite: index {i} is {t[i]!r}")
-    down = np.flatnonzero(np.diff(t) < 0)
-    if down.size:
-        i = int(down[0]) + 1
-        raise ValueError(
-            f"`{name}` must be sorted: index {i} ({t[i]!r}) is before index {i - 1} ({t[i - 1]!r})"
-        )
-
-
-def _as_ns_array(stamps_ns: Any, n: int) -> np.ndarray:
-    _require_concrete(stamps_ns, "stamps_ns", "Trajectory")
-    raw = np.asarray(stamps_ns)
-    if not np.issubdtype(raw.dtype, np.integer):
-        raise ValueError(f"`stamps_ns` must be integers (int64 nanoseconds), got {raw.dtype}")
-    if raw.shape != (n,):
-        raise ValueError(f"`stamps_ns` must have shape ({n},) to match `poses`, got {raw.shape}")
-    if raw.dtype == np.uint64 and raw.size and raw.max() > _INT64_MAX:
-        raise ValueError("`stamps_ns` does not fit in int64 nanoseconds")
-    return raw.astype(np.int64)
-
-
-def _finite_float(x: Any, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"`{name}` must be a number of seconds, got {x!r}") from None
-    if not np.isfinite(v):
-        raise ValueError(f"`{name}` must be finite, got {v!r}")
-    return v
-
-
-def _require_concrete(x: Any, name: str, where: str) -> None:
-    if isinstance(x, jax.core.Tracer):
-        raise TypeError(
-            f"`{name}` of `{where}` is traced (inside jit/vmap/grad): trajectories and their "
-            f"files live on the host; build them outside the transformation"
-        )
-
-
-def _gaps(t: np.ndarray, gap_factor: float) -> tuple[float, tuple[tuple[float, float], ...]]:
-    dt = np.diff(t)
-    if not dt.size:
-        return 0.0, ()
-    median_dt = float(np.median(dt))
-    idx = np.flatnonzero(dt > gap_factor * median_dt)
-    return median_dt, tuple((float(t[i]), float(dt[i])) for i in idx)
-
-
-def _arrays_report(t: np.ndarray, rows: int, time_source: str) -> TrajectoryReport:
-    median_dt, gaps = _gaps(t, 5.0)
-    same = np.flatnonzero(np.diff(t) == 0)
-    return TrajectoryReport(
-        path="<arrays>",
-        rows=rows,
-        out_of_order=0,
-        repeated=tuple((float(t[i]), int(i)) for i in same),
-        dropped=0,
-        policy="keep",
-        gaps=gaps,
-        median_dt=median_dt,
-        max_norm_error=0.0,
-        format="arrays",
-        time_source=time_source,
-    )
-
-
-def _derived_report(report: TrajectoryReport, t: np.ndarray, note: str) -> TrajectoryReport:
-    median_dt, gaps = _gaps(t, report.gap_factor)
-    return dataclasses.replace(
-        report, gaps=gaps, median_dt=median_dt, history=(*report.history, note)
-    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -637,7 +161,7 @@ def _decimal_stamps(stamps: list[str]) -> np.ndarray | None:
     """Exact ns of every decimal timestamp, or None if one is not exact to the ns."""
     out = []
     for s in stamps:
-        v = _decimal_ns(s)
+        v = decimal_ns(s)
         if v is None:
             return None
         out.append(v)
@@ -841,12 +365,12 @@ def load_euroc(
     values, lines, stamps = _parse_rows(path, ",", 8, _EUROC_COLUMNS, exact=False)
     ns = np.empty(len(stamps), np.int64)
     for i, s in enumerate(stamps):
-        v = _integer_ns(s)
+        v = integer_ns(s)
         if v is None:
             raise TrajectoryFileError(
                 f"{path}:{lines[i]}: EuRoC timestamps are integer nanoseconds, got {s[:40]!r}"
             )
-        if not -_INT64_MAX <= v <= _INT64_MAX:
+        if not -INT64_MAX <= v <= INT64_MAX:
             raise TrajectoryFileError(
                 f"{path}:{lines[i]}: timestamp {s[:40]!r} does not fit in int64 nanoseconds "
                 f"(|t| < 9.2e18 ns, about year 2262)"
@@ -1033,7 +557,7 @@ def save_tum(
     t, ns, poses = _rows_to_write("save_tum", timestamps, poses)
     xyz, wxyz = _pose_arrays(poses, "save_tum")
     xyzw = wxyz[:, [1, 2, 3, 0]]
-    times = [_format_ns(v) for v in ns.tolist()] if ns is not None else map(_format_seconds, t)
+    times = [format_ns(v) for v in ns.tolist()] if ns is not None else map(_format_seconds, t)
     with open(path, "w", encoding="utf-8") as f:
         f.write(f"# {_TUM_COLUMNS}\n")
         for i, stamp in enumerate(times):
@@ -1078,6 +602,6 @@ def save_kitti(
     if traj is not None and times_path is not None:
         with open(times_path, "w", encoding="utf-8") as f:
             if traj.stamps_ns is not None:
-                f.writelines(_format_ns(v) + "\n" for v in traj.stamps_ns.tolist())
+                f.writelines(format_ns(v) + "\n" for v in traj.stamps_ns.tolist())
             else:
                 f.writelines(_format_seconds(v) + "\n" for v in traj.timestamps)

@@ -36,7 +36,7 @@ from ._numerics import tolerance
 from ._padding import call_padded
 from .align import ALIGNMENTS, Sim3, align, associate_trajectories, estimate_offset
 from .compilation import kernel
-from .io import Trajectory
+from .trajectory import Trajectory
 from .se3 import SE3
 
 __all__ = [

@@ -2,7 +2,6 @@
 exact nanosecond time end to end, bad input, and the Trajectory container."""
 
 from pathlib import Path
-from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -12,7 +11,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-import splines
 from lie import SE3, SO3
 from lie.io import (
     Trajectory,
@@ -475,13 +473,7 @@ def test_trajectory_from_arrays():
         jax.jit(lambda t: Trajectory(t, poses).timestamps)(jnp.zeros(4))
 
 
-needs_slerp = pytest.mark.skipif(
-    not hasattr(splines, "Slerp"), reason="splines.Slerp is not on this branch yet"
-)
-
-
-@needs_slerp
-def test_interpolate_through_slerp():
+def test_interpolate_screw_motion():
     traj = load_tum(EMBEDDED)[:50]
     t = traj.timestamps
     same = traj.interpolate(traj)
@@ -496,44 +488,43 @@ def test_interpolate_through_slerp():
     assert "interpolated" in out.report.history[-1]
     outside = traj.interpolate(np.array([t[0] - 1.0, t[-1] + 1.0]))
     assert np.all(np.isnan(outside.poses.translation))
+    assert np.all(np.isnan(outside.poses.rotation.wxyz))
     with pytest.raises(ValueError, match="sorted"):
         traj.interpolate(mid[::-1])
 
 
-class _RecordingSlerp:
-    """Stands in for splines.Slerp to test the wiring of Trajectory.interpolate (the real
-    one has its own tests): records its arguments and returns the nearest earlier key."""
+def test_interpolate_extrapolation_policies():
+    traj = load_tum(EMBEDDED)[:20]
+    t, m = traj.timestamps, np.asarray(traj.poses.as_matrix())
+    before, after = t[0] - 0.5, t[-1] + 0.5
+    clamped = traj.interpolate(np.array([before, after]), extrapolate="clamp")
+    np.testing.assert_allclose(clamped.poses.as_matrix(), m[[0, -1]], atol=1e-9)
+    # "extrapolate": the end segments' screw motions continued.
+    out = traj.interpolate(np.array([before, after]), extrapolate="extrapolate")
+    ends = [(0, 1, (before - t[0]) / (t[1] - t[0])), (-2, -1, (after - t[-2]) / (t[-1] - t[-2]))]
+    for k, (i, j, tau) in enumerate(ends):
+        a, b = traj.poses[i], traj.poses[j]
+        want = a @ SE3.exp(tau * (a.inverse() @ b).log())
+        np.testing.assert_allclose(out.poses[k].as_matrix(), want.as_matrix(), atol=1e-6)
+    with pytest.raises(ValueError, match="extrapolate"):
+        traj.interpolate(t[:2], extrapolate="wrap")
 
-    calls: ClassVar[list] = []
 
-    def __init__(self, times, keys, *, extrapolate="nan"):
-        _RecordingSlerp.calls.append((np.asarray(times), keys, extrapolate))
-        self.times, self.keys = np.asarray(times), keys
-
-    def evaluate(self, t):
-        t = np.asarray(t)
-        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.times.size - 1)
-        q, p = np.asarray(self.keys.rotation.wxyz)[k], np.asarray(self.keys.translation)[k]
-        return SE3(SO3(jnp.asarray(q)), jnp.asarray(p))
-
-
-def test_interpolate_wiring(monkeypatch):
-    monkeypatch.setattr(splines, "Slerp", _RecordingSlerp, raising=False)
-    _RecordingSlerp.calls.clear()
+def test_interpolate_times_stamps_and_refusals():
     traj = load_tum(EMBEDDED)[:20]
     t = traj.timestamps
     out = traj.interpolate(t[3:6] + 1e-3, extrapolate="clamp")
-    times, keys, policy = _RecordingSlerp.calls[-1]
-    np.testing.assert_array_equal(times, t)  # float64 epoch seconds, as Slerp expects
-    assert keys is traj.poses and policy == "clamp"
     np.testing.assert_array_equal(out.timestamps, t[3:6] + 1e-3)
-    np.testing.assert_array_equal(out.poses.translation, np.asarray(traj.poses.translation)[3:6])
+    assert out.poses.batch_shape == (3,) and out.poses.dtype == traj.poses.dtype
     assert out.stamps_ns is None and "interpolated at 3 times" in out.report.history[-1]
     other = traj[5:8]
     at = traj.interpolate(other)
     np.testing.assert_array_equal(at.stamps_ns, other.stamps_ns)
+    np.testing.assert_allclose(at.poses.as_matrix(), other.poses.as_matrix(), atol=1e-9)
     repeated = Trajectory(np.array([0.0, 1.0, 1.0]), _poses(3))
     with pytest.raises(ValueError, match="strictly increasing timestamps"):
         repeated.interpolate(np.array([0.5]))
     with pytest.raises(ValueError, match=r"shape \(M,\)"):
         traj.interpolate(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="at least 2 rows"):
+        traj[:1].interpolate(t[:1])
