@@ -22,6 +22,7 @@ the matrices here are diagonally dominant or positive definite.
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +32,7 @@ __all__ = [
     "CHUNK",
     "DIRECT_ROWS",
     "FEW",
+    "Linearisation",
     "block_solve",
     "block_solve_t",
     "dot",
@@ -343,3 +345,20 @@ def solve_block_tridiagonal(
 
     _, x = jax.lax.scan(backward, jnp.zeros_like(rhs[0]), (c, y), reverse=True)
     return x
+
+
+class Linearisation(NamedTuple):
+    """The Gauss–Newton model of Σ r² at a point.
+
+    Attributes:
+        diagonal: the diagonal blocks of JᵀJ, shape (nb, *batch, S, S).
+        upper: the blocks above the diagonal, ``upper[i] = (JᵀJ)[i, i + 1]``, shape
+            (nb, *batch, S, S); the last one couples to nothing and must be finite.
+        gradient: Jᵀr (half the gradient of the cost), shape (nb, *batch, S).
+        cost: Σ r², a scalar.
+    """
+
+    diagonal: Float[Array, "nb *batch s s"]
+    upper: Float[Array, "nb *batch s s"]
+    gradient: Float[Array, "nb *batch s"]
+    cost: Float[Array, ""]

@@ -37,19 +37,31 @@ decrease is lost in rounding, in float32 especially). The run also ends, not con
 when the initial point's cost is not finite or after ``max_steps`` linearisations. The
 result is the best point seen, and ``converged`` is False whenever its cost or any of its
 leaves is not finite.
+
+`BandedLevenbergMarquardt` is an `optimistix.AbstractLeastSquaresSolver`: the function
+given to ``optimistix.least_squares`` is the problem's ``linearise`` (it returns the banded
+Gauss–Newton model, a `Linearisation`, rather than the residuals: that is how the solver
+sees the band), and the solver holds the problem's ``retract``. optimistix's ``max_steps``
+(each step is one linearisation), ``throw`` and ``has_aux`` apply; a traced step limit
+(changing it does not recompile) may be given as ``options={"step_limit": n}``. For
+gradients through the solve use ``adjoint=optimistix.RecursiveCheckpointAdjoint()`` (the
+default implicit adjoint differentiates ½Σ (function output)², which here is not the
+cost). `least_squares` is the same call for a `BandedProblem`, returning an `LMSolution`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
-from typing import Any, NamedTuple, Protocol
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from ._banded import solve_block_tridiagonal
+from ._banded import Linearisation, solve_block_tridiagonal
 
 __all__ = [
     "BandedLevenbergMarquardt",
@@ -64,23 +76,6 @@ __all__ = [
 Scalar = Float[Array, ""]
 
 
-class Linearisation(NamedTuple):
-    """The Gauss–Newton model of Σ r² at a point.
-
-    Attributes:
-        diagonal: the diagonal blocks of JᵀJ, shape (nb, *batch, S, S).
-        upper: the blocks above the diagonal, ``upper[i] = (JᵀJ)[i, i + 1]``, shape
-            (nb, *batch, S, S); the last one couples to nothing and must be finite.
-        gradient: Jᵀr (half the gradient of the cost), shape (nb, *batch, S).
-        cost: Σ r², a scalar.
-    """
-
-    diagonal: Float[Array, "nb *batch s s"]
-    upper: Float[Array, "nb *batch s s"]
-    gradient: Float[Array, "nb *batch s"]
-    cost: Scalar
-
-
 class BandedProblem(Protocol):
     """What `least_squares` needs from a problem (see the module docstring)."""
 
@@ -91,6 +86,12 @@ class BandedProblem(Protocol):
     def retract(self, y: Any, step: Float[Array, "nb *batch s"], args: Any) -> Any:
         """The point y ⊞ step."""
         ...
+
+
+def add_step(y: Array, step: Array, args: Any) -> Array:
+    """The retraction y + step of a single array y shaped like the step."""
+    del args
+    return y + step
 
 
 class LMState(NamedTuple):
@@ -141,31 +142,40 @@ class LMSolution(NamedTuple):
     cost: Scalar
 
 
-class BandedLevenbergMarquardt(eqx.Module):
+class BandedLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     """Levenberg–Marquardt on block-tridiagonal normal equations (see the module docstring).
 
-    Shaped like an optimistix solver: `init`, `step`, `terminate` and `postprocess`, driven
-    by `least_squares` in a `lax.while_loop`. The settings may be traced values, so
-    changing them does not recompile.
+    An `optimistix.AbstractLeastSquaresSolver` whose function returns the banded
+    Gauss–Newton model: ``optimistix.least_squares(linearise, solver, y0, args)``. Each
+    optimistix step linearises once; the y it carries is the best point so far. The
+    settings may be traced values, so changing them does not recompile.
 
     Arguments:
         rtol: relative decrease of the cost below which an accepted step ends the run.
         atol: max-norm of a step below which the run ends (units of the step space).
         initial_damping: μ at the start (relative to diag(JᵀJ)).
+        retract: the problem's ``retract(y, step, args)`` (default `add_step`, y + step).
+        progress: None, or called inside the loop with the `LMState` after each step
+            (e.g. to emit a `jax.debug.callback`); it is part of the compiled program.
     """
 
     rtol: float | Scalar
     atol: float | Scalar
     initial_damping: float | Scalar = 1e-3
+    retract: Callable[[Any, Array, Any], Any] = eqx.field(static=True, default=add_step)
+    progress: Callable[[LMState], None] | None = eqx.field(static=True, default=None)
+    #: optimistix's interface asks for a norm; the tests above are in the max norm.
+    norm: ClassVar[Callable] = optx.max_norm
 
-    def init(self, y0: Any) -> LMState:
-        """The state before the first step (which linearises at `y0`)."""
-        dtype = jnp.result_type(*jax.tree_util.tree_leaves(y0))
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags) -> LMState:
+        """The state before the first step (which linearises at `y`)."""
+        del fn, args, options, f_struct, aux_struct, tags
+        dtype = jnp.result_type(*jax.tree_util.tree_leaves(y))
         zero = jnp.zeros((), dtype)
         return LMState(
-            best=y0,
+            best=y,
             cost=jnp.asarray(jnp.inf, dtype),
-            trial=y0,
+            trial=y,
             predicted=zero,
             damping=jnp.asarray(self.initial_damping, dtype),
             growth=jnp.asarray(2.0, dtype),
@@ -176,9 +186,12 @@ class BandedLevenbergMarquardt(eqx.Module):
             converged=jnp.asarray(False),
         )
 
-    def step(self, problem: BandedProblem, args: Any, state: LMState) -> LMState:
-        """Linearises at the trial point, accepts or rejects it, and sets the next trial."""
-        lin = problem.linearise(state.trial, args)
+    def step(self, fn, y, args, options, state: LMState, tags):
+        """Linearises at the trial point, accepts or rejects it, and sets the next trial.
+
+        Returns (the best point so far, the state, the function's aux at the trial)."""
+        del y, options, tags
+        lin, aux = fn(state.trial, args)
         # The trial is the best point itself: the first step, or the one after a rejection.
         again = ~state.accepted
         decrease = state.cost - lin.cost
@@ -205,8 +218,8 @@ class BandedLevenbergMarquardt(eqx.Module):
         failed = again & ~finite  # the initial point's cost is not finite
         converged = ~failed & (small_decrease | small_step | small_model)
         best = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), state.trial, state.best)
-        ahead = problem.retract(state.trial, step, args)
-        return LMState(
+        ahead = self.retract(state.trial, step, args)
+        new = LMState(
             best=best,
             cost=jnp.where(accept, lin.cost, state.cost),
             trial=jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), ahead, best),
@@ -219,22 +232,42 @@ class BandedLevenbergMarquardt(eqx.Module):
             done=converged | failed,
             converged=converged,
         )
+        if self.progress is not None:
+            self.progress(new)
+        return best, new, aux
 
-    def terminate(self, state: LMState) -> Bool[Array, ""]:
-        """Whether the iteration has ended (by convergence or failure; not the step limit)."""
-        return state.done
+    def terminate(self, fn, y, args, options, state: LMState, tags):
+        """Whether the iteration has ended, and how: converged (successful), the initial
+        point's cost not finite (divergence) or ``options["step_limit"]`` reached."""
+        del fn, y, args, tags
+        limit = options.get("step_limit")
+        at_limit = jnp.asarray(False) if limit is None else state.num_steps >= limit
+        result = optx.RESULTS.where(
+            state.converged,
+            optx.RESULTS.successful,
+            optx.RESULTS.where(
+                state.done, optx.RESULTS.nonlinear_divergence, optx.RESULTS.successful
+            ),
+        )
+        result = optx.RESULTS.where(
+            ~state.done & at_limit, optx.RESULTS.nonlinear_max_steps_reached, result
+        )
+        return state.done | at_limit, result
 
-    def postprocess(self, state: LMState) -> LMSolution:
-        """The best point and what the run reports about it."""
+    def postprocess(self, fn, y, aux, args, options, state: LMState, tags, result):
+        """The best point, with ``stats`` "num_steps" (linearisations, int32), "cost" (Σ r²
+        there) and "converged" (a convergence test ended the run and the point and its
+        cost are finite)."""
+        del fn, y, args, options, tags
         finite = jnp.isfinite(state.cost)
         for leaf in jax.tree_util.tree_leaves(state.best):
             finite = finite & jnp.all(jnp.isfinite(leaf))
-        return LMSolution(
-            value=state.best,
-            num_steps=state.num_steps,
-            converged=state.converged & finite,
-            cost=state.cost,
-        )
+        stats = {
+            "num_steps": state.num_steps,
+            "cost": state.cost,
+            "converged": state.converged & finite,
+        }
+        return state.best, aux, stats
 
 
 def _damped_step(model: Linearisation, damping: Scalar) -> tuple[Array, Scalar]:
@@ -262,6 +295,10 @@ def least_squares(
 ) -> LMSolution:
     """Minimises Σ r² of a block-tridiagonal problem from `y0` (traceable; jit it).
 
+    ``optimistix.least_squares(problem.linearise, solver, y0, args)`` with the solver's
+    ``retract`` set to ``problem.retract``, the step limit as a traced option (no
+    recompilation when it changes) and ``throw=False``.
+
     Arguments:
         problem: a `BandedProblem`.
         solver: the `BandedLevenbergMarquardt` settings.
@@ -274,14 +311,15 @@ def least_squares(
     Returns:
         An `LMSolution`.
     """
-
-    def cond(s: LMState):
-        return ~solver.terminate(s) & (s.num_steps < max_steps)
-
-    def body(s: LMState):
-        s = solver.step(problem, args, s)
-        if progress is not None:
-            progress(s)
-        return s
-
-    return solver.postprocess(jax.lax.while_loop(cond, body, solver.init(y0)))
+    solver = dataclasses.replace(solver, retract=problem.retract, progress=progress)
+    sol: Any = optx.least_squares(
+        problem.linearise,
+        solver,
+        y0,
+        args,
+        options={"step_limit": jnp.asarray(max_steps, jnp.int32)},
+        max_steps=None,
+        throw=False,
+    )
+    ok = sol.stats["converged"] & (sol.result == optx.RESULTS.successful)
+    return LMSolution(sol.value, sol.stats["num_steps"], ok, sol.stats["cost"])

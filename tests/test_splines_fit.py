@@ -19,6 +19,7 @@ import scipy.optimize
 
 from lie import SE3, SO3
 from lie.align import pose_errors
+from splines import _fit_problem as P
 from splines import banded_lm
 from splines import fit as F
 from splines.bspline import CumulativeBSpline
@@ -82,10 +83,10 @@ def _solver_compiles(counts):
 # The closed-form model against the objective written with the public spline methods.
 
 
-# The objective written with CumulativeBSpline's public methods (`splines.fit._residuals`),
+# The objective written with CumulativeBSpline's public methods (`splines._fit_problem.residuals`),
 # for a batch of right perturbations of the control points (one compilation; autodiff
 # through the spline would take a minute to compile).
-_reference_batch = jax.jit(jax.vmap(F._residuals, in_axes=(0, None)))
+_reference_batch = jax.jit(jax.vmap(P.residuals, in_axes=(0, None)))
 _H = 1e-5  # central differences: truncation ~h² and rounding ~1e-16/h, both below 1e-9
 
 
@@ -93,7 +94,7 @@ def _reference(control, t, poses, dt=0.5):
     """Residuals (a tuple of arrays), their Jacobians with respect to the rotation and the
     translation steps by central differences (each (rows, 3, M, 3)), the cost and its
     gradient (a pair of (M, 3))."""
-    args = F._residual_args(t, poses, dt, 0.02, 0.01, 1e-3, 1e-3, control)
+    args = P.residual_args(t, poses, P.Weights(dt, 0.02, 0.01, 1e-3, 1e-3), control)
     m = control.batch_shape[0]
     eye = np.eye(6 * m).reshape(6 * m, 2, m, 3)
     steps = np.concatenate([np.zeros((1, 2, m, 3)), _H * eye, -_H * eye])
@@ -125,10 +126,10 @@ def test_closed_form_residuals_and_jacobians_match_the_spline(samples):
     dt = 0.5
     q = np.asarray(noisy.rotation.wxyz)
     p = np.asarray(noisy.translation)
-    m, _, q0, p0, data = F._prepare(t, q, p, dt, 0.02, 0.01, 1e-3, 1e-3, jnp.float64)
+    m, _, q0, p0, data = P.prepare(t, q, p, P.Weights(dt, 0.02, 0.01, 1e-3, 1e-3), jnp.float64)
     q_c, p_c = _away_from_the_data(q0, p0)
-    res, jac = (np.asarray(x) for x in jax.jit(F._rotation_residuals)(q_c, data))
-    res_t = np.asarray(jax.jit(F._translation_residuals)(p_c, data))
+    res, jac = (np.asarray(x) for x in jax.jit(P.rotation_residuals)(q_c, data))
+    res_t = np.asarray(jax.jit(P.translation_residuals)(p_c, data))
     q_np, p_np = np.asarray(q_c)[:m], np.asarray(p_c)[:m]
     control = SE3(SO3(jnp.asarray(q_np)), jnp.asarray(p_np))
     (r_rot, r_acc, r_pos, r_lin), jac_ref, _, _ = _reference(control, t, noisy, dt)
@@ -304,18 +305,18 @@ def test_progress_callback_and_verbose(samples, fitted, capsys):
 def test_no_callback_is_traced_when_off(samples):
     t, _, noisy = samples
     q, p = np.asarray(noisy.rotation.wxyz), np.asarray(noisy.translation)
-    _, nb, q0, p0, data = F._prepare(t, q, p, 0.5, 0.02, 0.01, 1e-3, 1e-3, jnp.float64)
+    _, nb, q0, p0, data = P.prepare(t, q, p, P.Weights(0.5, 0.02, 0.01, 1e-3, 1e-3), jnp.float64)
     settings = (1e-9, 1e-9, 1e-3, 30)
 
     def jaxpr(report):
         return str(
             jax.make_jaxpr(lambda *a: F._solve(*a, n_blocks=nb, se3=True, report=report))(
-                q0, p0, data, settings, 0
+                q0, p0, data, settings
             )
         )
 
-    assert "callback" not in jaxpr(False)
-    assert "callback" in jaxpr(True)
+    assert "callback" not in jaxpr(())
+    assert "callback" in jaxpr((print,))
 
 
 # ---------------------------------------------------------------------------------------
