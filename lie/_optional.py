@@ -41,3 +41,15 @@ def scipy_rigid_transform(what: str) -> Any:
 def jaxlie(what: str) -> ModuleType:
     """The ``jaxlie`` module."""
     return require("jaxlie", "jaxlie", what)
+
+
+def expect(value: Any, cls: Any, name: str, cls_name: str) -> None:
+    """ValueError unless `value` is a `cls` (`name` is the argument, `cls_name` the type)."""
+    if not isinstance(value, cls):
+        raise ValueError(f"`{name}` must be a {cls_name}, got {type(value).__name__}")
+
+
+def jaxlie_instance(value: Any, kind: str, name: str) -> Any:
+    """`value`, which must be a ``jaxlie.<kind>`` (for ``<kind>.from_jaxlie``)."""
+    expect(value, getattr(jaxlie(f"{kind}.from_jaxlie"), kind), name, f"jaxlie.{kind}")
+    return value

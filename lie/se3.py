@@ -44,7 +44,9 @@ class SE3(Group):
 
     Other constructors: `SE3.exp`, `from_matrix`, `from_rotation_translation`,
     `from_rotation`, `from_translation`, `identity`, `sample_uniform`, and from scipy's
-    `RigidTransform` and jaxlie's `SE3` (`SE3.from_scipy`, `SE3.from_jaxlie`).
+    `RigidTransform` and jaxlie's `SE3` (`SE3.from_scipy`, `SE3.from_jaxlie`; these and
+    `as_scipy`/`as_jaxlie` raise `ImportError` when the package, or scipy ≥ 1.16 for
+    `RigidTransform`, is missing).
 
     Gradients: ``jax.grad`` of a function of an `SE3` returns an `SE3` holding the
     cotangents of ``rotation.wxyz`` and ``translation``, which is not a rigid motion. For
@@ -226,15 +228,9 @@ class SE3(Group):
 
         Returns:
             An `SE3` of batch shape (*batch,) in the default float dtype.
-
-        Raises:
-            ImportError: if scipy (with `RigidTransform`) is not installed.
         """
-        if not isinstance(transform, _optional.scipy_rigid_transform("SE3.from_scipy")):
-            raise ValueError(
-                "`transform` must be a scipy.spatial.transform.RigidTransform, got "
-                f"{type(transform).__name__}"
-            )
+        rigid = _optional.scipy_rigid_transform("SE3.from_scipy")
+        _optional.expect(transform, rigid, "transform", "scipy.spatial.transform.RigidTransform")
         translation, rotation = transform.as_components()
         r = SO3.from_scipy(rotation)
         return cls(r, np.asarray(translation, r.dtype))
@@ -248,22 +244,13 @@ class SE3(Group):
 
         Returns:
             An `SE3` of batch shape (*batch,).
-
-        Raises:
-            ImportError: if jaxlie is not installed.
         """
-        if not isinstance(transform, _optional.jaxlie("SE3.from_jaxlie").SE3):
-            raise ValueError(f"`transform` must be a jaxlie.SE3, got {type(transform).__name__}")
-        p = transform.wxyz_xyz
+        p = _optional.jaxlie_instance(transform, "SE3", "transform").wxyz_xyz
         return cls(SO3.from_wxyz(p[..., :4]), p[..., 4:])
 
     @_checked
     def as_scipy(self) -> Any:
-        """This motion as a ``scipy.spatial.transform.RigidTransform`` (float64).
-
-        Raises:
-            ImportError: if scipy (with `RigidTransform`, scipy ≥ 1.16) is not installed.
-        """
+        """This motion as a ``scipy.spatial.transform.RigidTransform`` (float64)."""
         rigid = _optional.scipy_rigid_transform("SE3.as_scipy")
         rotation = _optional.scipy_rotation("SE3.as_scipy").from_quat(
             np.asarray(self.rotation.as_xyzw(), np.float64)
@@ -272,11 +259,7 @@ class SE3(Group):
 
     @_checked
     def as_jaxlie(self) -> Any:
-        """This motion as a ``jaxlie.SE3`` (parameters ``wxyz_xyz``; works under `jit`).
-
-        Raises:
-            ImportError: if jaxlie is not installed.
-        """
+        """This motion as a ``jaxlie.SE3`` (parameters ``wxyz_xyz``; works under `jit`)."""
         return _optional.jaxlie("SE3.as_jaxlie").SE3(wxyz_xyz=self.parameters())
 
     @classmethod

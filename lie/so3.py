@@ -52,7 +52,8 @@ class SO3(Group):
 
     Construct it with `SO3.exp` (alias `from_rotvec`), `SO3.from_matrix`,
     `SO3.from_wxyz`, `SO3.from_xyzw`, `SO3.from_euler`, `SO3.identity`,
-    `SO3.sample_uniform`, or from scipy and jaxlie (`SO3.from_scipy`, `SO3.from_jaxlie`).
+    `SO3.sample_uniform`, or from scipy and jaxlie (`SO3.from_scipy`, `SO3.from_jaxlie`;
+    these and `as_scipy`/`as_jaxlie` raise `ImportError` when the package is missing).
     ``SO3(wxyz)`` wraps the array as it is, without normalising or checking it; with
     validation on (`lie.checks`), the first method that uses it reports a non-unit
     quaternion.
@@ -280,15 +281,9 @@ class SO3(Group):
 
         Returns:
             An `SO3` of batch shape (*batch,) in the default float dtype.
-
-        Raises:
-            ImportError: if scipy is not installed.
         """
-        if not isinstance(rotation, _optional.scipy_rotation("SO3.from_scipy")):
-            raise ValueError(
-                "`rotation` must be a scipy.spatial.transform.Rotation, got "
-                f"{type(rotation).__name__}"
-            )
+        rotation_class = _optional.scipy_rotation("SO3.from_scipy")
+        _optional.expect(rotation, rotation_class, "rotation", "scipy.spatial.transform.Rotation")
         return cls.from_xyzw(np.asarray(rotation.as_quat()))
 
     @classmethod
@@ -300,13 +295,8 @@ class SO3(Group):
 
         Returns:
             An `SO3` of batch shape (*batch,).
-
-        Raises:
-            ImportError: if jaxlie is not installed.
         """
-        if not isinstance(rotation, _optional.jaxlie("SO3.from_jaxlie").SO3):
-            raise ValueError(f"`rotation` must be a jaxlie.SO3, got {type(rotation).__name__}")
-        return cls.from_wxyz(rotation.wxyz)
+        return cls.from_wxyz(_optional.jaxlie_instance(rotation, "SO3", "rotation").wxyz)
 
     # ---- conversions -----------------------------------------------------------------------
     @_checked
@@ -336,20 +326,13 @@ class SO3(Group):
 
         A batch of shape () gives a single rotation, (N,) a stack; more batch axes need a
         scipy whose `Rotation` accepts them (1.17 does).
-
-        Raises:
-            ImportError: if scipy is not installed.
         """
         rotation = _optional.scipy_rotation("SO3.as_scipy")
         return rotation.from_quat(np.asarray(self.as_xyzw(), np.float64))
 
     @_checked
     def as_jaxlie(self) -> Any:
-        """This rotation as a ``jaxlie.SO3`` (the same ``wxyz``; works under `jit`).
-
-        Raises:
-            ImportError: if jaxlie is not installed.
-        """
+        """This rotation as a ``jaxlie.SO3`` (the same ``wxyz``; works under `jit`)."""
         return _optional.jaxlie("SO3.as_jaxlie").SO3(wxyz=self.wxyz)
 
     def as_xyzw(self) -> Float[Array, "*batch 4"]:
