@@ -42,7 +42,16 @@ def test_report_renders_a_tiny_lie_run():
 
 
 def test_every_table_of_the_areas_has_a_heading():
-    names = {"lie", "jacobians", "spline_eval", "spline_build", "means", "smoothing", "fit"}
+    names = {
+        "lie",
+        "jacobians",
+        "metrics",
+        "spline_eval",
+        "spline_build",
+        "means",
+        "smoothing",
+        "fit",
+    }
     names |= {"latency", "memory", "scale", "validation", "accuracy"}
     assert names == set(report.TABLES)
     assert all(

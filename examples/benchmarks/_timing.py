@@ -85,7 +85,7 @@ def sci(n: int) -> str:
     return f"10{str(k).translate(sup)}" if n == 10**k and k >= 2 else str(n)
 
 
-def markdown(rows, peers=None) -> list[str]:
+def markdown(rows, peers=None, label="lietraj") -> list[str]:
     """One markdown table of rows (lietraj's time, each peer's time and lietraj / peer)."""
     if not rows:
         return []
@@ -93,7 +93,7 @@ def markdown(rows, peers=None) -> list[str]:
         peers = list(dict.fromkeys(p for r in rows for p in r["peers"]))
     extras = list(dict.fromkeys(k for r in rows for k in r["extra"]))
     timed = any(r["time"] is not None for r in rows)
-    head = ["operation", "size"] + (["lietraj"] if timed else [])
+    head = ["operation", "size"] + ([label] if timed else [])
     for p in peers:
         head += [p, f"lietraj / {p}"]
     head += extras

@@ -8,6 +8,8 @@ warm-up call, blocked on. scipy's `Rotation` runs on float64 numpy arrays and is
 the float64 rows only. The SE(3) Jacobian table (N = 10⁴, float64) compares the four
 ``lie.se3_*_jacobian*`` functions of a twist and ``se3_right_jacobian_inverse(T.log())``
 with jaxlie's ``SE3.jlog()`` (∂ log(T exp(δ))/∂δ: the same matrix as J_r⁻¹ of log T).
+The metrics table times ``lie.metrics.ape`` and ``rpe`` (eager calls, as a user makes
+them) against evo's APE and RPE on the same matched poses, where evo is installed.
 Only the public API of `lie` is used.
 """
 
@@ -176,13 +178,69 @@ def jacobian_rows(n, repeats):
     return out
 
 
+def _evo(reference, estimate, which):
+    """evo's APE or RPE (translation, SE(3) alignment, consecutive frame pairs) as a
+    function of no arguments, or None where evo is not installed."""
+    try:
+        import copy
+
+        from evo.core import metrics
+        from evo.core.trajectory import PoseTrajectory3D
+        from evo.core.units import Unit
+    except ImportError:
+        return None
+
+    def traj(p):
+        stamps = np.arange(p.shape[0], dtype=np.float64)
+        return PoseTrajectory3D(
+            positions_xyz=p[:, 4:], orientations_quat_wxyz=p[:, :4], timestamps=stamps
+        )
+
+    ref, est = traj(reference), traj(estimate)
+    relation = metrics.PoseRelation.translation_part
+
+    def run():
+        aligned = copy.deepcopy(est)
+        aligned.align(ref)
+        if which == "ape":
+            m = metrics.APE(relation)
+        else:
+            m = metrics.RPE(relation, delta=1.0, delta_unit=Unit.frames, all_pairs=False)
+        m.process_data((ref, aligned))
+        return m.get_statistic(metrics.StatisticsType.rmse)
+
+    return run
+
+
+def metric_rows(n, repeats):
+    """lie.metrics.ape and rpe on n matched SE3 poses against evo (if installed)."""
+    import lie.metrics
+
+    rng = np.random.default_rng(4)
+    ref = SE3.exp(jnp.asarray(np.cumsum(0.05 * rng.normal(size=(n, 6)), axis=0)))
+    est = ref @ SE3.exp(jnp.asarray(0.01 * rng.normal(size=(n, 6))))
+    p_ref, p_est = np.array(ref.parameters()), np.array(est.parameters())
+    out = []
+    for name, fn in (("ape", lie.metrics.ape), ("rpe", lie.metrics.rpe)):
+        t = median_time(lambda a, b, fn=fn: fn(a, b).errors, ref, est, repeats=repeats)
+        peer, t_evo, note = _evo(p_ref, p_est, name), None, {}
+        try:
+            t_evo = host_time(peer, repeats=repeats) if peer is not None else None
+        except Exception as e:  # an evo version with another API: say so, go on
+            note = {"note": f"evo failed: {type(e).__name__}"}
+        op = f"lie.metrics.{name} (translation, SE(3) alignment)"
+        out.append(row("metrics", op, f"{sci(n)} matched poses", t, {"evo": t_evo}, **note))
+    return out
+
+
 def rows(quick: bool = False) -> list[dict]:
-    """The `lie` maps table and the SE(3) Jacobian table."""
+    """The `lie` maps, SE(3) Jacobian and trajectory metrics tables."""
     jax.config.update("jax_enable_x64", True)  # so float64 rows really are float64
     sizes = [1_000, 10_000] if quick else [1_000, 1_000_000]
     repeats = 5 if quick else 15
     out = map_rows(sizes, [np.float32, np.float64], repeats)
-    return out + jacobian_rows(10_000 if not quick else 1_000, repeats)
+    out += jacobian_rows(10_000 if not quick else 1_000, repeats)
+    return out + metric_rows(1_000 if quick else 10_000, repeats)
 
 
 def main(argv=None):

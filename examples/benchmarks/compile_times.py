@@ -181,6 +181,21 @@ print(json.dumps({{"first": first, "cpu": cpu, "warm": warm}}))
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _size(name: str) -> str:
+    """The size of an entry point's arguments (COMMON's data)."""
+    if "fit_bspline" in name:
+        return "3000 poses"
+    if "_mean" in name:
+        return "10 sets of 100"
+    if name.startswith("smooth"):
+        return "T = 1000"
+    if "build" in name or "ParkRavani" in name or "BSpline" in name:
+        return "100 keys, 10³ times"
+    if name == "bezier":
+        return "250 × 4 control points"
+    return "10³"
+
+
 def _median(values):
     return sorted(values)[len(values) // 2]
 
@@ -197,7 +212,7 @@ def rows(quick: bool = False, runs: int = 3, only=None, classic: bool = False) -
         results = [_child(name, classic) for _ in range(runs)]
         errors = [r["error"] for r in results if "error" in r]
         if errors:
-            out.append(row("latency", name, "", None, error=errors[0][:80]))
+            out.append(row("latency", name, _size(name), None, error=errors[0][:80]))
             continue
         first = _median([r["first"] for r in results])
         cpu = _median([r["cpu"] for r in results])
@@ -206,7 +221,7 @@ def rows(quick: bool = False, runs: int = 3, only=None, classic: bool = False) -
             row(
                 "latency",
                 name,
-                "",
+                _size(name),
                 first,
                 **{"first call, CPU": fmt_time(cpu), "warm call": fmt_time(warm)},
             )
@@ -231,7 +246,7 @@ def main_job_rows(quick: bool = False, runs: int = 3) -> list[dict]:
             times.append(time.perf_counter() - t0)
             if proc.returncode != 0:
                 err = proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
-                return [row("latency", "main job", "", None, error=err[:80])]
+                return [row("latency", "main job", "whole process", None, error=err[:80])]
     op = "main job: examples/smooth_trajectory.py --no-cache" + (" --quick" if quick else "")
     return [row("latency", op, "whole process", _median(times))]
 

@@ -44,8 +44,9 @@ AREAS = {
 }
 
 B = "python examples/benchmarks/"
-#: table -> (heading, command that reproduces it, what it shows). In BENCHMARKS.md order;
-#: a new table (e.g. the video figures) is one more entry here and in an area's rows.
+#: table -> (heading, command that reproduces it, what it shows[, the time column's name]).
+#: In BENCHMARKS.md order; a new table (e.g. the video figures) is one more entry here and
+#: one more function in an area of AREAS.
 TABLES = {
     "lie": (
         "`lie` maps",
@@ -58,6 +59,12 @@ TABLES = {
         B + "bench_lie.py",
         "jaxlie's only SE(3) Jacobian, `SE3.jlog()` (∂ log(T exp(δ))/∂δ, the same matrix as "
         "J_r⁻¹ of log T), is the peer of every row.",
+    ),
+    "metrics": (
+        "Trajectory metrics",
+        B + "bench_lie.py",
+        "Matched SE3 poses (a random walk and a perturbed copy), translation errors after "
+        "SE(3) alignment; RPE over consecutive frames. evo computes the same definitions.",
     ),
     "spline_eval": (
         "Spline evaluation",
@@ -91,37 +98,41 @@ TABLES = {
         "Fitting",
         B + "bench_fit.py",
         "`splines.fit_bspline` on the embedded TUM fr1/xyz ground truth with 1° and 1 cm of "
-        "noise, knots every 0.1 s, smoothness (1e-3, 1e-2). The time is the warm call; the "
-        "first call is in a fresh process without compilation cache (median of the cold "
+        "noise, knots every 0.1 s, smoothness (1e-3, 1e-2). The first call is in a fresh process without compilation cache (median of the cold "
         "runs). No peer: scipy, jaxlie and evo do not fit Lie-group splines.",
+        "warm call",
     ),
     "latency": (
         "First calls (compile latency)",
         B + "compile_times.py --main-job",
-        "Each entry point in a fresh process without compilation cache; the time is the "
-        "first call, tracing and compilation included (median of the cold runs; the setup "
+        "Each entry point in a fresh process without compilation cache; its first call "
+        "includes tracing and compilation (median of the cold runs; the setup "
         "is not timed); XLA's default flags. The main job is the whole process "
         "`examples/smooth_trajectory.py --no-cache` (its own XLA flags).",
+        "first call",
     ),
     "memory": (
         "Memory",
         B + "mem_scale.py CASE --n N",
         "One process per row: the call is compiled, the peak RSS reset, the call run once. "
-        "Peak RSS increase: the peak during the call minus the RSS before it; the time is "
-        "that one call. Spline inputs are the times.",
+        "Peak RSS increase: the peak during the call minus the RSS before it. Spline inputs "
+        "are the times.",
+        "run time",
     ),
     "scale": (
         "Forced host devices",
         B + "bench_scale.py",
-        "The time column is one device; inputs sharded over an n-device mesh of forced host "
+        "Inputs sharded over an n-device mesh of forced host "
         "devices (`--xla_force_host_platform_device_count`), best of the repeats. They share "
         "the machine's cores: this shows the partitioning's overhead, not scaling.",
+        "1 device",
     ),
     "validation": (
         "Validation (`lie.checks`)",
         B + "bench_scale.py",
-        "The same functions with validation off (the time column) and on, one device; "
+        "The same functions with validation off and on, one device; "
         "'same program when off' compares the lowered modules.",
+        "checks off",
     ),
     "accuracy": (
         "Accuracy: σ chosen from the data",
@@ -250,7 +261,7 @@ def render(head: dict, rows: list[dict]) -> str:
         lines.append(
             f"- **Failed areas** (see the run's error output): {', '.join(head['failed'])}"
         )
-    for table, (title, command, text) in TABLES.items():
+    for table, (title, command, text, *label) in TABLES.items():
         selected = [r for r in rows if r["table"] == table]
         if not selected:
             continue
@@ -258,7 +269,7 @@ def render(head: dict, rows: list[dict]) -> str:
         commands = (command,) if isinstance(command, str) else command
         commands = " and ".join(f"`{c}{quick}`" for c in commands)
         lines += ["", f"## {title}", "", f"{commands}: {text}", ""]
-        lines += markdown(selected)
+        lines += markdown(selected, label=label[0] if label else "lietraj")
     return "\n".join(lines) + "\n"
 
 
