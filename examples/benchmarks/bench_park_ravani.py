@@ -2,9 +2,9 @@
 RotationSpline (a script, not a test).
 
 For 10², 10³, 10⁴ and 10⁵ keys (random axes, steps uniform in [0.3, 1.0] rad, times
-spaced uniformly in [0.5, 1.5] s, float64) prints: the Newton iterations, the first
-call of the jitted build (compilation included), the warm build (median of repeats), and
-scipy's RotationSpline build on the same keys (median), with the load average.
+spaced uniformly in [0.5, 1.5] s, float64) prints: the warm jitted build (median of the
+repeats after a warm-up call), scipy's RotationSpline build on the same keys, and the
+Newton iterations. (--roots uses the solver's private functions.)
 
 With --family: the Newton steps on the reference family instead (40 keys, random axes,
 key steps uniform in [lo, hi] rad, spacings log-uniform over [1, ratio] s; 48 sequences
@@ -36,8 +36,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
@@ -46,10 +44,22 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 jax.config.update("jax_enable_x64", True)
 
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import host_time, median_time, print_rows, row, sci  # noqa: E402
+
 import lie  # noqa: E402
 import splines  # noqa: E402
-from splines import _banded  # noqa: E402
-from splines import _park_ravani_solve as _pr  # noqa: E402
+
+
+def _internals():
+    """The solver's private modules (only --roots uses them; imported here so that the
+    default table runs on any source tree)."""
+    from splines import _banded, _park_ravani_solve
+
+    return _banded, _park_ravani_solve
 
 
 def _keys(n, seed=0):
@@ -121,6 +131,7 @@ def _family_table():
 @jax.jit
 def _continuation_stage(t, q, s, w):
     """Full Newton steps on the problem with key steps s·r_i from w; (ω, largest update)."""
+    _banded, _pr = _internals()
     sys = _pr._system(s * lie.quaternion.log_relative(q[:-1], q[1:]), t, None)
 
     def step(_, w):
@@ -147,6 +158,7 @@ def _reference_roots(times, q, stages=200):
 
 
 def _roots_table():
+    _, _pr = _internals()
     rows = [(1e3, 0.3, 3.0), (1e6, 0.3, 3.0)]
     grid = tuple(float(x) for x in np.geomspace(1e-6, 1.0, 128))
     print(
@@ -204,13 +216,23 @@ def _random_table(batches):
         )
 
 
-def _median(f, repeats):
+def rows(quick: bool = False, repeats: int = 5) -> list[dict]:
+    """The jitted build of the global spline against scipy's RotationSpline (float64)."""
+    sizes = (100, 1000) if quick else (100, 1000, 10_000, 100_000)
+    build = jax.jit(lambda t, q: splines.ParkRavani(t, lie.SO3(q)))
     out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        f()
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out)
+    for n in sizes:
+        times, rot = _keys(n)
+        q = jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1))
+        tj = jnp.asarray(times)
+        warm = median_time(build, tj, q, repeats=repeats)
+        ref = host_time(RotationSpline, times, rot, repeats=max(3, repeats // 2))
+        steps = int(build(tj, q).num_steps)
+        extra = {"Newton steps": steps}
+        out.append(
+            row("spline_build", "ParkRavani", f"{sci(n)} keys", warm, {"scipy": ref}, **extra)
+        )
+    return out
 
 
 def main():
@@ -236,31 +258,7 @@ def main():
         _family_table()
         print(f"\nload average after: {os.getloadavg()}")
         return
-    sizes = (100, 1000) if args.quick else (100, 1000, 10_000, 100_000)
-    print(f"load average before: {os.getloadavg()}")
-    print(
-        "\n| keys | Newton steps | first call incl. compile [s] | warm build [ms] "
-        "| scipy RotationSpline [ms] | scipy / ours |"
-    )
-    print("|---:|---:|---:|---:|---:|---:|")
-    build = jax.jit(lambda t, q: splines.ParkRavani(t, lie.SO3(q)))
-    for n in sizes:
-        times, rot = _keys(n)
-        q = jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1))
-        tj = jnp.asarray(times)
-        t0 = time.perf_counter()
-        s = jax.block_until_ready(build(tj, q))
-        first = time.perf_counter() - t0
-        warm = _median(lambda tj=tj, q=q: jax.block_until_ready(build(tj, q)), args.repeats)
-        RotationSpline(times, rot)  # warm-up (imports, caches)
-        ref = _median(
-            lambda times=times, rot=rot: RotationSpline(times, rot), max(1, args.repeats // 2)
-        )
-        print(
-            f"| {n:.0e} | {int(s.num_steps)} | {first:.2f} | {1e3 * warm:.1f} "
-            f"| {1e3 * ref:.1f} | {ref / warm:.1f} |"
-        )
-    print(f"\nload average after: {os.getloadavg()}")
+    print_rows(rows(args.quick, args.repeats))
 
 
 if __name__ == "__main__":
