@@ -12,8 +12,8 @@ So the argument of each branch is first replaced, inside the other branch's regi
 harmless value.
 
 **Backend-chosen elementary functions.** XLA's CPU backend evaluates ``sin``, ``cos`` and
-``atan2`` one element at a time through libm (about 10 ns each on the development machine,
-which made them the whole cost of exp and log). On the CPU this module therefore uses
+``atan2`` one element at a time through libm, not vectorised, so they dominate the cost
+of exp and log. On the CPU this module therefore uses
 polynomials that XLA vectorises, and materialises their results (`materialize`: a
 division by a one XLA cannot fold; otherwise XLA's CPU fusion treats the cheap-looking
 polynomials as free and recomputes them once per consumer element). On every other
@@ -193,8 +193,8 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
 
     With ``stacked=False`` each coefficient is instead its own where of its series and
     its closed form (one division each): XLA then copies the sincos into each closed form
-    and the series into each consumer, a larger program that runs faster where few
-    coefficients feed a small result (J_r v: measured 1.2× faster at 10⁶ vectors).
+    and the series into each consumer: a larger program, but no stored intermediates,
+    which suits code where few coefficients feed a small result (such as J_r v).
 
     Arguments:
         theta2: θ², shape (*batch,).
@@ -445,9 +445,8 @@ def materialize(x):
     fold (``where(x != x, 2, 1)``; x / 1 is x bit for bit, NaN stays NaN, the gradient is
     the identity's), and the fusion that computes it stores it once. (An
     ``optimization_barrier`` does not survive into the compiled CPU program on jaxlib
-    0.10.2; the division does: in the same run it made the evaluation of R(t) at 10⁶
-    times about 1.2× faster for Squad and Park–Ravani and 1.6× for the Bézier spline,
-    docs/design.md §6.2.) Elsewhere (no polynomials) it is the identity, and XLA fuses as
-    it likes.
+    0.10.2; the division does, so the spline evaluations that reuse such values compute
+    each of them once, docs/design.md §6.2.) Elsewhere (no polynomials) it is the
+    identity, and XLA fuses as it likes.
     """
     return jax.lax.platform_dependent(x, cpu=_divided_by_one, default=_identity)

@@ -236,12 +236,14 @@ def _finish(
     xyz: np.ndarray,
     rotations: np.ndarray,
     lines: np.ndarray,
-    duplicates: str,
-    gap_factor: float,
-    dtype: Any,
+    options: tuple[str, float, Any],
     time_source: str,
 ) -> Trajectory:
-    """Sorts, applies the repeat policy, builds the rotations and the report."""
+    """Sorts, applies the repeat policy, builds the rotations and the report.
+
+    `options` are the loader's (duplicates, gap_factor, dtype), the dtype already checked.
+    """
+    duplicates, gap_factor, dtype = options
     gap_factor = _finite_float(gap_factor, "gap_factor")
     if gap_factor <= 0:
         raise ValueError(f"`gap_factor` must be positive, got {gap_factor!r}")
@@ -309,7 +311,7 @@ def load_tum(
             or a binary / non-UTF-8 file; the message names the file and line.
         ValueError: a bad `duplicates`, `gap_factor` or `dtype`.
     """
-    dtype = _check_dtype(dtype)
+    options = (duplicates, gap_factor, _check_dtype(dtype))
     path = os.fspath(path)
     values, lines, stamps = _parse_rows(path, None, 8, _TUM_COLUMNS, exact=True)
     ns = _decimal_stamps(stamps)
@@ -319,19 +321,7 @@ def load_tum(
         else "float seconds (the decimals go beyond ns or beyond int64: no exact stamps)"
     )
     wxyz = values[:, [7, 4, 5, 6]]
-    return _finish(
-        path,
-        "tum",
-        values[:, 0],
-        ns,
-        values[:, 1:4],
-        wxyz,
-        lines,
-        duplicates,
-        gap_factor,
-        dtype,
-        source,
-    )
+    return _finish(path, "tum", values[:, 0], ns, values[:, 1:4], wxyz, lines, options, source)
 
 
 def load_euroc(
@@ -360,7 +350,7 @@ def load_euroc(
         TrajectoryFileError: as in `load_tum`, and a timestamp that is not an integer or
             does not fit in int64 nanoseconds (the message names the line).
     """
-    dtype = _check_dtype(dtype)
+    options = (duplicates, gap_factor, _check_dtype(dtype))
     path = os.fspath(path)
     values, lines, stamps = _parse_rows(path, ",", 8, _EUROC_COLUMNS, exact=False)
     ns = np.empty(len(stamps), np.int64)
@@ -376,19 +366,9 @@ def load_euroc(
                 f"(|t| < 9.2e18 ns, about year 2262)"
             )
         ns[i] = v
-    return _finish(
-        path,
-        "euroc",
-        _ns_to_seconds(ns),
-        ns,
-        values[:, 1:4],
-        values[:, 4:8],
-        lines,
-        duplicates,
-        gap_factor,
-        dtype,
-        "exact ns stamps (integer nanoseconds)",
-    )
+    t, xyz, wxyz = _ns_to_seconds(ns), values[:, 1:4], values[:, 4:8]
+    source = "exact ns stamps (integer nanoseconds)"
+    return _finish(path, "euroc", t, ns, xyz, wxyz, lines, options, source)
 
 
 def _kitti_rotations(m: np.ndarray, path: str, lines: np.ndarray, dtype: Any):
@@ -441,7 +421,7 @@ def load_kitti(
         TrajectoryFileError: as in `load_tum` (12 columns), a block that is not a rotation,
             or a malformed times file.
     """
-    dtype = _check_dtype(dtype)
+    options = (duplicates, gap_factor, _check_dtype(dtype))
     path = os.fspath(path)
     values, lines, _ = _parse_rows(path, None, 12, _KITTI_COLUMNS, exact=True)
     n = values.shape[0]
@@ -469,19 +449,7 @@ def load_kitti(
             raise ValueError(f"`timestamps` must be finite: index {int(bad[0])} is {t[bad[0]]}")
         source = "times given as an array"
     m = values.reshape(n, 3, 4)
-    return _finish(
-        path,
-        "kitti",
-        t,
-        ns,
-        m[:, :, 3],
-        m[:, :, :3],
-        lines,
-        duplicates,
-        gap_factor,
-        dtype,
-        source,
-    )
+    return _finish(path, "kitti", t, ns, m[:, :, 3], m[:, :, :3], lines, options, source)
 
 
 # ---------------------------------------------------------------------------------------

@@ -109,9 +109,9 @@ def rplus(tree: T, delta: Any) -> T:
     return _map_pairs(_rplus_group, jnp.add, tree, delta, "delta")
 
 
-# Each group leaf's ⊕ and ⊖ is one compiled program (called eagerly, their steps ran as
-# about ten separate programs: 1.4 s of first call for an SE3 rplus and rminus); inside a
-# caller's trace they inline.
+# Each group leaf's ⊕ and ⊖ is one compiled program (called eagerly, their steps would run
+# as about ten separate programs, each compiled on its first call); inside a caller's trace
+# they inline.
 @kernel
 def _rplus_group(g: Group, d: Any) -> Group:
     return _retract(g, d, "delta").normalize()

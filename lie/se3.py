@@ -310,7 +310,7 @@ def _tree() -> Any:
 # row-major), stacked once into (*batch, 3, 3) arrays, and the one product needed (for the
 # inverse) is a broadcast multiply-add: XLA's CPU backend turns batched 3×3 matrix products
 # (dot_general) into library calls, and a 6×6 result assembled from 36 separate entries
-# makes it recompute each entry's whole expression in its own loop (2× slower, measured).
+# makes it recompute each entry's whole expression in its own loop.
 
 _Block = tuple[Array, ...]  # the nine entries of a 3×3 matrix, row-major, each (*batch,)
 
