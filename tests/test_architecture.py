@@ -4,6 +4,8 @@
   ``from lie import _x``, ``import lie._x`` or ``<name bound to lie>._x`` in splines or
   smoothing (and likewise between any two of the three packages).
 - ``optimization_barrier`` and ``platform_dependent`` appear only in lie/_numerics.py.
+- lie never imports splines or smoothing (not even lazily inside a function), and the
+  modules of lie import each other without a circle.
 - Every public module has ``__all__``; every name in it exists and has a docstring.
 """
 
@@ -169,3 +171,117 @@ def test_public_module_has_documented_all(name):
         if not (doc and doc.strip()):
             undocumented.append(n)
     assert not undocumented, f"{name}: no docstring for {undocumented}"
+
+
+# ---------------------------------------------------------------------------------------
+# lie is the foundation: it never imports splines or smoothing (not even lazily, inside a
+# function), and its own modules import each other without a circle.
+
+UPPER = ("splines", "smoothing")
+
+
+def upward_imports(source, filename="<source>"):
+    """(line, module) for every import of splines or smoothing anywhere in `source`: import
+    statements at any depth, and ``importlib.import_module`` / ``__import__`` of a
+    constant name."""
+    found = []
+    for node in ast.walk(ast.parse(source, filename)):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func
+            called = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            arg = node.args[0]
+            if called in ("import_module", "__import__") and isinstance(arg, ast.Constant):
+                names = [str(arg.value)]
+        found += [(node.lineno, n) for n in names if n.split(".")[0] in UPPER]
+    return found
+
+
+def intra_imports(source, module, modules, filename="<source>"):
+    """The modules of `modules` (dotted names) that `module` imports, at any depth."""
+    package = module if module in ("lie",) else module.rsplit(".", 1)[0]
+    out = set()
+    for node in ast.walk(ast.parse(source, filename)):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name in modules}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            subs = {f"{target}.{a.name}" for a in node.names} & set(modules)
+            out |= subs or ({target} & set(modules))
+    out.discard(module)
+    return out
+
+
+def find_cycle(graph):
+    """One import circle of `graph` (module -> imported modules) as a list, or None."""
+    state = {}
+
+    def visit(node, path):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                return [*path[path.index(nxt) :], nxt]
+            if nxt not in state:
+                cycle = visit(nxt, [*path, nxt])
+                if cycle:
+                    return cycle
+        state[node] = "done"
+        return None
+
+    for start in sorted(graph):
+        if start not in state:
+            cycle = visit(start, [start])
+            if cycle:
+                return cycle
+    return None
+
+
+def test_import_checkers_find_what_they_should():
+    bad = [
+        "import splines",
+        "from smoothing import smooth",
+        "def f():\n    import splines.piecewise as p\n    return p",
+        "import importlib\nimportlib.import_module('smoothing')",
+        "__import__('splines')",
+    ]
+    for source in bad:
+        assert len(upward_imports(source)) == 1, source
+    assert upward_imports("import numpy\nfrom . import splines_helper") == []
+    modules = {"lie", "lie.a", "lie.b", "lie.c"}
+    assert intra_imports("from . import b\nfrom .c import x", "lie.a", modules) == {
+        "lie.b",
+        "lie.c",
+    }
+    assert intra_imports("def f():\n    from .a import g", "lie.b", modules) == {"lie.a"}
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_lie_never_imports_splines_or_smoothing():
+    where = [
+        f"{path.relative_to(ROOT)}:{line}: {name}"
+        for package, path in _sources()
+        if package == "lie"
+        for line, name in upward_imports(path.read_text("utf-8"), str(path))
+    ]
+    assert not where, "lie imports a package above it:\n" + "\n".join(where)
+
+
+def test_no_import_circle_inside_lie():
+    paths = {_module_name(p): p for package, p in _sources() if package == "lie"}
+    graph = {
+        name: intra_imports(path.read_text("utf-8"), name, set(paths), str(path))
+        for name, path in paths.items()
+        if name != "lie"  # the package's __init__ imports its modules; they never import it
+    }
+    assert "lie" not in set().union(*graph.values()), "a module of lie imports the package"
+    assert find_cycle(graph) is None, "import circle: " + " -> ".join(find_cycle(graph))
