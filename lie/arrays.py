@@ -25,6 +25,7 @@ __all__ = [
     "broadcast_batch",
     "default_float",
     "det3",
+    "first_true",
     "is_concrete",
 ]
 
@@ -95,3 +96,20 @@ def det3(m: Array) -> Array:
     d, e, f = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     g, h, i = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
     return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+def first_true(mask: np.ndarray, shape: tuple[int, ...]) -> tuple[int, tuple[int, ...]] | None:
+    """The first True entry of a host boolean array, for messages that name an element.
+
+    Arguments:
+        mask: booleans, any shape, read flattened (row-major).
+        shape: the batch shape whose flattening `mask` is (() for a single element).
+
+    Returns:
+        (flat index, index into `shape` as a tuple of ints), or None if nothing is True.
+    """
+    flat = np.asarray(mask).reshape(-1)
+    if not flat.any():
+        return None
+    i = int(np.argmax(flat))
+    return i, (tuple(int(j) for j in np.unravel_index(i, shape)) if shape else ())

@@ -482,10 +482,10 @@ def _refuse_bad_last_row(m: np.ndarray) -> None:
     row = m[..., 3, :].reshape(-1, 4).astype(np.float64)
     tol = nm.tolerance(m.dtype, "rotation_matrix")
     bad = ~np.all(np.abs(row - np.array([0.0, 0.0, 0.0, 1.0])) <= tol, axis=-1)
-    if bad.any():
-        i = int(np.argmax(bad))
-        where = np.unravel_index(i, m.shape[:-2]) if m.ndim > 2 else ()
+    first = arrays.first_true(bad, m.shape[:-2])
+    if first is not None:
+        i, where = first
         raise ValueError(
-            f"`matrix` at index {tuple(int(j) for j in where)} is not a rigid motion: its last "
-            f"row is {row[i].tolist()}, not [0, 0, 0, 1]"
+            f"`matrix` at index {where} is not a rigid motion: its last row is "
+            f"{row[i].tolist()}, not [0, 0, 0, 1]"
         )

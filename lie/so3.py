@@ -376,11 +376,10 @@ def _refuse_non_rotations(m: np.ndarray, tol: float, project: bool) -> None:
     degenerate = ~(det > tol * s2 * np.sqrt(s2))
     gram = np.swapaxes(safe, -1, -2) @ safe
     err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
-    bad = ~finite | degenerate | (~np.asarray(project) & ~(err <= tol))
-    if not bad.any():
+    first = arrays.first_true(~finite | degenerate | (~np.asarray(project) & ~(err <= tol)), shape)
+    if first is None:
         return
-    i = int(np.argmax(bad))
-    where = np.unravel_index(i, shape) if shape else ()
+    i, where = first
     if not finite[i]:
         problem = "has a non-finite entry"
     elif degenerate[i]:
@@ -396,8 +395,7 @@ def _refuse_non_rotations(m: np.ndarray, tol: float, project: bool) -> None:
             "(pass project=True for the nearest rotation)"
         )
     raise ValueError(
-        f"`matrix` at index {tuple(int(j) for j in where)} is not a rotation matrix: it "
-        f"{problem}: {flat[i].tolist()}"
+        f"`matrix` at index {where} is not a rotation matrix: it {problem}: {flat[i].tolist()}"
     )
 
 
@@ -416,12 +414,12 @@ def _rescale_subnormal(q: Any) -> Any:
 def _refuse_zero_quaternions(q: np.ndarray, name: str) -> None:
     flat = q.reshape(-1, 4)
     bad = ~np.all(np.isfinite(flat), axis=-1) | np.all(flat == 0, axis=-1)
-    if bad.any():
-        i = int(np.argmax(bad))
-        where = np.unravel_index(i, q.shape[:-1]) if q.ndim > 1 else ()
+    first = arrays.first_true(bad, q.shape[:-1])
+    if first is not None:
+        i, where = first
         raise ValueError(
-            f"`{name}` at index {tuple(int(j) for j in where)} cannot be normalised (zero or "
-            f"non-finite): {flat[i].tolist()}"
+            f"`{name}` at index {where} cannot be normalised (zero or non-finite): "
+            f"{flat[i].tolist()}"
         )
 
 
