@@ -36,8 +36,8 @@ from ._numerics import tolerance
 from ._padding import call_padded
 from .align import ALIGNMENTS, Sim3, align, associate_trajectories, estimate_offset
 from .compilation import kernel
-from .trajectory import Trajectory
 from .se3 import SE3
+from .trajectory import Trajectory
 
 __all__ = [
     "DELTA_UNITS",
@@ -275,6 +275,36 @@ def _pick(values: list[np.ndarray], relation: str) -> np.ndarray:
     return values[RELATIONS.index(relation)]
 
 
+def _result(
+    metric: str,
+    relation: str,
+    errors: np.ndarray,
+    timestamps: np.ndarray,
+    pairs: np.ndarray,
+    matched: tuple[SE3, SE3, Sim3, float],
+    delta: float | None = None,
+    delta_unit: str | None = None,
+) -> MetricResult:
+    """The `MetricResult` of `errors`: their statistics, the unit of `relation`, and the
+    matched (reference, aligned estimate, alignment, offset) from `_prepare`."""
+    ref, est, sim, off = matched
+    return MetricResult(
+        metric=metric,
+        relation=relation,
+        unit=_RELATION_UNITS[relation],
+        errors=errors,
+        stats=statistics(errors),
+        timestamps=timestamps,
+        pairs=pairs,
+        reference=ref,
+        estimate=est,
+        alignment=sim,
+        offset=off,
+        delta=delta,
+        delta_unit=delta_unit,
+    )
+
+
 # ---------------------------------------------------------------------------------------
 # APE.
 
@@ -319,19 +349,9 @@ def ape(
     qr, tr = _host_poses(ref)
     errors = _pick(_padded_call(_ape_kernel, [qe, te, qr, tr]), relation)
     m = errors.size
-    return MetricResult(
-        metric="APE",
-        relation=relation,
-        unit=_RELATION_UNITS[relation],
-        errors=errors,
-        stats=statistics(errors),
-        timestamps=np.arange(m, dtype=np.float64) if t_ref is None else t_ref,
-        pairs=np.stack([np.arange(m), np.arange(m)], axis=-1),
-        reference=ref,
-        estimate=est,
-        alignment=sim,
-        offset=off,
-    )
+    stamps = np.arange(m, dtype=np.float64) if t_ref is None else t_ref
+    pairs = np.stack([np.arange(m), np.arange(m)], axis=-1)
+    return _result("APE", relation, errors, stamps, pairs, (ref, est, sim, off))
 
 
 # ---------------------------------------------------------------------------------------
@@ -474,18 +494,5 @@ def rpe(
     values = _padded_call(_rpe_kernel, [qr[i], tr[i], qr[j], tr[j], qe[i], te[i], qe[j], te[j]])
     errors = _pick(values, relation)
     stamps = np.arange(ref.batch_shape[0], dtype=np.float64) if t_ref is None else t_ref
-    return MetricResult(
-        metric="RPE",
-        relation=relation,
-        unit=_RELATION_UNITS[relation],
-        errors=errors,
-        stats=statistics(errors),
-        timestamps=stamps[j],
-        pairs=pairs,
-        reference=ref,
-        estimate=est,
-        alignment=sim,
-        offset=off,
-        delta=d,
-        delta_unit=delta_unit,
-    )
+    matched = (ref, est, sim, off)
+    return _result("RPE", relation, errors, stamps[j], pairs, matched, d, delta_unit)
