@@ -32,10 +32,10 @@ The base class writes once what every kind shares: `evaluate`, `angular_velocity
 
 Memory: an evaluation of more than `DIRECT_POINTS` points (batch rows × times) loops over
 chunks of `CHUNK_POINTS` points, writing each into the output in place, so that its peak
-memory is the output plus one chunk's temporaries (at 10⁷ float32 times about 1.0–1.1×
-the output, where one program holds 5–22×; docs/memory.md). The chunk size is decided at
-trace time from the shapes; smaller evaluations are one program, as before. The same
-holds under `jit`, `vmap` and `grad`.
+memory is the output plus one chunk's temporaries (one program for all points holds
+several times the output; docs/memory.md). The chunk size is decided at trace time from
+the shapes; smaller evaluations are one program. The same holds under `jit`, `vmap` and
+`grad`.
 
 Compilation: the evaluation core and each kind's precomputation are compiled with
 `lie.compilation.jit` (`equinox.filter_jit`; the precomputations as solver programs), so
@@ -86,7 +86,8 @@ __all__ = [
 EXTRAPOLATE = ("nan", "clamp", "extrapolate")
 
 #: Largest relative change of a key spacing accepted when key offsets are rounded to the
-#: keys' dtype (0.1 %: 100 s of 100 Hz keys fit in float32, 1000 s do not).
+#: keys' dtype (0.1 %: in float32, 100 Hz keys over a hundred seconds fit, over a thousand
+#: do not).
 SPACING_RTOL = 1e-3
 
 #: Evaluations of at most this many points (batch rows × times) are one computation; larger
@@ -98,9 +99,8 @@ DIRECT_POINTS = 1 << 18
 #: point with every knot (`KnotSpline._locate`), beyond it by binary search.
 COMPARE_ALL = 1 << 17
 #: Points per chunk of a large evaluation (see `DIRECT_POINTS`): small enough that a chunk's
-#: intermediates stay in the CPU's caches. At 10⁶ times (SO3 keys, float64), chunks of 2¹⁴
-#: points ran R(t) of every kind 1.05–1.2× faster than chunks of 2¹² (the SE3 B-spline
-#: 0.9×), and 2¹⁵ was no better (BENCHMARKS.md §2).
+#: intermediates stay in the CPU's caches; smaller chunks ran slower and larger ones no
+#: faster (BENCHMARKS.md §2).
 CHUNK_POINTS = 1 << 14
 
 S = TypeVar("S", bound="AbstractSpline")
@@ -311,9 +311,16 @@ class AbstractSpline(eqx.Module):
     extrapolate: eqx.AbstractVar[str]
     _table: eqx.AbstractVar[Array]
 
+    # Equality and hash by identity, both (an equinox Module compares by tree equality and
+    # hashes its leaves, which fails for array fields): bound methods are then hashable
+    # and comparable, so ``jax.jit(spline.evaluate)`` works. Compare two splines' values
+    # with ``equinox.tree_equal``.
+    def __eq__(self, other: object) -> bool:
+        """Identity: a spline equals only itself (values: ``equinox.tree_equal``)."""
+        return self is other
+
     def __hash__(self) -> int:
-        """Hashed by identity, so that bound methods are hashable: ``jax.jit(s.evaluate)``
-        works (a Module would hash its array fields)."""
+        """Identity, consistent with `__eq__`."""
         return id(self)
 
     @property
@@ -611,12 +618,16 @@ def _in_chunks(points: Callable, s2: Array, b: Array | None, lo: Array, hi: Arra
 class AbstractKnotSpline(AbstractSpline):
     """A spline whose segments join at key times (segment lookup by `searchsorted`).
 
-    Subclasses provide `_knots` (key time offsets, (N,) or (*batch, N)) and `_table`
-    (per-segment rows [t_i, 1/h_i, data…], shape (*batch, N − 1, K); see
-    `segment_table`).
+    The fields every such kind has (its constructor sets them; `prepare_keys` gives the
+    first three): `extrapolate`, `t_ref`, `_knots` (key time offsets, (N,) or
+    (*batch, N)) and `_table` (per-segment rows [t_i, 1/h_i, data…], shape
+    (*batch, N − 1, K); see `segment_table`).
     """
 
-    _knots: eqx.AbstractVar[Array]
+    _knots: Array
+    _table: Array
+    t_ref: float = eqx.field(static=True)
+    extrapolate: str = eqx.field(static=True)
 
     @property
     def times(self) -> Any:
@@ -630,9 +641,8 @@ class AbstractKnotSpline(AbstractSpline):
         knots, table = self._knots, self._table
         n_seg, width = table.shape[-2], table.shape[-1]
         # Few points times knots: every point compared with every knot, one fused
-        # reduction (a smaller program, and faster at this size: 1000 points, 100 knots
-        # 84 against 146 µs); otherwise the binary search as an unrolled loop (fastest on
-        # CPU for many points).
+        # reduction (a smaller program, and faster at this size); otherwise the binary
+        # search as an unrolled loop (fastest on CPU for many points).
         few = s.size * knots.shape[-1] <= COMPARE_ALL
         method = "compare_all" if few else "scan_unrolled"
         if knots.ndim == 1:

@@ -336,7 +336,7 @@ def _newton(sys: _System, tol: float, max_steps: int):
         local = (last > _LOCAL_ABOVE) & (slow < _SLOW_LOCAL)
         if n <= FEW:  # a select: the smaller program
             w = jnp.where(local, _local_solve(w, sys), w)
-        else:  # long sequences: no sweep's work once it is off (2–3 % of a 10⁵-key build)
+        else:  # long sequences: no sweep's work once the sweeps are off
             w = jax.lax.cond(local, _local_solve, lambda w, sys: w, w, sys)
         f, quad = _residual_terms(w, sys)
         step = block_solve(*_jacobian(w, sys), -f)

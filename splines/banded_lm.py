@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any, ClassVar, NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import equinox as eqx
 import jax
@@ -157,15 +157,17 @@ class BandedLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         retract: the problem's ``retract(y, step, args)`` (default `add_step`, y + step).
         progress: None, or called inside the loop with the `LMState` after each step
             (e.g. to emit a `jax.debug.callback`); it is part of the compiled program.
+        norm: optimistix's norm field (not read: the step test is in the max norm).
     """
 
-    rtol: float | Scalar
-    atol: float | Scalar
-    initial_damping: float | Scalar = 1e-3
+    # Python floats or traced scalars (optimistix annotates them as floats).
+    rtol: float
+    atol: float
+    initial_damping: float = 1e-3
     retract: Callable[[Any, Array, Any], Any] = eqx.field(static=True, default=add_step)
     progress: Callable[[LMState], None] | None = eqx.field(static=True, default=None)
-    #: optimistix's interface asks for a norm; the tests above are in the max norm.
-    norm: ClassVar[Callable] = optx.max_norm
+    #: optimistix's interface asks for a norm; the step test is always in the max norm.
+    norm: Callable[[Any], Scalar] = eqx.field(static=True, default=optx.max_norm)
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags) -> LMState:
         """The state before the first step (which linearises at `y`)."""

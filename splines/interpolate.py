@@ -77,7 +77,7 @@ def scaled(w: Float[Array, "*batch"], v: Vector) -> Vector:
 
     The same values as ``w[..., None] * v``. Written per component, an exp that consumes
     it compiles on the CPU to fewer passes over its points than with the broadcast
-    product (measured: Squad and the Bézier spline 1.2–1.3× faster at 10⁶ times).
+    product (so Squad and the Bézier spline evaluate faster).
 
     Arguments:
         w: weights, shape (*batch,).
@@ -318,8 +318,8 @@ def _bezier_program(wxyz, u, shape):
     pts = jnp.broadcast_to(wxyz, (*shape, n1, 4))
     uu = jnp.broadcast_to(u, shape)
     # Every degree at fixed width in a fori_loop (the tail entries are ignored), so the
-    # slerp is compiled once (unrolled, the cubic's six slerps made a program that
-    # compiled in 1 s).
+    # slerp is compiled once (unrolled, the cubic's six slerps made a program that was
+    # slow to compile).
     u2 = jnp.broadcast_to(uu[..., None, None], (*shape, n1 - 1, 1))
 
     def level(_, q):

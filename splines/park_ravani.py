@@ -43,7 +43,6 @@ import functools
 import warnings
 from typing import Any
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -233,7 +232,35 @@ def _warn_growth(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> None:
         )
 
 
-class ParkRavani(AbstractKnotSpline):
+class AbstractParkRavaniSpline(AbstractKnotSpline):
+    """A knot spline whose rotation is a Park–Ravani cubic per segment, from the global
+    solve or the recursion (`ParkRavani`; the rotation of `SE3Spline`): the solve's fields
+    and the rotation's segment kernel. Rows start [q_i, a_i, b_i, c_i] (`segment_table`).
+    """
+
+    a: Array
+    b: Array
+    c: Array
+    knot_velocities: Array
+    num_steps: Array
+    converged: Array
+
+    def _rotation(self, row: Array, tau: Array, order: int) -> tuple[Array, tuple[Array, ...]]:
+        """R(τ) = q_i exp([a τ³ + b τ² + c τ]×) (canonical) and its body τ-rates."""
+        q, a, b, c = row[:, :4], row[:, 4:7], row[:, 7:10], row[:, 10:13]
+        s = tau[:, None]
+        p = ((a * s + b) * s + c) * s
+        value = quat.canonical(quat.multiply(q, quat.exp(p)))
+        if order == 0:
+            return value, ()
+        pd = (3.0 * a * s + 2.0 * b) * s + c
+        if order == 1:
+            return value, (kin.jr_apply(p, pd),)
+        w, dw = kin.exp_rates(p, pd, 6.0 * a * s + 2.0 * b)
+        return value, (w, dw)
+
+
+class ParkRavani(AbstractParkRavaniSpline):
     """Park & Ravani (1997) cubic rotation spline through key rotations (non-uniform times).
 
     R(t) = R_i exp([a_i τ³ + b_i τ² + c_i τ]×) on [t_i, t_{i+1}], τ = (t − t_i)/h_i.
@@ -294,16 +321,6 @@ class ParkRavani(AbstractKnotSpline):
     """
 
     keys: lie.SO3
-    a: Array
-    b: Array
-    c: Array
-    knot_velocities: Array
-    num_steps: Array
-    converged: Array
-    _knots: Array
-    _table: Array
-    t_ref: float = eqx.field(static=True)
-    extrapolate: str = eqx.field(static=True)
 
     def __init__(
         self,
@@ -374,14 +391,5 @@ class ParkRavani(AbstractKnotSpline):
         return lie.SO3
 
     def _kernel(self, row: Array, tau: Array, order: int) -> Segment:
-        q, a, b, c = row[:, :4], row[:, 4:7], row[:, 7:10], row[:, 10:13]
-        s = tau[:, None]
-        p = ((a * s + b) * s + c) * s
-        value = quat.canonical(quat.multiply(q, quat.exp(p)))
-        if order == 0:
-            return Segment(value, None, (), ())
-        pd = (3.0 * a * s + 2.0 * b) * s + c
-        if order == 1:
-            return Segment(value, None, (kin.jr_apply(p, pd),), ())
-        w, dw = kin.exp_rates(p, pd, 6.0 * a * s + 2.0 * b)
-        return Segment(value, None, (w, dw), ())
+        value, angular = self._rotation(row, tau, order)
+        return Segment(value, None, angular, ())

@@ -20,7 +20,6 @@ where this one follows ``extrapolate=``).
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
 
@@ -91,10 +90,6 @@ class Slerp(AbstractKnotSpline):
     """
 
     keys: lie.SO3 | lie.SE3
-    _knots: Array
-    _table: Array
-    t_ref: float = eqx.field(static=True)
-    extrapolate: str = eqx.field(static=True)
 
     def __init__(
         self,

@@ -15,20 +15,18 @@ independent: the translation is what scipy's ``CubicSpline(bc_type="natural")`` 
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
 import lie
-from lie import kinematics as kin
-from lie import quaternion as quat
 from lie.compilation import jit
 
 from ._banded import tridiagonal
-from ._base import AbstractKnotSpline, Segment, prepare_keys, segment_table
+from ._base import Segment, prepare_keys, segment_table
 from .park_ravani import (
+    AbstractParkRavaniSpline,
     _refuse_non_finite,
     _refuse_unconverged,
     park_ravani_coefficients,
@@ -91,7 +89,7 @@ def _se3_tables(knots, q, p, tol, max_steps):
     return a, b, c, w, info, table
 
 
-class SE3Spline(AbstractKnotSpline):
+class SE3Spline(AbstractParkRavaniSpline):
     """C² interpolating spline through key poses: Park–Ravani (global, natural ends) on the
     rotation and a natural cubic spline on the translation (the decoupled model).
 
@@ -126,16 +124,6 @@ class SE3Spline(AbstractKnotSpline):
     """
 
     keys: lie.SE3
-    a: Array
-    b: Array
-    c: Array
-    knot_velocities: Array
-    num_steps: Array
-    converged: Array
-    _knots: Array
-    _table: Array
-    t_ref: float = eqx.field(static=True)
-    extrapolate: str = eqx.field(static=True)
 
     def __init__(
         self,
@@ -172,17 +160,11 @@ class SE3Spline(AbstractKnotSpline):
         return lie.SE3
 
     def _kernel(self, row: Array, tau: Array, order: int) -> Segment:
-        q, a, b, c = row[:, :4], row[:, 4:7], row[:, 7:10], row[:, 10:13]
+        value, angular = self._rotation(row, tau, order)
         p0, e, f, g = row[:, 13:16], row[:, 16:19], row[:, 19:22], row[:, 22:25]
         s = tau[:, None]
-        p = ((a * s + b) * s + c) * s
-        value = quat.canonical(quat.multiply(q, quat.exp(p)))
         trans = p0 + ((g * s + f) * s + e) * s
         if order == 0:
             return Segment(value, trans, (), ())
-        pd = (3.0 * a * s + 2.0 * b) * s + c
         dp = (3.0 * g * s + 2.0 * f) * s + e
-        if order == 1:
-            return Segment(value, trans, (kin.jr_apply(p, pd),), (dp,))
-        w, dw = kin.exp_rates(p, pd, 6.0 * a * s + 2.0 * b)
-        return Segment(value, trans, (w, dw), (dp, 6.0 * g * s + 2.0 * f))
+        return Segment(value, trans, angular, (dp, 6.0 * g * s + 2.0 * f)[:order])

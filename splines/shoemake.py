@@ -13,7 +13,6 @@ outside it, batched keys. Keys given as q or −q give the same curve (docs/desi
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike
@@ -82,10 +81,6 @@ class Squad(AbstractKnotSpline):
     """
 
     keys: lie.SO3
-    _knots: Array
-    _table: Array
-    t_ref: float = eqx.field(static=True)
-    extrapolate: str = eqx.field(static=True)
 
     def __init__(self, times: ArrayLike, rotations: lie.SO3, *, extrapolate: str = "nan"):
         self.extrapolate, self.t_ref, self._knots = prepare_keys(times, rotations, extrapolate)
@@ -203,10 +198,6 @@ class BezierSpline(AbstractKnotSpline):
     """
 
     control: lie.SO3
-    _knots: Array
-    _table: Array
-    t_ref: float = eqx.field(static=True)
-    extrapolate: str = eqx.field(static=True)
 
     def __init__(self, times: ArrayLike, rotations: lie.SO3, *, extrapolate: str = "nan"):
         self.extrapolate, self.t_ref, self._knots = prepare_keys(times, rotations, extrapolate)

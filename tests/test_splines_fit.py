@@ -480,3 +480,22 @@ def test_lm_reaches_the_minimum_and_reports_honestly():
     # The step limit: not converged.
     short = jax.jit(lambda y0: banded_lm.least_squares(problem, solver, y0, 0.0, 2))(y0)
     assert not bool(short.converged) and int(short.num_steps) == 2
+
+
+def test_banded_lm_is_an_optimistix_solver():
+    optx = pytest.importorskip("optimistix")
+    n = 6
+    problem = _Chain(jnp.linspace(1.0, 2.0, n), 0.5)
+    solver = banded_lm.BandedLevenbergMarquardt(rtol=1e-12, atol=1e-12, retract=problem.retract)
+    assert isinstance(solver, optx.AbstractLeastSquaresSolver)
+    y0 = jnp.full((n, 1), 0.5)
+    ours = banded_lm.least_squares(problem, solver, y0, 0.0, 50)
+    sol = optx.least_squares(problem.linearise, solver, y0, 0.0, max_steps=50)
+    assert sol.result == optx.RESULTS.successful
+    assert int(sol.stats["num_steps"]) == int(ours.num_steps)
+    np.testing.assert_array_equal(np.asarray(sol.value), np.asarray(ours.value))
+    # optimistix's own step limit and `throw`.
+    short = optx.least_squares(problem.linearise, solver, y0, 0.0, max_steps=2, throw=False)
+    assert short.result == optx.RESULTS.nonlinear_max_steps_reached
+    with pytest.raises(Exception, match="maximum number of steps"):
+        optx.least_squares(problem.linearise, solver, y0, 0.0, max_steps=2, throw=True)
