@@ -4,7 +4,7 @@ A benchmark function returns *rows*: dicts with
 
 - ``table``: which table of BENCHMARKS.md the row belongs to;
 - ``op`` and ``size``: what was measured (strings);
-- ``time``: lietraj's time in seconds (warm: median of repeats after a warm-up call,
+- ``time``: lietraj's time in seconds (warm: see `WARM`, every call
   blocked on with `jax.block_until_ready`);
 - ``peers``: {library: seconds or None} measured in the same process, right after;
 - ``extra``: {column: text} for columns of that table only (optional).
@@ -17,32 +17,39 @@ import statistics
 import time
 
 #: What a warm time is, in the tables' words.
-WARM = "median of the repeats after a warm-up call"
+WARM = (
+    "the median of at least 5 samples after a warm-up call, each sample the mean of enough "
+    "back-to-back calls to take 2 ms (one call when it takes longer)"
+)
+SAMPLE = 2e-3
+
+
+def _median_of_samples(call, repeats: int) -> float:
+    call()  # warm-up (compiles a jitted function)
+    t0 = time.perf_counter()
+    call()
+    first = time.perf_counter() - t0
+    number = max(1, int(SAMPLE / max(first, 1e-7)))
+    times = [first] if number == 1 else []  # a long call is a sample of its own
+    while len(times) < max(5, repeats):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            call()
+        times.append((time.perf_counter() - t0) / number)
+    return statistics.median(times)
 
 
 def median_time(fn, *args, repeats: int = 5) -> float:
-    """Median wall time (s) of ``fn(*args)`` over `repeats` calls, after one warm-up call;
-    every call is blocked on (`jax.block_until_ready`)."""
+    """Warm time (s) of ``fn(*args)`` (see WARM); every call is blocked on
+    (`jax.block_until_ready`)."""
     import jax
 
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return _median_of_samples(lambda: jax.block_until_ready(fn(*args)), repeats)
 
 
 def host_time(fn, *args, repeats: int = 5) -> float:
-    """Median wall time (s) of a host (numpy/scipy) call after one warm-up call."""
-    fn(*args)
-    times = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        fn(*args)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    """Warm time (s) of a host (numpy/scipy) call, the same way."""
+    return _median_of_samples(lambda: fn(*args), repeats)
 
 
 def row(table, op, size, seconds, peers=None, **extra) -> dict:

@@ -3,8 +3,8 @@
 Run:  python examples/benchmarks/bench_lie.py            (N = 10³ and 10⁶; float32, float64)
       python examples/benchmarks/bench_lie.py --quick    (N = 10³ and 10⁴; few repeats)
 
-Every function is jitted (jaxlie's too) and timed warm: the median of the repeats after a
-warm-up call, blocked on. scipy's `Rotation` runs on float64 numpy arrays and is shown on
+Every function is jitted (jaxlie's too) and timed warm (`_timing.WARM`:
+the median of samples after a warm-up call, every call blocked on). scipy's `Rotation` runs on float64 numpy arrays and is shown on
 the float64 rows only. The SE(3) Jacobian table (N = 10⁴, float64) compares the four
 ``lie.se3_*_jacobian*`` functions of a twist and ``se3_right_jacobian_inverse(T.log())``
 with jaxlie's ``SE3.jlog()`` (∂ log(T exp(δ))/∂δ: the same matrix as J_r⁻¹ of log T).

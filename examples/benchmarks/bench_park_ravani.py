@@ -2,8 +2,8 @@
 RotationSpline (a script, not a test).
 
 For 10², 10³, 10⁴ and 10⁵ keys (random axes, steps uniform in [0.3, 1.0] rad, times
-spaced uniformly in [0.5, 1.5] s, float64) prints: the warm jitted build (median of the
-repeats after a warm-up call), scipy's RotationSpline build on the same keys, and the
+spaced uniformly in [0.5, 1.5] s, float64) prints: the warm jitted build (`_timing.WARM`:
+median of samples after a warm-up call), scipy's RotationSpline build on the same keys, and the
 Newton iterations. (--roots uses the solver's private functions.)
 
 With --family: the Newton steps on the reference family instead (40 keys, random axes,

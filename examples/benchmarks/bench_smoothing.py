@@ -14,7 +14,7 @@ weighted ``Rotation.mean`` per window (timed on at most 5000 windows and scaled 
 is linear in T). The time-aware path (``smooth(..., times=, sigma=)``, 100 Hz with jitter,
 σ for 5-sample windows) and ``select_sigma`` on 3000 SE3 poses follow.
 
-Warm times: the median of the repeats after a warm-up call, blocked on. Public API only.
+Warm times: `_timing.WARM` (median of samples after a warm-up call). Public API only.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ Evaluation: 100 keys at non-uniform times, float64, R(t) and (R, ω, ω̇) at so
 times; construction: the jitted build of each spline from 10³ keys (the global
 Park–Ravani build at 10²–10⁵ keys is bench_park_ravani.py's table). Peers: scipy's `Slerp`
 for `splines.Slerp`, scipy's `RotationSpline` (a C² cubic in rotation vectors) for the
-global Park–Ravani spline (C² as well), on the same keys and times. Warm times: the median
-of the repeats after a warm-up call, blocked on. Only the public API is used.
+global Park–Ravani spline (C² as well), on the same keys and times. Warm times:
+`_timing.WARM` (median of samples after a warm-up call). Only the public API is used.
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def smoothness_rows(n_keys=20, n_samples=200_001):
 
 
 def rows(quick: bool = False) -> list[dict]:
-    repeats = 5 if quick else 9
+    repeats = 5 if quick else 7
     n_eval = 10**5 if quick else 10**6
     return evaluation_rows(100, n_eval, repeats) + construction_rows(1000, repeats)
 

@@ -254,8 +254,8 @@ def render(head: dict, rows: list[dict]) -> str:
         f"- XLA_FLAGS: `{head['xla_flags']}`" if head["xla_flags"] else "- XLA_FLAGS: not set",
         f"- Load average (1, 5, 15 min): {head['load_start']} at the start, "
         f"{head.get('load_end', '?')} at the end",
-        f"- Warm times: {WARM}, blocked on with `jax.block_until_ready`; host (scipy) "
-        "calls the same way.",
+        f"- Warm times: {WARM}; every call blocked on with `jax.block_until_ready`; host "
+        "(scipy) calls the same way.",
     ]
     if head.get("failed"):
         lines.append(
