@@ -26,15 +26,8 @@ import lie
 from lie import quaternion as quat
 from lie.compilation import jit
 
-from ._base import (
-    SPACING_RTOL,
-    AbstractSpline,
-    Segment,
-    check_extrapolate,
-    check_keys,
-    reference_time,
-    row_values,
-)
+from ._base import AbstractSpline, Segment, row_values
+from ._keys import SPACING_RTOL, check_extrapolate, check_keys, reference_time
 from .interpolate import scaled
 
 __all__ = ["CumulativeBSpline", "cumulative_basis"]

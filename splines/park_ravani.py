@@ -53,13 +53,8 @@ from lie import kinematics as kin
 from lie import quaternion as quat
 from lie.compilation import jit
 
-from ._base import (
-    AbstractKnotSpline,
-    Segment,
-    check_vector,
-    prepare_keys,
-    segment_table,
-)
+from ._base import AbstractKnotSpline, Segment
+from ._keys import check_vector, prepare_keys, segment_table
 from ._park_ravani_solve import knot_velocities
 
 __all__ = ["ParkRavani", "park_ravani_coefficients"]

@@ -28,7 +28,8 @@ from lie import kinematics as kin
 from lie import quaternion as quat
 from lie.compilation import jit
 
-from ._base import AbstractKnotSpline, Segment, prepare_keys, segment_table
+from ._base import AbstractKnotSpline, Segment
+from ._keys import prepare_keys, segment_table
 
 __all__ = ["Slerp"]
 

@@ -24,7 +24,8 @@ import lie
 from lie.compilation import jit
 
 from ._banded import tridiagonal
-from ._base import Segment, prepare_keys, segment_table
+from ._base import Segment
+from ._keys import prepare_keys, segment_table
 from .park_ravani import (
     AbstractParkRavaniSpline,
     _refuse_non_finite,

@@ -21,12 +21,8 @@ import lie
 from lie import quaternion as quat
 from lie.compilation import jit
 
-from ._base import (
-    AbstractKnotSpline,
-    Segment,
-    prepare_keys,
-    segment_table,
-)
+from ._base import AbstractKnotSpline, Segment
+from ._keys import prepare_keys, segment_table
 from .interpolate import scaled, slerp_rates, slerp_wxyz
 
 __all__ = ["BezierSpline", "Squad"]
