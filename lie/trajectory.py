@@ -493,19 +493,20 @@ def _interpolated(knots: np.ndarray, poses: SE3, t: np.ndarray, extrapolate: str
     tau = (s - knots[i]) / (knots[i + 1] - knots[i])
     dtype = np.dtype(poses.dtype)
     q, p = np.asarray(poses.rotation.wxyz), np.asarray(poses.translation)
-    rows = [q[i], p[i], q[i + 1], p[i + 1], tau.astype(dtype)]
+    keep = inside if extrapolate == "nan" else np.ones_like(inside)
+    rows = [q[i], p[i], q[i + 1], p[i + 1], tau.astype(dtype), keep]
     one = np.array([1.0, 0.0, 0.0, 0.0])
-    fills = [one, np.zeros(3), one, np.zeros(3), np.zeros(())]
+    fills = [one, np.zeros(3), one, np.zeros(3), np.zeros(()), np.ones((), bool)]
     q_t, p_t = call_padded(_screw_motion, rows, fills)
-    if extrapolate == "nan":
-        q_t = jnp.where(inside[:, None], q_t, jnp.nan)
-        p_t = jnp.where(inside[:, None], p_t, jnp.nan)
     return SE3(SO3(q_t), p_t)
 
 
 @kernel
-def _screw_motion(q0: Array, p0: Array, q1: Array, p1: Array, tau: Array) -> tuple[Array, Array]:
-    """T_0 exp(τ log(T_0⁻¹ T_1)) of poses (q (*, 4), p (*, 3)) and fractions τ (*,).
+def _screw_motion(
+    q0: Array, p0: Array, q1: Array, p1: Array, tau: Array, keep: Array
+) -> tuple[Array, Array]:
+    """T_0 exp(τ log(T_0⁻¹ T_1)) of poses (q (*, 4), p (*, 3)) and fractions τ (*,);
+    NaN where `keep` (*,) is False.
 
     log(T_0⁻¹ T_1) = (v, ω) with ω = log(q_0⁻¹ q_1) (the shorter arc) and
     v = J_l⁻¹(ω) R_0ᵀ(p_1 − p_0); then R = R_0 exp(τω) and p = p_0 + R_0 J_l(τω) τv
@@ -515,4 +516,6 @@ def _screw_motion(q0: Array, p0: Array, q1: Array, p1: Array, tau: Array) -> tup
     v = kin.jl_inv_apply(omega, quat.rotate_inverse(q0, p1 - p0))
     s = tau[..., None]
     q = quat.canonical(quat.multiply(q0, quat.exp(s * omega)))
-    return q, p0 + quat.rotate(q0, kin.jl_apply(s * omega, s * v))
+    p = p0 + quat.rotate(q0, kin.jl_apply(s * omega, s * v))
+    k = keep[..., None]
+    return jnp.where(k, q, jnp.nan), jnp.where(k, p, jnp.nan)
