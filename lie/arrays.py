@@ -1,8 +1,9 @@
 """Array utilities of the whole project: dtypes, input conversion, batch shapes, 3×3 helpers.
 
 These handle shapes and dtypes at trace time (they are always on and cost nothing at run
-time); they do not validate values (that is `lie.checks`, opt-in). `lie.checks`
-re-exports them under their old names (``lie.checks.as_float_array`` …).
+time); they do not validate values (that is `lie.checks`, opt-in). `first_true` finds
+the element a host-side refusal names. `lie.checks` re-exports the older ones under
+their old names (``lie.checks.as_float_array`` …).
 
 Shapes in annotations: quaternions (*batch, 4), vectors (*batch, 3), matrices
 (*batch, 3, 3); the aliases `Quaternion`, `Vector` and `Matrix` below name them.
