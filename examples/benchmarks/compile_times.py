@@ -229,14 +229,32 @@ def rows(quick: bool = False, runs: int = 3, only=None, classic: bool = False) -
     return out
 
 
+def _phases(stdout: str) -> dict:
+    """The main job's "Phase times" table: {phase: seconds}."""
+    lines = stdout.splitlines()
+    try:
+        start = next(i for i, x in enumerate(lines) if x.startswith("Phase times")) + 3
+    except StopIteration:
+        return {}
+    out = {}
+    for line in lines[start:]:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if not line.startswith("|") or len(cells) != 2:
+            break
+        out[cells[0]] = float(cells[1])
+    return out
+
+
 def main_job_rows(quick: bool = False, runs: int = 3) -> list[dict]:
     """The main job, ``examples/smooth_trajectory.py --no-cache``, as a whole cold process
-    (imports, data, select_sigma, smoothing, the B-spline fit and the figure)."""
+    (imports, data, select_sigma, smoothing, the B-spline fit and the figure), and the
+    phase times it prints (medians over the runs)."""
     import tempfile
     import time
 
     runs = 1 if quick else runs
-    times = []
+    op = "main job: examples/smooth_trajectory.py --no-cache" + (" --quick" if quick else "")
+    times, phases = [], []
     with tempfile.TemporaryDirectory() as out_dir:
         cmd = [sys.executable, str(ROOT / "examples" / "smooth_trajectory.py"), "--no-cache"]
         cmd += ["--out", out_dir] + (["--quick"] if quick else [])
@@ -246,9 +264,14 @@ def main_job_rows(quick: bool = False, runs: int = 3) -> list[dict]:
             times.append(time.perf_counter() - t0)
             if proc.returncode != 0:
                 err = proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
-                return [row("latency", "main job", "whole process", None, error=err[:80])]
-    op = "main job: examples/smooth_trajectory.py --no-cache" + (" --quick" if quick else "")
-    return [row("latency", op, "whole process", _median(times))]
+                return [row("latency", op, "whole process", None, error=err[:80])]
+            phases.append(_phases(proc.stdout))
+    out = [row("latency", op, "whole process", _median(times))]
+    for name in phases[0]:
+        if name != "total":
+            values = [p[name] for p in phases if name in p]
+            out.append(row("latency", f"main job, phase: {name}", "", _median(values)))
+    return out
 
 
 def main() -> None:

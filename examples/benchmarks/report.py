@@ -224,6 +224,7 @@ def header(tree: Path, quick: bool) -> dict:
         "machine": f"{_cpu()}, {os.cpu_count()} cores{_memory()}, {platform.system()}",
         "versions": {"python": platform.python_version()} | {p: _version(p) for p in packages},
         "tree": f"{tree} ({_commit(tree)})",
+        "scripts": f"{ROOT} ({_commit(ROOT)})",
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "mode": "quick" if quick else "full",
         "load_start": load(),
@@ -244,13 +245,18 @@ def render(head: dict, rows: list[dict]) -> str:
         "",
         "Written by `python examples/benchmarks/report.py` (do not edit by hand); each table "
         "names the script that prints it alone. Ratios are lietraj's time over the peer's, "
-        "measured in the same process right after (below 1: lietraj is faster); — where a "
-        "row has no peer or the peer is not installed.",
+        "measured in the same process next to it on the same data (below 1: lietraj is "
+        "faster); — where a row has no peer or the peer is not installed.",
         "",
         f"- Date: {head['date']}; run time {head.get('run_s', 0) / 60:.1f} min; mode {mode}",
         f"- Machine: {head['machine']}; CPU backend",
         f"- Versions: {versions}",
-        f"- Source tree: {head['tree']}",
+        f"- Source tree: {head['tree']}"
+        + (
+            ""
+            if head["tree"] == head.get("scripts", head["tree"])
+            else f"; benchmark scripts: {head['scripts']}"
+        ),
         f"- XLA_FLAGS: `{head['xla_flags']}`" if head["xla_flags"] else "- XLA_FLAGS: not set",
         f"- Load average (1, 5, 15 min): {head['load_start']} at the start, "
         f"{head.get('load_end', '?')} at the end",
