@@ -2,11 +2,12 @@
 in, 3×3 solves and the stopping test.
 
 Every iterative mean (`geodesic_mean`, `manton_mean`, `robust_mean`) is an optimistix
-solve (``optimistix.root_find``, ``fixed_point`` or ``least_squares``) over the tangent
-coordinate δ of the estimate R₀·exp(δ) around a fixed start R₀, one set at a time under
-``jax.vmap`` (so a batch of sets is one solve, each set stopping on its own). The problems
-are square in δ, so the means are differentiated by optimistix's ``ImplicitAdjoint``
-through the condition that defines them (forward and reverse mode); R₀ is held fixed.
+solve (``optimistix.root_find``, ``fixed_point`` or ``least_squares``), one set at a time
+under ``jax.vmap`` (so a batch of sets is one solve, each set stopping on its own), over
+the mean's quaternion (Newton, Manton, IRLS) or, for optimistix's least-squares solvers,
+the tangent coordinate δ of the estimate R₀·exp(δ) around a fixed start R₀. The problems are
+square, so the means are differentiated by optimistix's ``ImplicitAdjoint`` through the
+condition that defines them (forward and reverse mode); the start is held fixed.
 """
 
 from __future__ import annotations
@@ -16,17 +17,12 @@ from jaxtyping import Array
 
 from lie import quaternion as quat
 
-__all__ = ["chart_compose", "chart_point", "finite_rows", "solve_sym3", "step_is_small"]
+__all__ = ["chart_point", "finite_rows", "solve_sym3", "step_is_small"]
 
 
 def chart_point(q0: Array, delta: Array) -> Array:
     """R₀·exp(δ): the unit quaternion (*, 4) of the chart coordinates δ (*, 3) at q0."""
     return quat.multiply(q0, quat.exp(delta))
-
-
-def chart_compose(delta: Array, step: Array) -> Array:
-    """The chart coordinate of R₀·exp(δ)·exp(step): log(exp(δ)·exp(step)), (*, 3)."""
-    return quat.log(quat.multiply(quat.exp(delta), quat.exp(step)))
 
 
 def finite_rows(x: Array) -> Array:
@@ -56,7 +52,7 @@ def solve_sym3(a, b, c, d, e, f, gx, gy, gz) -> tuple[Array, Array, Array]:
 
 def step_is_small(step: tuple, offset: tuple, rtol: float, atol: float) -> Array:
     """(*b,) True where every component of the step (three arrays (*b,)) is below
-    atol + rtol·|y|, y (three arrays) the chart coordinate of the estimate (optimistix's
+    atol + rtol·|y|, y (three arrays) the offset of the estimate from the start (optimistix's
     Cauchy test in the step, in the max norm). A NaN step is not small."""
     small = [jnp.abs(s) < atol + rtol * jnp.abs(y) for s, y in zip(step, offset, strict=True)]
     return small[0] & small[1] & small[2]

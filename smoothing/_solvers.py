@@ -1,16 +1,16 @@
 """The iterative means' optimistix solvers of this package (private): Riemannian Newton as
 an optimistix root finder, `NewtonMean`, on the problem of `newton_root` (the geodesic
-mean's default, docs/design.md §5.2), and `FixedPointIteration` (Manton's iteration, IRLS).
+mean's default, docs/design.md §5.2), `FixedPointIteration` (Manton's iteration) and
+`TangentFixedPoint` (IRLS).
 
 Imported when a solve is traced (optimistix is imported here, not at ``import smoothing``).
 
-The unknown is the tangent coordinate δ of the estimate R₀·exp(δ) around a fixed start R₀
-(as for optimistix's Gauss–Newton, `geodesic._geodesic_solve`), and the root function is
-the gradient Σ w_k log((R₀ exp δ)ᵀR_k): a square 3×3 problem, so that optimistix's
-``ImplicitAdjoint`` differentiates the mean through it. The function also returns, as its
-auxiliary output, the rest of the same pass over the data (the cost and the Hessian), from
-which `NewtonMean` takes its step and decides to stop: one pass per step, and no pass
-for the termination test.
+Newton's unknown is the mean's quaternion itself, and the root function is the gradient
+Σ w_k log(xᵀR_k) with the unit-norm condition (`newton_root`): four equations in four
+unknowns, so that optimistix's ``ImplicitAdjoint`` differentiates the mean through it. The
+function also returns, as its auxiliary output, the rest of the same pass over the data
+(the cost and the Hessian), from which `NewtonMean` takes its step and decides to stop:
+one pass per step, and no pass for the termination test.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from jaxtyping import Array
 from lie import quaternion as quat
 
 from ._reduce import fused_sums
-from ._solve import chart_compose, chart_point, solve_sym3, step_is_small
+from ._solve import solve_sym3, step_is_small
 
 # The Newton pass normalises each relative quaternion by two Newton steps for 1/‖a‖ from 1
 # (cheap operations that XLA fuses): exact to rounding for |‖q‖² − 1| ≤ UNIT_TOL (the
@@ -135,46 +135,64 @@ def predicted_step(p: NewtonPass, step: tuple, w_sum: Array, dtype) -> Array:
     return jnp.where(valid, 2.0 * bound, jnp.inf)
 
 
-def newton_root(delta: Array, args: tuple) -> Any:
-    """The root function of the geodesic mean in the chart at R₀, with its pass.
+def newton_root(x: Array, args: tuple) -> Any:
+    """The root function of the geodesic mean, with its pass.
+
+    F(x) = (Σ w_k log(xᵀR_k), (‖x‖² − 1)/2) for a quaternion x (4,): four equations in
+    four unknowns, zero at the mean (unit). The logs do not see x's scale (the pass's
+    normalisation is exact to first order), which the last equation fixes, so that F's
+    Jacobian is invertible where the Hessian H is and implicit differentiation gives the
+    mean a tangent of the sphere.
 
     Arguments:
-        delta: δ (3,), the estimate R₀·exp(δ).
-        args: (R₀ (4,), unit quaternions q (N, 4), weights w (N,)).
+        x: the estimate (4,).
+        args: (unit quaternions q (N, 4), weights w (N,)).
 
     Returns:
-        (Σ w_k log((R₀ exp δ)ᵀR_k) (3,), the `NewtonPass` at R₀·exp(δ)).
+        (F(x) (4,), the `NewtonPass` at x).
     """
-    q0, q, w = args
-    p = newton_pass(chart_point(q0, delta), q, w)
-    return jnp.stack(p.gradient, axis=-1), p
+    q, w = args
+    p = newton_pass(x, q, w)
+    scale = 0.5 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] - 1.0)
+    return jnp.stack([*p.gradient, scale], axis=-1), p
 
 
 class _NewtonState(eqx.Module):
-    x: Array  # the chart coordinate of the accepted estimate (3,)
+    # Vectors in the tangent space are kept as three scalars (as in `newton_pass`): under
+    # vmap, elementwise code on them fuses, where stacked (3,) rows are concatenations.
+    x: Array  # the accepted estimate (4,)
     cost: Array  # its cost
-    step: Array  # its Newton step (3,)
+    step: tuple  # its Newton step (three components)
     alpha: Array  # the fraction of that step the next trial takes
+    offset: tuple  # the sum of the steps taken from the start to the trial (three)
     active: Array  # still iterating
     done: Array  # stopped, converged: the last trial moved by its step is the result
+
+
+def _where(c: Array, a: tuple, b: tuple) -> tuple:
+    return tuple(jnp.where(c, ai, bi) for ai, bi in zip(a, b, strict=True))
+
+
+def _axpy(alpha, x: tuple, y: tuple) -> tuple:
+    return tuple(alpha * xi + yi for xi, yi in zip(x, y, strict=True))
 
 
 class NewtonMean(optx.AbstractRootFinder):
     """Riemannian Newton with a descent safeguard, for the root function `newton_root`.
 
     Each step evaluates the root function once, at the trial y (the first is y₀): its
-    auxiliary `NewtonPass` gives the cost and the Newton step H⁻¹ Σ w_k ω_k. A trial is
-    accepted when its cost does not exceed the accepted estimate's (up to rounding): it
-    becomes the estimate, and the next trial is the estimate moved by its Newton step. A
-    refused trial halves the step from the estimate. The solve stops, converged, once an
-    accepted trial's step, or the bound `predicted_step` on the step after it, is below
-    atol + rtol·|δ| in every component (`step_is_small`); the solution is that trial moved
-    by its step. A non-finite cost or step stops it, not converged (the solution is the
-    last accepted estimate).
+    auxiliary `NewtonPass` gives the cost and the Newton step δ = H⁻¹ Σ w_k ω_k. A trial
+    is accepted when its cost does not exceed the accepted estimate's (up to rounding): it
+    becomes the estimate x, and the next trial is x·exp(δ). A refused trial halves the
+    step from x. The solve stops, converged, once an accepted trial's step, or the bound
+    `predicted_step` on the step after it, is below atol + rtol·|y| in every component
+    (`step_is_small`; y the sum of the steps taken from the start); the solution is that
+    trial moved by its step. A non-finite cost or step stops it, not converged (the
+    solution is the last accepted estimate). So the termination test needs no pass of its
+    own.
 
     ``options``: ``skip`` (a bool: do not iterate; not converged) and ``w_sum`` (Σ w_k,
-    for the bound). The chart: y is the δ of R₀·exp(δ), and the estimate moved by a step
-    d is the chart coordinate of exp(δ)·exp(d) (`chart_compose`).
+    for the bound).
     """
 
     rtol: float
@@ -183,11 +201,13 @@ class NewtonMean(optx.AbstractRootFinder):
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         del fn, args, f_struct, aux_struct, tags
+        zero = (jnp.zeros((), y.dtype),) * 3
         return _NewtonState(
             x=y,
             cost=jnp.full((), jnp.inf, y.dtype),
-            step=jnp.zeros_like(y),
+            step=zero,
             alpha=jnp.ones((), y.dtype),
+            offset=zero,
             active=~jnp.asarray(options["skip"]),
             done=jnp.asarray(False),
         )
@@ -195,25 +215,28 @@ class NewtonMean(optx.AbstractRootFinder):
     def step(self, fn, y, args, options, state, tags):
         del tags
         _, p = fn(y, args)
-        dt = jnp.stack(p.step)
+        dt = p.step
         # The two costs are sums of N terms: a trial may exceed the current cost by a few
         # hundred ulps of rounding and still count as no increase.
         slack = 1.0 + 256 * jnp.finfo(y.dtype).eps
-        ok = jnp.isfinite(p.cost + jnp.sum(dt))  # NaN or ±inf anywhere
+        ok = jnp.isfinite(p.cost + dt[0] + dt[1] + dt[2])  # NaN or ±inf anywhere
         accept = state.active & ok & (p.cost <= slack * state.cost)
+        offset = _where(accept, _axpy(state.alpha, state.step, state.offset), state.offset)
         x = jnp.where(accept, y, state.x)
         cost = jnp.where(accept, p.cost, state.cost)
-        d = jnp.where(accept, dt, state.step)
+        d = _where(accept, dt, state.step)
         alpha = jnp.where(accept, jnp.ones_like(state.alpha), 0.5 * state.alpha)
-        bound = predicted_step(p, tuple(dt), options["w_sum"], y.dtype)
+        bound = predicted_step(p, dt, options["w_sum"], y.dtype)
         now = accept & (
-            step_is_small(tuple(dt), tuple(y), self.rtol, self.atol)
-            | step_is_small((bound,) * 3, tuple(y + dt), self.rtol, self.atol)
+            step_is_small(dt, offset, self.rtol, self.atol)
+            | step_is_small((bound,) * 3, _axpy(1.0, dt, offset), self.rtol, self.atol)
         )
         active = state.active & ok & ~now
-        # The next trial; for a solve that has just converged, its solution.
-        y_next = jnp.where(active | now, chart_compose(x, alpha * d), y)
-        new = _NewtonState(x, cost, d, alpha, active, state.done | now)
+        # The next trial; for a solve that has just converged, its solution. Products of
+        # unit quaternions: unit to rounding, no renormalisation needed.
+        moved = quat.multiply(x, quat.exp(jnp.stack([alpha * di for di in d], axis=-1)))
+        y_next = jnp.where(active | now, moved, y)
+        new = _NewtonState(x, cost, d, alpha, offset, active, state.done | now)
         return y_next, new, p
 
     def terminate(self, fn, y, args, options, state, tags):
@@ -228,22 +251,22 @@ class NewtonMean(optx.AbstractRootFinder):
         return jnp.where(state.done, y, state.x), aux, {}
 
 
-def newton_solve(q0: Array, q: Array, w: Array, skip: Array, cfg: tuple) -> tuple[Array, Any]:
-    """`NewtonMean` on one set from R₀ = q0 (4,): q (N, 4), w (N,), skip () ->
-    (the chart coordinate δ (3,), the optimistix solution)."""
+def newton_solve(x0: Array, q: Array, w: Array, skip: Array, cfg: tuple) -> Any:
+    """`NewtonMean` on one set from x0 (4,): q (N, 4), w (N,), skip () -> the optimistix
+    solution (its value: the mean (4,), unit)."""
     max_steps, rtol, atol = cfg
     sol: optx.Solution[Array, Any] = optx.root_find(
         newton_root,
         NewtonMean(rtol=rtol, atol=atol),
-        jnp.zeros((3,), q.dtype),
-        args=(q0, q, w),
+        x0,
+        args=(q, w),
         options={"skip": skip, "w_sum": jnp.sum(w)},
         has_aux=True,
         max_steps=max_steps,
         adjoint=optx.ImplicitAdjoint(),
         throw=False,
     )
-    return sol.value, sol
+    return sol
 
 
 class FixedPointIteration(optx.FixedPointIteration):
@@ -256,15 +279,52 @@ class FixedPointIteration(optx.FixedPointIteration):
         return jax.tree.map(lambda a: a.astype(y.dtype), state)
 
 
-def fixed_point_solve(fn: Callable, args: tuple, dtype, cfg: tuple) -> Any:
-    """``optimistix.fixed_point`` of δ ↦ fn(δ, args) from δ = 0 (3,) with
-    `FixedPointIteration`; cfg = (max_steps, rtol, atol, norm). Returns the solution."""
-    max_steps, rtol, atol, norm = cfg
+class _StepState(eqx.Module):
+    offset: tuple  # the sum of the steps taken from the start (three components)
+    small: Array  # the last step was below the tolerance
+
+
+class TangentFixedPoint(optx.AbstractFixedPointSolver):
+    """Fixed-point iteration y ← fn(y) for a map that moves a quaternion y by a tangent
+    step, returned as ``fn``'s auxiliary output (three components): the stop test is
+    `step_is_small` on that step (every component below atol + rtol·|s|, s the sum of the
+    steps taken from the start, the step applied), as for `NewtonMean`, where
+    ``FixedPointIteration`` would compare quaternion components."""
+
+    rtol: float
+    atol: float
+    norm: Callable = optx.max_norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        del fn, args, options, f_struct, aux_struct, tags
+        return _StepState((jnp.zeros((), y.dtype),) * 3, jnp.asarray(False))
+
+    def step(self, fn, y, args, options, state, tags):
+        del options, tags
+        new_y, step = fn(y, args)
+        offset = tuple(o + d for o, d in zip(state.offset, step, strict=True))
+        return new_y, _StepState(offset, step_is_small(step, offset, self.rtol, self.atol)), step
+
+    def terminate(self, fn, y, args, options, state, tags):
+        del fn, y, args, options, tags
+        return state.small, optx.RESULTS.successful
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        del fn, args, options, state, tags, result
+        return y, aux, {}
+
+
+def fixed_point_solve(fn: Callable, y0: Array, args: tuple, solver: Any) -> Any:
+    """``optimistix.fixed_point`` of y ↦ fn(y, args) from y0 with `solver` (a
+    `TangentFixedPoint`, whose ``fn`` returns its step as auxiliary output, or a
+    `FixedPointIteration`) and its ``max_steps`` (a pair). Returns the solution."""
+    solver, max_steps = solver
     return optx.fixed_point(
         fn,
-        FixedPointIteration(rtol=rtol, atol=atol, norm=norm),
-        jnp.zeros((3,), dtype),
+        solver,
+        y0,
         args=args,
+        has_aux=isinstance(solver, TangentFixedPoint),
         max_steps=max_steps,
         adjoint=optx.ImplicitAdjoint(),
         throw=False,

@@ -15,14 +15,15 @@ Per-sample work is written on the four quaternion components as separate (N,) ar
 into one pass over the data on the CPU. The Newton pass evaluates the log and the
 Hessian's coefficient as polynomials in the relative quaternion's scalar part (no division
 or square root per sample, `lie.quaternion.unit_log_terms`), so that a Newton step costs
-about one chordal pass plus a log. Every solve works in the chart δ ↦ R₀·exp(δ) at its
-start and runs per set under ``jax.vmap`` (`_solve`).
+about one chordal pass plus a log. Every solve runs per set under ``jax.vmap``
+(`_solve`).
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import equinox as eqx
@@ -45,7 +46,7 @@ from ._input import (
     unit,
 )
 from ._reduce import fused_sums
-from ._solve import chart_compose, chart_point, finite_rows, solve_sym3
+from ._solve import chart_point, finite_rows, solve_sym3
 from .closed_form import (
     QUATERNION_SQUARINGS,
     aligned_sum,
@@ -144,7 +145,7 @@ def _reduced_step_impl(delta, q0, q, w):
     negative, ρ(δ), a 3-vector. One pass over the data: ten sums of elementwise products
     (H has six distinct entries).
     """
-    r = relative_logs(quat.multiply(q0, quat.exp(delta)), q)
+    r = relative_logs(chart_point(q0, delta), q)
     # (θ/2)cot(θ/2) = s·w/2, because tan(θ/2) = ‖v‖/w and s = θ/‖v‖. c enters H only
     # through βθ² and βωωᵀ, so its cancellation error ε/θ² near 0 costs O(ε) in H and the
     # limit 1/12 serves below the small-angle threshold.
@@ -193,7 +194,7 @@ def _full_residual(delta, args):
     # Double-where: √w has an infinite derivative at w = 0.
     pos = w > 0
     sw = jnp.where(pos, jnp.sqrt(jnp.where(pos, w, jnp.ones_like(w))), jnp.zeros_like(w))
-    r = relative_logs(quat.multiply(q0, quat.exp(delta)), q)
+    r = relative_logs(chart_point(q0, delta), q)
     return sw[:, None] * jnp.stack([r.x, r.y, r.z], axis=-1)
 
 
@@ -210,7 +211,7 @@ def _geodesic_solve(q0, q, w, solver, max_steps, adjoint, throw, reduced):
         adjoint=adjoint,
         throw=throw,
     )
-    mean = quat.canonical(quat.multiply(q0, quat.exp(sol.value)))
+    mean = quat.canonical(chart_point(q0, sol.value))
     info = {
         "num_steps": sol.stats["num_steps"],
         "converged": (sol.result == optx.RESULTS.successful) & finite_rows(mean),
@@ -238,11 +239,10 @@ def _geodesic_kernel(q, w, t, q_init, cfg):
         from . import _solvers
 
         x0, non_unit = jax.lax.stop_gradient(start_wxyz(init_mode, qi, qf, wf, _solvers.UNIT_TOL))
-        delta, sol = jax.vmap(
+        sol = jax.vmap(
             lambda a, b, c, d: _solvers.newton_solve(a, b, c, d, (max_steps, rtol, atol))
         )(x0, qf, wf, bf)
-        # Products of unit quaternions: unit to rounding, no renormalisation needed.
-        mean = quat.canonical(chart_point(x0, delta))
+        mean = quat.canonical(sol.value)
         ok = (sol.result == optx.RESULTS.successful) & ~non_unit
         if throw:
             mean = eqx.error_if(
@@ -291,9 +291,9 @@ def geodesic_mean(
     `init`.
 
     **Default solver** (``solver=None``): Newton's method on SO(3) from R₀ = `init`, an
-    optimistix root finder of this package (``optimistix.root_find`` of Σ w_k ω_k = 0 in
-    the chart R₀·exp(δ); `smoothing._solvers.NewtonMean`). Each step is one fused pass over
-    the data at the current estimate R: the logs ω_k = log(RᵀR_k), the cost Σ w_k θ_k²,
+    optimistix root finder of this package (``optimistix.root_find`` of Σ w_k ω_k = 0 over
+    the mean's quaternion; `smoothing._solvers.NewtonMean`). Each step is one fused pass
+    over the data at the current estimate R: the logs ω_k = log(RᵀR_k), the cost Σ w_k θ_k²,
     the gradient Σ w_k ω_k and the exact Riemannian Hessian H = Σ w_k [(1 − c_k θ_k²) I +
     c_k ω_k ω_kᵀ], c = (1 − (θ/2)cot(θ/2))/θ², which is positive definite for θ_k < π; the
     step is R ← R exp(H⁻¹ Σ w_k ω_k). A step that would increase the cost is halved until
@@ -334,9 +334,8 @@ def geodesic_mean(
             step when that pass finds convergence.
         rtol, atol: tolerances of the default solver (default
             ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32); the
-            solve stops once every component of the step is below atol + rtol·|δ|, δ the
-            estimate's chart coordinate (R = R₀·exp(δ)). An optimistix solver has its own
-            tolerances.
+            solve stops once every component of the step is below atol + rtol·|y|, y the
+            sum of the steps taken from R₀. An optimistix solver has its own tolerances.
         adjoint: optimistix adjoint of an optimistix solver, default
             ``optimistix.ImplicitAdjoint()``. The default solver differentiates implicitly
             and accepts only None or ``optimistix.ImplicitAdjoint()``.
@@ -375,13 +374,14 @@ def geodesic_mean(
     return finish(p.cls, mean, t_mean, info, return_info)
 
 
-def _manton_map(delta: Array, args: tuple) -> Array:
-    """Manton's step in the chart at R₀: δ ↦ the chart coordinate of R exp(Σ w_k ω_k),
-    R = R₀·exp(δ), ω_k = log(RᵀR_k), for one set (args: R₀ (4,), q (N, 4), normalised
-    weights (N,))."""
-    q0, q, wn = args
-    r = relative_logs(chart_point(q0, delta), q)
-    return chart_compose(delta, jnp.stack(fused_sums(wn * r.x, wn * r.y, wn * r.z), axis=-1))
+def _manton_map(x: Array, args: tuple) -> Array:
+    """Manton's step x ↦ x·exp(Σ w_k ω_k), ω_k = log(xᵀR_k), for one set (args: q (N, 4),
+    normalised weights (N,)), normalised: the map does not see x's scale, so its fixed
+    point is differentiable (the Jacobian of x − map(x) is the identity along x)."""
+    q, wn = args
+    r = relative_logs(x, q)
+    step = jnp.stack(fused_sums(wn * r.x, wn * r.y, wn * r.z), axis=-1)
+    return quat.normalize(quat.multiply(x, quat.exp(step)))
 
 
 @jit(solver=True)
@@ -396,13 +396,12 @@ def _manton_kernel(q, w, t, q_init, cfg):
     wn = w / jnp.sum(w, axis=-1, keepdims=True)
     batch = q.shape[:-2]
     n = q.shape[-2]
-    # A set stops once its step (the change of δ, 2-norm: the step angle to first order)
-    # is below tol.
-    solver_cfg = (max_steps, 0.0, tol, optx.two_norm)
+    # A set stops once its step angle |δ| is below tol: ‖x − x·exp(δ)‖ = 2 sin(|δ|/4).
+    fpi = _solvers.FixedPointIteration(0.0, 2.0 * math.sin(0.25 * tol), optx.two_norm)
     sol = jax.vmap(
-        lambda *args: _solvers.fixed_point_solve(_manton_map, args, q.dtype, solver_cfg)
+        lambda *a: _solvers.fixed_point_solve(_manton_map, a[0], a[1:], (fpi, max_steps))
     )(q0.reshape(-1, 4), q.reshape(-1, n, 4), wn.reshape(-1, n))
-    qm = quat.canonical(chart_point(q0, sol.value.reshape((*batch, 3))))
+    qm = quat.canonical(sol.value.reshape((*batch, 4)))
     ok = (sol.result == optx.RESULTS.successful).reshape(batch) & finite_rows(qm)
     info = {"num_steps": sol.stats["num_steps"].reshape(batch), "converged": ok & ~bad}
     return nan_where(bad, qm), translation_mean(t, w, bad), info
@@ -421,8 +420,8 @@ def manton_mean(
 
     The classic baseline for `geodesic_mean` (Manton 2004): it converges to the unique mean
     when the data lie inside a geodesic ball of radius π/2, linearly, at a rate that
-    grows with the spread. ``optimistix.fixed_point`` with ``FixedPointIteration`` in the
-    chart R₀·exp(δ), per set under ``vmap``; differentiable (forward and reverse mode) by
+    grows with the spread. ``optimistix.fixed_point`` with ``FixedPointIteration`` on the
+    quaternion, per set under ``vmap``; differentiable (forward and reverse mode) by
     optimistix's ``ImplicitAdjoint``.
 
     Arguments:
@@ -430,8 +429,7 @@ def manton_mean(
         weights: non-negative weights of shape (*b, N), default uniform.
         init: ``"quaternion"`` (default), ``"chordal"`` or an `SO3` of batch shape (*b,).
         max_steps: the iteration limit.
-        tol: a set stops when its step angle is below this (to first order: the 2-norm of
-            the step's change of the chart coordinate; default
+        tol: a set stops when its step angle is below this (default
             ``lie.tolerance(dtype, "solve")``: 1e-9 in float64, 1e-6 in float32).
         return_info: also return a dict with ``num_steps`` (the iterations, i.e. passes
             over the data) and ``converged`` (False for a set whose mean is not finite),

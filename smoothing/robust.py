@@ -6,9 +6,10 @@ averages reduce over the **last batch axis**; right perturbation R·exp(δ).
 argmin_R Σ w_k ρ(θ(R, R_k)) is found by iteratively reweighted least squares (Hartley et
 al. 2013, "Rotation averaging", §6 and Alg. 3): each iteration is a Manton step with the
 weights w_k ψ(θ_k)/θ_k (one fused pass over the data): a fixed point, solved by
-``optimistix.fixed_point`` with ``FixedPointIteration`` in the chart R₀·exp(δ), per set
-under ``vmap`` (`_solve`); gradients come from optimistix's implicit differentiation of
-the fixed point, i.e. of the stationarity condition Σ w_k ψ(θ_k)/θ_k ω_k = 0.
+``optimistix.fixed_point`` with this package's `_solvers.TangentFixedPoint` on the
+quaternion, per set under ``vmap`` (`_solve`); gradients come from optimistix's implicit
+differentiation of the fixed point, i.e. of the stationarity condition
+Σ w_k ψ(θ_k)/θ_k ω_k = 0.
 
 Bad input: see docs/smoothing.md ("bad input → what you get").
 """
@@ -36,7 +37,7 @@ from ._input import (
     translation_mean,
 )
 from ._reduce import fused_sums
-from ._solve import chart_compose, chart_point, finite_rows
+from ._solve import finite_rows
 from .geodesic import relative_logs, start_wxyz
 
 __all__ = ["robust_mean"]
@@ -59,16 +60,17 @@ def _irls_weights(theta2: Array, threshold: Array, l1: Array, eps: Array) -> Arr
     return jnp.where(l1 > 0, eps / theta, jnp.minimum(1.0, threshold / theta))
 
 
-def _irls_map(delta: Array, args: tuple) -> Array:
-    """One IRLS step in the chart at R₀: δ ↦ the chart coordinate of R exp(Σ u_k ω_k / Σ u_k),
-    R = R₀·exp(δ), u_k = w_k ψ(θ_k)/θ_k, for one set (args: R₀ (4,), q (N, 4), w (N,),
-    the parameters of `_irls_weights`)."""
-    q0, q, w, params = args
-    r = relative_logs(chart_point(q0, delta), q)
+def _irls_map(x: Array, args: tuple) -> tuple[Array, tuple]:
+    """One IRLS step x ↦ x·exp(δ), δ = Σ u_k ω_k / Σ u_k, u_k = w_k ψ(θ_k)/θ_k, for one set
+    (args: q (N, 4), w (N,), the parameters of `_irls_weights`), normalised (the map does
+    not see x's scale, so its fixed point is differentiable), and δ (three components)."""
+    q, w, params = args
+    r = relative_logs(x, q)
     u = w * _irls_weights(r.theta2, *params)
     sx, sy, sz, total = fused_sums(u * r.x, u * r.y, u * r.z, u)
     inv = 1.0 / total
-    return chart_compose(delta, jnp.stack([sx * inv, sy * inv, sz * inv], axis=-1))
+    step = (sx * inv, sy * inv, sz * inv)
+    return quat.normalize(quat.multiply(x, quat.exp(jnp.stack(step, axis=-1)))), step
 
 
 # The one compiled entry point of this module (`jit(solver=True)`: arrays traced, the
@@ -90,15 +92,15 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     q0 = jax.lax.stop_gradient(start_wxyz(init_mode, q_init, q, w))
     batch = q.shape[:-2]
     n = q.shape[-2]
-    # A set stops once every component of its step is below atol + rtol·|δ| (the step is
-    # applied); optimistix differentiates the fixed point.
-    solver_cfg = (max_steps, rtol, atol, optx.max_norm)
+    # A set stops once every component of its step is below atol + rtol·|y|, y the sum of
+    # its steps (the step is applied); optimistix differentiates the fixed point.
+    solver = (_solvers.TangentFixedPoint(rtol, atol), max_steps)
 
     def solve(a, b, c):
-        return _solvers.fixed_point_solve(_irls_map, (a, b, c, params), q.dtype, solver_cfg)
+        return _solvers.fixed_point_solve(_irls_map, a, (b, c, params), solver)
 
     sol = jax.vmap(solve)(q0.reshape(-1, 4), q.reshape(-1, n, 4), w.reshape(-1, n))
-    mean = quat.canonical(chart_point(q0, sol.value.reshape((*batch, 3))))
+    mean = quat.canonical(sol.value.reshape((*batch, 4)))
     ok = (sol.result == optx.RESULTS.successful).reshape(batch) & ~bad
     if throw:
         mean = eqx.error_if(mean, ~(ok | bad), "robust_mean: the IRLS iteration did not converge")
@@ -139,9 +141,9 @@ def robust_mean(
     ``loss="l1"``: ρ(θ) = θ, the geodesic median, by the Weiszfeld algorithm on SO(3)
     (Hartley et al. 2013, Alg. 3). Each iteration takes a weighted Manton step with the
     IRLS weights w_k ψ(θ_k)/θ_k, R ← R exp(Σ u_k ω_k / Σ u_k), one fused pass over the
-    data: ``optimistix.fixed_point`` with ``FixedPointIteration`` over the chart coordinate
-    δ of R = R₀·exp(δ) (R₀ = `init`); a set stops when every component of a step is below
-    atol + rtol·|δ| (the step is applied).
+    data: ``optimistix.fixed_point`` on the quaternion (the solver
+    `smoothing._solvers.TangentFixedPoint`); a set stops when every component of a step is
+    below atol + rtol·|y| (y the sum of the steps from `init`; the step is applied).
     Gradients (w.r.t. the rotations, the weights and the threshold) come from implicit
     differentiation of the fixed point, i.e. of the stationarity condition
     Σ w_k ψ(θ_k)/θ_k ω_k = 0 (optimistix's ``ImplicitAdjoint``: forward and reverse mode).

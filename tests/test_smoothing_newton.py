@@ -1,6 +1,7 @@
-"""The hand-written solvers of the iterative means: `geodesic_mean`'s default Newton loop
-and `robust_mean`'s IRLS loop (one fused pass over the data per iteration in a
-``while_loop``, gradients by implicit differentiation of the stationarity condition).
+"""The package's own solvers of the iterative means: `geodesic_mean`'s default Newton
+root finder (`smoothing._solvers.NewtonMean`, an optimistix solver) and `robust_mean`'s
+IRLS fixed point (one fused pass over the data per step, per set under ``vmap``,
+gradients by optimistix's implicit differentiation of the stationarity condition).
 
 Checked against independent float64 references (scipy's Karcher / IRLS iteration to 1e-15
 steps, sets whose mean is known by symmetry) in both dtypes, on awkward sets (one sample,

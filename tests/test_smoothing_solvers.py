@@ -93,6 +93,25 @@ def test_manton_and_other_solvers_agree():
         smoothing.geodesic_mean(r, init="median")
 
 
+def test_manton_is_differentiated_like_the_geodesic_mean():
+    # Both solve Σ w_k log(RᵀR_k) = 0 and are differentiated through it (optimistix's
+    # implicit adjoint of Manton's fixed point, of the Newton root): the same gradient.
+    q = jnp.asarray(sample_sets(29, (2, 8), 0.5))
+    w = jnp.asarray(np.random.default_rng(30).uniform(0.5, 1.5, (2, 8)))
+    c = jnp.asarray([[0.3, -1.0, 0.7], [1.1, 0.4, -0.2]])
+
+    def loss(mean):
+        def f(eps, w):
+            m = mean(lie.SO3(q) @ lie.SO3.exp(eps), w)
+            return jnp.sum(c * (lie.SO3(q[:, 0]).inverse() @ m).log())
+
+        return jax.grad(f, argnums=(0, 1))(jnp.zeros((2, 8, 3)), w)
+
+    manton = loss(lambda r, w: smoothing.manton_mean(r, w, tol=1e-13))
+    for a, b in zip(manton, loss(smoothing.geodesic_mean), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-9)
+
+
 def test_robust_mean_resists_gross_outliers():
     # 20% gross outliers, a consistent error (a cluster about 2 rad away, as from a
     # mis-registered segment), among inliers of 0.1 rad RMS spread.
