@@ -43,10 +43,11 @@ given to ``optimistix.least_squares`` is the problem's ``linearise`` (it returns
 Gauss–Newton model, a `Linearisation`, rather than the residuals: that is how the solver
 sees the band), and the solver holds the problem's ``retract``. optimistix's ``max_steps``
 (each step is one linearisation), ``throw`` and ``has_aux`` apply; a traced step limit
-(changing it does not recompile) may be given as ``options={"step_limit": n}``. For
-gradients through the solve use ``adjoint=optimistix.RecursiveCheckpointAdjoint()`` (the
-default implicit adjoint differentiates ½Σ (function output)², which here is not the
-cost). `least_squares` is the same call for a `BandedProblem`, returning an `LMSolution`.
+(changing it does not recompile) may be given as ``options={"step_limit": n}``. The solve
+is not differentiable: optimistix's implicit adjoint would differentiate ½Σ (function
+output)², which here is not the cost, and the loop's selections (the first step's infinite
+reference cost) give NaN through a checkpointed adjoint. `least_squares` is the same call
+for a `BandedProblem`, returning an `LMSolution`.
 """
 
 from __future__ import annotations
