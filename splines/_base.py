@@ -226,7 +226,11 @@ class AbstractSpline(eqx.Module):
     def _for_compiled(self: S) -> S:
         """This spline with ``t_ref = 0`` for the compiled core, which sees offsets only.
 
-        (The copy is made as `tree_unflatten` makes one, without the constructor.)
+        The copy shares every field but `t_ref` and is made as equinox's `tree_unflatten`
+        makes a Module: without the constructor (the kinds' constructors take keys and
+        options, not fields, so `dataclasses.replace` cannot call them, and `eqx.tree_at`
+        replaces leaves only, while `t_ref` is static). Creating it is O(number of
+        fields), with no array operation.
         """
         if self.t_ref == 0.0:
             return self
