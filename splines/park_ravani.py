@@ -22,10 +22,11 @@ Two ways to choose the coefficients:
   3N nonlinear equations, quadratic in the ω_k, with a block-tridiagonal Jacobian. They
   are solved by a damped Newton iteration from ω = 0, each step preceded, while far from
   the root, by solving every equation for its own key's velocity with the neighbours held
-  (a cubic per key in closed form; docs/design.md §4.4): each step is one O(N) block solve
-  (block Thomas elimination in short chunks in parallel, then the Schur-complement
-  system on the chunk separators, partitioned the same way; `jax.lax.scan`), and since
-  the equations are quadratic the merit along the Newton step is a quartic in the step
+  (a cubic per key in closed form; docs/design.md §4.4; the solve is in
+  `splines._park_ravani_solve`): each step is one O(N) block solve
+  (`splines._banded.block_solve`: block Thomas elimination in short chunks in parallel,
+  then the Schur-complement system on the chunk separators, partitioned the same way), and
+  since the equations are quadratic the merit along the Newton step is a quartic in the step
   length, minimised on a grid (docs/design.md §4.4). It stops when every key's update is
   below ``tol`` relative to that key's velocity scale; a solve that does not converge raises a
   `ValueError` naming a key (concrete input) or gives NaN for that sequence (under jit).
