@@ -5,9 +5,10 @@ rotation vectors ω with ‖ω‖ = angle; right perturbation R·exp(δ). Averag
 last batch axis; trajectories have time on the last batch axis.
 
 Modules, one concept each: `closed_form` (quaternion and chordal means), `geodesic`
-(Gauss–Newton and Manton's iteration), `robust` (Huber and L1 by IRLS), `kernels`,
-`smooth` (windowed averages along time, in samples or in seconds), `selection` (σ from
-the data by cross validation) and `sharded` (split along time).
+(Newton's method or any optimistix solver, and Manton's iteration), `robust` (Huber and
+L1 by IRLS), `kernels`, `smooth` (windowed averages along time, in samples or in
+seconds), `selection` (σ from the data by cross validation) and `sharded` (split along
+time). The iterative means are optimistix solves (`_solvers`, `_solve`).
 """
 
 from .closed_form import chordal_mean as chordal_mean
