@@ -12,17 +12,31 @@ condition that defines them (forward and reverse mode); the start is held fixed.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
 from lie import quaternion as quat
 
-__all__ = ["chart_point", "finite_rows", "solve_sym3", "step_is_small"]
+__all__ = ["chart_point", "finite_rows", "per_set", "solve_sym3", "step_is_small"]
 
 
 def chart_point(q0: Array, delta: Array) -> Array:
     """R₀·exp(δ): the unit quaternion (*, 4) of the chart coordinates δ (*, 3) at q0."""
     return quat.multiply(q0, quat.exp(delta))
+
+
+def per_set(solve: Callable, *sets: Any) -> Any:
+    """`solve` of each set: ``jax.vmap`` over the leading axis of every argument (B, ...);
+    a batch of one set is solved unbatched (its loop then has no per-iteration selects of
+    the batched carry) and given the axis back."""
+    if jax.tree.leaves(sets)[0].shape[0] != 1:
+        return jax.vmap(solve)(*sets)
+    out = solve(*jax.tree.map(lambda a: a[0], sets))
+    return jax.tree.map(lambda a: jnp.asarray(a)[None], out)
 
 
 def finite_rows(x: Array) -> Array:

@@ -46,7 +46,7 @@ from ._input import (
     unit,
 )
 from ._reduce import fused_sums
-from ._solve import chart_point, finite_rows, solve_sym3
+from ._solve import chart_point, finite_rows, per_set, solve_sym3
 from .closed_form import (
     QUATERNION_SQUARINGS,
     aligned_sum,
@@ -239,9 +239,13 @@ def _geodesic_kernel(q, w, t, q_init, cfg):
         from . import _solvers
 
         x0, non_unit = jax.lax.stop_gradient(start_wxyz(init_mode, qi, qf, wf, _solvers.UNIT_TOL))
-        sol = jax.vmap(
-            lambda a, b, c, d: _solvers.newton_solve(a, b, c, d, (max_steps, rtol, atol))
-        )(x0, qf, wf, bf)
+        sol = per_set(
+            lambda a, b, c, d: _solvers.newton_solve(a, b, c, d, (max_steps, rtol, atol)),
+            x0,
+            qf,
+            wf,
+            bf,
+        )
         mean = quat.canonical(sol.value)
         ok = (sol.result == optx.RESULTS.successful) & ~non_unit
         if throw:
@@ -398,9 +402,12 @@ def _manton_kernel(q, w, t, q_init, cfg):
     n = q.shape[-2]
     # A set stops once its step angle |δ| is below tol: ‖x − x·exp(δ)‖ = 2 sin(|δ|/4).
     fpi = _solvers.FixedPointIteration(0.0, 2.0 * math.sin(0.25 * tol), optx.two_norm)
-    sol = jax.vmap(
-        lambda *a: _solvers.fixed_point_solve(_manton_map, a[0], a[1:], (fpi, max_steps))
-    )(q0.reshape(-1, 4), q.reshape(-1, n, 4), wn.reshape(-1, n))
+    sol = per_set(
+        lambda *a: _solvers.fixed_point_solve(_manton_map, a[0], a[1:], (fpi, max_steps)),
+        q0.reshape(-1, 4),
+        q.reshape(-1, n, 4),
+        wn.reshape(-1, n),
+    )
     qm = quat.canonical(sol.value.reshape((*batch, 4)))
     ok = (sol.result == optx.RESULTS.successful).reshape(batch) & finite_rows(qm)
     info = {"num_steps": sol.stats["num_steps"].reshape(batch), "converged": ok & ~bad}

@@ -37,7 +37,7 @@ from ._input import (
     translation_mean,
 )
 from ._reduce import fused_sums
-from ._solve import finite_rows
+from ._solve import finite_rows, per_set
 from .geodesic import relative_logs, start_wxyz
 
 __all__ = ["robust_mean"]
@@ -99,7 +99,7 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     def solve(a, b, c):
         return _solvers.fixed_point_solve(_irls_map, a, (b, c, params), solver)
 
-    sol = jax.vmap(solve)(q0.reshape(-1, 4), q.reshape(-1, n, 4), w.reshape(-1, n))
+    sol = per_set(solve, q0.reshape(-1, 4), q.reshape(-1, n, 4), w.reshape(-1, n))
     mean = quat.canonical(sol.value.reshape((*batch, 4)))
     ok = (sol.result == optx.RESULTS.successful).reshape(batch) & ~bad
     if throw:
