@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 #: XLA's classic CPU code generator: on jaxlib 0.10 it compiles the examples' programs
-#: about twice as fast as the default fusion emitters (the main job: 26 → 19 s at load 3.5,
-#: BENCHMARKS.md §0), with the same results.
+#: faster than the default fusion emitters (`compile_times.py --classic-emitter` measures
+#: it), with the same results.
 FAST_CPU_COMPILE = "--xla_cpu_use_fusion_emitters=false"
 
 

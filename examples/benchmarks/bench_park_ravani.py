@@ -17,8 +17,8 @@ there. On very uneven spacing the equations have several roots near each other, 
 one a damped Newton iteration reaches depends on its path. The reference is the root
 continued from the small-rotation limit: the solutions for key steps s·r_i, s = 1/200,
 2/200, …, 1, each from the previous one times the ratio of the s values (ten full Newton
-steps per stage; at s = 1 the last update is below 1e-10; it uses splines.park_ravani's
-internal functions). A solution is on it when its knot velocities agree with it to 1e-8
+steps per stage; at s = 1 the last update is below 1e-10; it uses splines._park_ravani_solve's
+and splines._banded's internal functions). A solution is on it when its knot velocities agree with it to 1e-8
 relative to the largest one. The third column shows how much the path of the damped
 iteration decides which root it reaches.
 
