@@ -78,8 +78,8 @@ DIRECT_POINTS = 1 << 18
 #: point with every knot (`KnotSpline._locate`), beyond it by binary search.
 COMPARE_ALL = 1 << 17
 #: Points per chunk of a large evaluation (see `DIRECT_POINTS`): small enough that a chunk's
-#: intermediates stay in the CPU's caches; smaller chunks ran slower and larger ones no
-#: faster (BENCHMARKS.md §2).
+#: intermediates stay in the CPU's caches (smaller chunks ran slower, larger ones no
+#: faster).
 CHUNK_POINTS = 1 << 14
 
 S = TypeVar("S", bound="AbstractSpline")
