@@ -28,14 +28,7 @@ import lie
 from lie import quaternion as quat
 from lie.compilation import jit
 
-from ._input import (
-    finish,
-    mask_bad_weights,
-    nan_where,
-    prepare_iterative,
-    report_if,
-    translation_mean,
-)
+from . import _input
 from ._reduce import fused_sums
 from ._solve import finite_rows, per_set
 from .geodesic import relative_logs, start_wxyz
@@ -82,7 +75,7 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     from . import _solvers
 
     init_mode, max_steps, rtol, atol, throw = cfg
-    w, _, bad = mask_bad_weights(w)
+    w, _, bad = _input.mask_bad_weights(w)
     bad_threshold = ~(threshold > 0)  # NaN compares False; +inf is the L2 mean
     bad = bad | (bad_threshold & ~is_l1)
     threshold = jnp.where(bad_threshold, jnp.ones_like(threshold), threshold)
@@ -105,7 +98,7 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
     if throw:
         mean = eqx.error_if(mean, ~(ok | bad), "robust_mean: the IRLS iteration did not converge")
     info = {"num_steps": sol.stats["num_steps"].reshape(batch), "converged": ok & finite_rows(mean)}
-    return nan_where(bad, mean), translation_mean(t, w, bad), info
+    return _input.nan_where(bad, mean), _input.translation_mean(t, w, bad), info
 
 
 def _check_threshold(threshold: Any, dtype) -> Array:
@@ -118,7 +111,7 @@ def _check_threshold(threshold: Any, dtype) -> Array:
         if not value > 0:
             raise ValueError(f"`threshold` must be positive (radians), got {value!r}")
     else:
-        report_if(~(c > 0), "threshold", "must be positive")
+        _input.report_if(~(c > 0), "threshold", "must be positive")
     return c.astype(dtype)
 
 
@@ -174,9 +167,9 @@ def robust_mean(
     """
     if loss not in _LOSSES:
         raise ValueError(f"`loss` must be one of {_LOSSES}, got {loss!r}")
-    p = prepare_iterative(R, weights, init, max_steps, rtol, atol)
+    p = _input.prepare_iterative(R, weights, init, max_steps, rtol, atol)
     c = _check_threshold(threshold, p.q.dtype) if loss == "huber" else jnp.ones((), p.q.dtype)
     is_l1 = jnp.asarray(loss == "l1")  # traced: both losses share one compiled program
     cfg = (p.init_mode, p.max_steps, p.rtol, p.atol, bool(throw))
     mean, t_mean, info = _robust_kernel(p.q, p.w, p.t, p.q_init, c, is_l1, cfg)
-    return finish(p.cls, mean, t_mean, info, return_info)
+    return _input.finish(p.cls, mean, t_mean, info, return_info)

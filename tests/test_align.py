@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import numerical_jacobian
+from common import numerical_jacobian
 from scipy.spatial.transform import Rotation
 
 import lie.checks

@@ -54,11 +54,13 @@ def test_every_entry_point_gives_the_same_bits_for_100_calls():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
     env["PYTHONPATH"] = str(ROOT)
-    code = WORKER.format(
-        root=str(ROOT), bench=str(ROOT / "examples" / "benchmarks"), calls=CALLS
-    )
+    code = WORKER.format(root=str(ROOT), bench=str(ROOT / "examples" / "benchmarks"), calls=CALLS)
     proc = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
         timeout=900,
     )
     assert proc.returncode == 0, proc.stderr[-4000:]

@@ -14,11 +14,10 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 import pytest
-from harness import (
+from common import (
     AXES,
     BATCH_SHAPES,
     DTYPES,
-    GROUPS,
     TOL,
     awkward_quaternions,
     awkward_rotvecs,
@@ -27,6 +26,7 @@ from harness import (
     central_points,
     random_rotvecs,
 )
+from group_specs import GROUPS
 from scipy.spatial.transform import Rotation
 
 import lie

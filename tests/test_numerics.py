@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import DTYPES
+from common import DTYPES
 
 from lie import _numerics as nm
 

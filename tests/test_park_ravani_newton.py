@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import qdist
 from scipy.spatial.transform import Rotation, RotationSpline
+from spline_kinds import qdist
 
 import lie
 import splines

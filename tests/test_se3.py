@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import AXES, DTYPES
+from common import AXES, DTYPES
 from scipy.spatial.transform import Rotation
 
 import lie

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
-from harness import AXES, DTYPES, numerical_jacobian
+from common import AXES, DTYPES, numerical_jacobian
 
 import lie
 from lie import SE3

@@ -6,8 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import qdist
 from scipy.interpolate import CubicSpline
+from spline_kinds import qdist
 
 import lie
 import splines

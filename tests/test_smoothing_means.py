@@ -14,16 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import (
-    angle_np,
-    barycentre_np,
-    chordal_np,
-    flip_signs,
-    irls_np,
-    sample_sets,
-    tangent_perturb,
-)
+from common import tangent_perturb
 from hypothesis import given, settings
+from mean_references import angle_np, barycentre_np, chordal_np, flip_signs, irls_np, sample_sets
 
 import lie
 import smoothing

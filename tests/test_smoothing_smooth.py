@@ -5,16 +5,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import (
-    angle_np,
-    flip_signs,
-    irls_np,
-    qmul_np,
-    random_walk,
-    tangent_perturb,
-    window_loop,
-)
+from common import qmul_np, tangent_perturb
 from hypothesis import given, settings
+from mean_references import angle_np, flip_signs, irls_np, random_walk, window_loop
 from scipy.spatial.transform import Rotation
 
 import lie

@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 import pytest
-from harness import angle_np, irls_np, rotation_of, sample_sets, tangent_perturb
+from common import rotation_of, tangent_perturb
+from mean_references import angle_np, irls_np, sample_sets
 
 import lie
 import smoothing

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import angle_np, barycentre_np, chordal_np, irls_np, random_walk
+from mean_references import angle_np, barycentre_np, chordal_np, irls_np, random_walk
 
 import lie
 import smoothing

@@ -1,4 +1,4 @@
-"""The spline contract, checked for every spline kind (tests/harness.py: SPLINE_KINDS).
+"""The spline contract, checked for every spline kind (tests/spline_kinds.py: SPLINE_KINDS).
 
 Values and rates (analytic vs jax.jvp of `evaluate` and vs finite differences), passing
 through the keys, continuity at the knots, float32 and float64, the extrapolation policies
@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from harness import (
+from spline_kinds import (
     SPLINE_KINDS,
     body_rate_np,
     qdist,

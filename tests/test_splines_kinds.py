@@ -12,10 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
-from harness import SPLINE_KINDS, qdist, spline_everything_at, spline_keys
 from scipy.interpolate import BSpline, CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 from scipy.spatial.transform import Slerp as ScipySlerp
+from spline_kinds import SPLINE_KINDS, qdist, spline_everything_at, spline_keys
 
 import lie
 import splines
