@@ -28,6 +28,7 @@ __all__ = [
     "det3",
     "first_true",
     "is_concrete",
+    "matmul",
 ]
 
 
@@ -114,3 +115,14 @@ def first_true(mask: np.ndarray, shape: tuple[int, ...]) -> tuple[int, tuple[int
         return None
     i = int(np.argmax(flat))
     return i, (tuple(int(j) for j in np.unravel_index(i, shape)) if shape else ())
+
+
+def matmul(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Batched small matrix product (*, i, j) @ (*, j, k) → (*, i, k), written out as a
+    broadcast multiply-add over j (no ``dot_general``: for 3 × 3 blocks XLA's CPU backend
+    fuses the written-out form with its neighbours, where a dot becomes a library call).
+    The one small-matrix product of the packages (`splines` uses it too)."""
+    out = a[..., :, 0, None] * b[..., None, 0, :]
+    for j in range(1, a.shape[-1]):
+        out = out + a[..., :, j, None] * b[..., None, j, :]
+    return out

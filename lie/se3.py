@@ -125,7 +125,7 @@ class SE3(Group):
         r = quat.as_matrix(self.rotation.wxyz)
         t = self.translation
         tx = _matrix(_skew(t[..., 0], t[..., 1], t[..., 2]), t)
-        return _blocks(r, _matmul(tx, r), r)
+        return _blocks(r, arrays.matmul(tx, r), r)
 
     def _invalid(self, atol: float) -> Array:
         bad_t = ~jnp.all(jnp.isfinite(self.translation), axis=-1)
@@ -339,15 +339,6 @@ def _matrix(entries: _Block, like: Array) -> Array:
     return jnp.stack(entries, axis=-1).reshape((*like.shape[:-1], 3, 3))
 
 
-def _matmul(a: Array, b: Array) -> Array:
-    """a @ b for (*batch, 3, 3) arrays as a broadcast multiply-add (no dot_general)."""
-    return (
-        a[..., :, 0:1] * b[..., 0:1, :]
-        + a[..., :, 1:2] * b[..., 1:2, :]
-        + a[..., :, 2:3] * b[..., 2:3, :]
-    )
-
-
 def _se3_q(
     xi: Array,
     skew: _Block,
@@ -418,7 +409,7 @@ def _left_inverse(xi: Array) -> Array:
     )
     jinv = _matrix(_so3_block(jnp.full_like(h, -0.5), skew, h, skew2), xi)
     q = _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin, alpha1, q3), xi)
-    return _blocks(jinv, -_matmul(_matmul(jinv, q), jinv), jinv)
+    return _blocks(jinv, -arrays.matmul(arrays.matmul(jinv, q), jinv), jinv)
 
 
 def se3_left_jacobian(xi: Any) -> Float[Array, "*batch 6 6"]:

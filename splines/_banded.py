@@ -28,6 +28,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+import lie
+
 __all__ = [
     "CHUNK",
     "DIRECT_ROWS",
@@ -65,12 +67,8 @@ DIRECT_ROWS = 128
 # Small products.
 
 
-def mm(a: Array, b: Array) -> Array:
-    """Batched small matrix product (*, i, j) @ (*, j, k), written out over j."""
-    out = a[..., :, 0, None] * b[..., None, 0, :]
-    for j in range(1, a.shape[-1]):
-        out = out + a[..., :, j, None] * b[..., None, j, :]
-    return out
+#: Batched small matrix product (*, i, j) @ (*, j, k), written out over j (lie's own).
+mm = lie.arrays.matmul
 
 
 def mtm(a: Array, b: Array) -> Array:
