@@ -18,9 +18,9 @@ FAST_CPU_COMPILE = "--xla_cpu_use_fusion_emitters=false"
 def _prefer_fast_cpu_compilation() -> None:
     """Adds `FAST_CPU_COMPILE` to XLA_FLAGS before JAX starts its backend, on the jaxlib
     versions it was measured with (0.10.x; XLA refuses flags it does not know), unless the
-    user already chose a value or set LIETRAJ_XLA_DEFAULTS=1."""
+    user already chose a value."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_use_fusion_emitters" in flags or os.environ.get("LIETRAJ_XLA_DEFAULTS") == "1":
+    if "xla_cpu_use_fusion_emitters" in flags:
         return
     try:
         version = importlib.metadata.version("jaxlib")

@@ -1,6 +1,6 @@
 """The same benchmarks on two source trees, alternated, and new / old per operation.
 
-Run:  python examples/benchmarks/compare.py /tmp/old_main            (this checkout is new)
+Run:  python examples/benchmarks/compare.py ../old-checkout             (this checkout is new)
       python examples/benchmarks/compare.py OLD --new NEW --rounds 3 --areas lie splines
       python examples/benchmarks/compare.py OLD --quick --areas lie      (a fast check)
 
@@ -30,7 +30,7 @@ KIND = {"latency": "first call", "memory": "one call", "scale": "1 device, best"
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("old", help="the old source tree (e.g. /tmp/old_main)")
+    p.add_argument("old", help="the old source tree (e.g. a git worktree of an earlier commit)")
     p.add_argument("--new", default=str(ROOT), help="the new source tree (default: here)")
     p.add_argument("--rounds", type=int, default=2, help="runs of each area per tree")
     p.add_argument("--quick", action="store_true", help="the areas' small sizes")

@@ -1,9 +1,9 @@
 """Runs the benchmarks and writes BENCHMARKS.md: one table per area, with the machine.
 
 Run:  python examples/benchmarks/report.py                 (the reference, ~20 min on 2 cores)
-      python examples/benchmarks/report.py --quick --output /tmp/bench_quick.md
-      python examples/benchmarks/report.py --tree /tmp/old_main --output /tmp/old.md
-      python examples/benchmarks/report.py --areas lie splines --json /tmp/rows.json
+      python examples/benchmarks/report.py --quick --output bench_quick.md
+      python examples/benchmarks/report.py --tree ../old-checkout --output old.md
+      python examples/benchmarks/report.py --areas lie splines --json rows.json
 
 Each area runs in its own Python process (`--worker AREA`, below) with ``--tree`` first on
 PYTHONPATH, so the same benchmark code measures another source tree of `lie`, `splines`
@@ -217,14 +217,19 @@ def _commit(tree: Path) -> str:
     return commit + (" + uncommitted changes" if dirty.stdout.strip() else "")
 
 
+def _label(tree: Path) -> str:
+    """A tree's name for the report: no absolute path of this machine goes into it."""
+    return "this checkout" if tree.resolve() == ROOT.resolve() else f"the tree {tree.name!r}"
+
+
 def header(tree: Path, quick: bool) -> dict:
     packages = ("jax", "jaxlib", "numpy", "scipy", "jaxlie", "evo", "equinox", "optimistix")
     return {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": f"{_cpu()}, {os.cpu_count()} cores{_memory()}, {platform.system()}",
         "versions": {"python": platform.python_version()} | {p: _version(p) for p in packages},
-        "tree": f"{tree} ({_commit(tree)})",
-        "scripts": f"{ROOT} ({_commit(ROOT)})",
+        "tree": f"{_label(tree)} ({_commit(tree)})",
+        "scripts": f"{_label(ROOT)} ({_commit(ROOT)})",
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "mode": "quick" if quick else "full",
         "load_start": load(),
