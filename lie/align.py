@@ -43,7 +43,7 @@ from .compilation import kernel
 from .se3 import SE3
 from .sim3 import Sim3
 from .so3 import SO3, geodesic_distance
-from .trajectory import Trajectory
+from .trajectory import Trajectory, _finite_float
 
 __all__ = [
     "ALIGNMENTS",
@@ -122,12 +122,7 @@ def associate(
     tq = _host_times(t_query, "t_query", "associate")
     tr = _host_times(t_reference, "t_reference", "associate")
     max_dt = _seconds(max_dt, "max_dt")
-    try:
-        off = float(offset)
-    except (TypeError, ValueError):
-        raise ValueError(f"`offset` must be a number of seconds, got {offset!r}") from None
-    if not np.isfinite(off):
-        raise ValueError(f"`offset` must be finite, got {off!r}")
+    off = _finite_float(offset, "offset")
     if tr.size == 0:
         raise ValueError("`t_reference` is empty")
     if tq.size == 0:

@@ -24,7 +24,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from . import _numerics as nm
-from .arrays import Matrix, Vector
+from . import quaternion as quat
+from .arrays import Matrix, Quaternion, Vector
 from .compilation import kernel
 
 __all__ = [
@@ -38,6 +39,8 @@ __all__ = [
     "jr_inv_apply",
     "left_jacobian",
     "left_jacobian_inverse",
+    "screw",
+    "twist_between",
 ]
 
 
@@ -162,3 +165,32 @@ def exp_rates(p: Vector, pd: Vector, pdd: Vector) -> tuple[Vector, Vector]:
     f1, f2, g1, g2 = (c[k][..., None] for k in range(4))
     omega_dot = _jr_apply(p, pdd, f1, f2) + _jr_derivative_apply(p, pd, g1, g2, f2)
     return _jr_apply(p, pd, f1, f2), omega_dot
+
+
+@kernel
+def twist_between(q0: Quaternion, p0: Vector, q1: Quaternion, p1: Vector) -> tuple[Vector, Vector]:
+    """log(T₀⁻¹T₁) of poses given as (quaternion, translation) pairs: the twist (v, ω) in
+    T₀'s frame, returned as (ω, v), each (*, 3).
+
+    ω = log(q₀⁻¹q₁) (the shorter arc) and v = J_l⁻¹(ω) R₀ᵀ(p₁ − p₀) (docs/design.md §3).
+    Raw arrays of equal batch shapes.
+    """
+    omega = quat.log_relative(q0, q1)
+    return omega, jl_inv_apply(omega, quat.rotate_inverse(q0, p1 - p0))
+
+
+@kernel
+def screw(
+    q0: Quaternion, p0: Vector, omega: Vector, v: Vector, w: Float[Array, "*batch"]
+) -> tuple[Quaternion, Vector]:
+    """T₀ exp(w ξ) for the twist ξ = (v, ω) in T₀'s frame: (quaternion (*, 4), translation
+    (*, 3)), the quaternion canonical.
+
+    exp(w ξ) = (exp(w ω), J_l(w ω) w v) (docs/design.md §3), so the translation is
+    p₀ + R₀ J_l(w ω) w v: the screw motion from T₀ along ξ. Raw arrays of equal batch
+    shapes.
+    """
+    wb = w[..., None]
+    wo = wb * omega
+    q = quat.canonical(quat.multiply(q0, quat.exp(wo)))
+    return q, p0 + quat.rotate(q0, jl_apply(wo, wb * v))

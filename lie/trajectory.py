@@ -25,7 +25,6 @@ import numpy as np
 from jaxtyping import Array
 
 from . import kinematics as kin
-from . import quaternion as quat
 from ._decimal import INT64_MAX, NS
 from ._padding import call_padded
 from .compilation import kernel
@@ -512,10 +511,6 @@ def _screw_motion(
     v = J_l⁻¹(ω) R_0ᵀ(p_1 − p_0); then R = R_0 exp(τω) and p = p_0 + R_0 J_l(τω) τv
     (Barfoot 2017, eq. 7.83).
     """
-    omega = quat.log_relative(q0, q1)
-    v = kin.jl_inv_apply(omega, quat.rotate_inverse(q0, p1 - p0))
-    s = tau[..., None]
-    q = quat.canonical(quat.multiply(q0, quat.exp(s * omega)))
-    p = p0 + quat.rotate(q0, kin.jl_apply(s * omega, s * v))
+    q, p = kin.screw(q0, p0, *kin.twist_between(q0, p0, q1, p1), tau)
     k = keep[..., None]
     return jnp.where(k, q, jnp.nan), jnp.where(k, p, jnp.nan)

@@ -154,18 +154,9 @@ def slerp_rates(
     return out, (w, dw)
 
 
-def screw_wxyz(
-    q1: Quaternion, p1: Vector, omega: Vector, v: Vector, w: Float[Array, "*batch"]
-) -> tuple[Quaternion, Vector]:
-    """T₁ exp(w ξ) for the twist ξ = (v, ω) in T₁'s frame: (quaternion, translation).
-
-    exp(w ξ) = (exp(w ω), J_l(w ω) w v) (docs/design.md §3), so the translation is
-    p₁ + R₁ J_l(w ω) w v. Raw arrays of equal batch shapes.
-    """
-    wb = w[..., None]
-    wo = wb * omega
-    q = quat.canonical(quat.multiply(q1, quat.exp(wo)))
-    return q, p1 + quat.rotate(q1, kin.jl_apply(wo, wb * v))
+#: T₁ exp(w ξ) for the twist ξ = (v, ω) in T₁'s frame, as (quaternion, translation): the
+#: screw motion, `lie.kinematics.screw`.
+screw_wxyz = kin.screw
 
 
 def slerp(a: lie.SO3, b: lie.SO3, w: ArrayLike) -> lie.SO3:
@@ -236,9 +227,7 @@ def se3_geodesic(t1: lie.SE3, t2: lie.SE3, w: ArrayLike) -> lie.SE3:
 @_static
 def _screw_program(parts, w, pair, shape, dtype):
     q1, p1, q2, p2 = _broadcast_parts(parts, pair, dtype)
-    # log(T₁⁻¹T₂) = (J_l⁻¹(ω) R₁ᵀ(p₂ − p₁), ω) with ω = log(R₁ᵀR₂) (docs/design.md §3).
-    omega = quat.log_relative(q1, q2)
-    v = kin.jl_inv_apply(omega, quat.rotate_inverse(q1, p2 - p1))
+    omega, v = kin.twist_between(q1, p1, q2, p2)  # log(T₁⁻¹T₂)
     q1, p1, omega, v = (jnp.broadcast_to(x, (*shape, x.shape[-1])) for x in (q1, p1, omega, v))
     return screw_wxyz(q1, p1, omega, v, jnp.broadcast_to(w, shape))
 
