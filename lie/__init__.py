@@ -10,13 +10,15 @@ rotation-vector arithmetic is written), the groups `SO3` and `SE3` (one abstract
 `lie.Group`) with the similarity `lie.sim3.Sim3` beside them, `lie.manifold` (retractions
 for optimisers), `lie.checks` (validation), `lie.euler` (Euler-angle kernels),
 `lie.interop` (scipy and jaxlie conversions), `lie.trajectory` (timestamped poses),
-`lie.io` (trajectory files), `lie.align` and `lie.metrics` (comparison);
+`lie.io` (trajectory files), `lie.align` and `lie.metrics` (comparison), `lie.camera`
+(pinhole geometry);
 `lie.compilation` makes every compiled function of the packages.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
 from . import arrays as arrays
+from . import camera as camera
 from . import checks as checks
 from . import compilation as compilation
 from . import euler as euler
@@ -29,6 +31,7 @@ from ._base import concatenate as concatenate
 from ._base import stack as stack
 from ._numerics import tolerance as tolerance
 from ._polar import nearest_rotation_matrix as nearest_rotation_matrix
+from .camera import PinholeCamera as PinholeCamera
 from .manifold import rminus as rminus
 from .manifold import rplus as rplus
 from .se3 import SE3 as SE3
@@ -54,7 +57,9 @@ __all__ = [
     "SE3",
     "SO3",
     "Group",
+    "PinholeCamera",
     "arrays",
+    "camera",
     "checks",
     "compilation",
     "concatenate",
