@@ -3,6 +3,13 @@
 Parsing (`decimal_ns`, `integer_ns`) never goes through a float: "1305031102.175304" is
 1305031102175304000 ns exactly. Formatting (`format_ns`) writes the exact decimal back,
 so a file round-trips digit for digit.
+
+The number syntax of the trajectory formats (`NUMBER`): ASCII digits with an optional sign,
+decimal point and exponent (``-12``, ``.5``, ``1.``, ``1.5e-3``). Python's `float` and
+`decimal.Decimal` read more (``1_000``, other scripts' digits, surrounding Unicode
+blanks): the parsers here and the loaders of `lie.io` refuse that. The words ``nan`` and
+``inf`` (`NON_FINITE`) are numbers to `float` but not finite: the loaders refuse them as
+non-finite values.
 """
 
 from __future__ import annotations
@@ -19,11 +26,23 @@ INT64_MAX = int(np.iinfo(np.int64).max)
 
 _PLAIN_DECIMAL = re.compile(r"([+-]?)([0-9]{0,12})(?:\.([0-9]{0,9}))?")
 
+#: A number as the trajectory formats write it (match with ``fullmatch``).
+NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+#: The non-finite words `float` reads (NaN, inf, infinity, any case, signed).
+NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+
+
+def is_number(text: str) -> bool:
+    """Whether `text` is a number in the formats' syntax (`NUMBER`), nothing around it."""
+    return NUMBER.fullmatch(text) is not None
+
 
 def decimal_ns(text: str) -> int | None:
     """The exact integer ns of a decimal seconds string, or None if not exact to the ns."""
     plain = _PLAIN_DECIMAL.fullmatch(text)
-    if plain is not None:  # the common case, "1305031102.175304", without Decimal
+    if plain is not None and any(
+        c.isdigit() for c in text
+    ):  # the common case, "1305031102.175304", without Decimal
         sign, whole, frac = plain.groups()
         value = int(whole or "0") * NS + int((frac or "").ljust(9, "0"))
         value = -value if sign == "-" else value
@@ -40,7 +59,10 @@ def integer_ns(text: str) -> int | None:
 def _decimal_integer(text: str, shift_digits: int, max_digits: int) -> int | None:
     """The decimal `text` times 10^shift_digits as an exact int, or None when it is not a
     finite decimal or not integral after the shift; a value with more than `max_digits`
-    digits gives 10^max_digits (too large, reported by the caller)."""
+    digits gives 10^max_digits (too large, reported by the caller). Only the formats'
+    syntax (`NUMBER`) is read: `decimal.Decimal` alone would take ``1_000`` or blanks."""
+    if not is_number(text):
+        return None
     try:
         d = decimal.Decimal(text)
     except decimal.InvalidOperation:

@@ -23,8 +23,10 @@ T_world_body (body/camera coordinates → world).
 
 from __future__ import annotations
 
+import math
 import numbers
 import os
+import re
 from collections.abc import Iterator
 from typing import Any
 
@@ -34,7 +36,7 @@ import numpy as np
 
 from . import arrays
 from . import quaternion as quat
-from ._decimal import INT64_MAX, decimal_ns, format_ns, integer_ns
+from ._decimal import INT64_MAX, NON_FINITE, decimal_ns, format_ns, integer_ns, is_number
 from ._padding import call_padded
 from .compilation import kernel
 from .se3 import SE3
@@ -70,6 +72,10 @@ _MAX_PRECISION = 17
 # A KITTI rotation block further than this from orthonormal (max |RᵀR − I|) is refused;
 # closer ones (printed with few digits) are projected onto the nearest rotation.
 _KITTI_ORTHOGONALITY_TOL = 1e-2
+# The blanks around and between fields: ASCII only (a no-break space is part of a field).
+_BLANKS = " \t\r\n\f\v"
+_BLANK_RUN = re.compile(r"[ \t\r\n\f\v]+")
+_SYNTAX = "the format's numbers are ASCII digits with an optional sign, decimal point and exponent"
 
 
 class TrajectoryFileError(ValueError):
@@ -120,27 +126,22 @@ def _parse_rows(path: str, sep: str | None, ncols: int, describe: str, exact: bo
     rows, lines, stamps = [], [], []
     seen_data = False
     for lineno, line in _lines(path):
-        text = line.strip()
+        text = line.strip(_BLANKS)
         if not text or text.startswith("#"):
             continue
         if not seen_data and sep == "," and not (text[0].isdigit() or text[0] in "+-."):
             continue  # a csv header without '#'
         seen_data = True
-        fields = [x.strip() for x in text.split(sep)]
+        if sep is None:
+            fields = _BLANK_RUN.split(text)
+        else:
+            fields = [x.strip(_BLANKS) for x in text.split(sep)]
         if len(fields) < ncols or (exact and len(fields) != ncols):
             raise TrajectoryFileError(
                 f"{path}:{lineno}: expected {ncols} columns ({describe}), "
                 f"got {len(fields)}: {text[:80]!r}"
             )
-        try:
-            values = [float(x) for x in fields[:ncols]]
-        except ValueError:
-            bad = next(x for x in fields[:ncols] if not _is_float(x))
-            raise TrajectoryFileError(
-                f"{path}:{lineno}: could not read {bad[:40]!r} as a number"
-            ) from None
-        if not np.all(np.isfinite(values)):
-            raise TrajectoryFileError(f"{path}:{lineno}: non-finite value in {text[:80]!r}")
+        values = [_number(x, path, lineno, col, text) for col, x in enumerate(fields[:ncols], 1)]
         rows.append(values)
         lines.append(lineno)
         stamps.append(fields[0])
@@ -149,12 +150,21 @@ def _parse_rows(path: str, sep: str | None, ncols: int, describe: str, exact: bo
     return np.asarray(rows, np.float64), np.asarray(lines), stamps
 
 
-def _is_float(x: str) -> bool:
-    try:
-        float(x)
-    except ValueError:
-        return False
-    return True
+def _number(x: str, path: str, lineno: int, column: int, text: str) -> float:
+    """The float64 of a field in the formats' number syntax (`lie._decimal.NUMBER`), or
+    `TrajectoryFileError` naming the line and column (``1_000``, other scripts' digits and
+    Unicode blanks, which `float` reads, are refused; so are ``nan`` and ``inf``)."""
+    if is_number(x):
+        v = float(x)
+        if math.isfinite(v):
+            return v
+    if is_number(x) or NON_FINITE.fullmatch(x):  # 1e999 overflows to inf
+        raise TrajectoryFileError(
+            f"{path}:{lineno}: non-finite value {x!r} in column {column}: {text[:80]!r}"
+        )
+    raise TrajectoryFileError(
+        f"{path}:{lineno}: could not read {x[:40]!r} as a number (column {column}): {_SYNTAX}"
+    )
 
 
 def _decimal_stamps(stamps: list[str]) -> np.ndarray | None:

@@ -14,6 +14,7 @@ T_world_body (body/camera coordinates → world).
 from __future__ import annotations
 
 import dataclasses
+import fractions
 import numbers
 import os
 from collections.abc import Iterator
@@ -123,7 +124,9 @@ class Trajectory:
     Attributes:
         timestamps: seconds, float64 numpy array of shape (T,), non-decreasing (strictly
             increasing unless the loader's policy was "keep"). With ``stamps_ns`` it is the
-            float64 nearest to ``stamps_ns · 1e-9``.
+            float64 nearest to ``stamps_ns · 1e-9``; rows whose stamps are closer than
+            float64 resolves at their magnitude (about 238 ns at epoch times) then share a
+            float64 second (`interpolate` uses the stamps there).
         poses: an `SE3` of batch shape (T,).
         report: what the loader found (`TrajectoryReport`).
         stamps_ns: the exact times in integer nanoseconds, int64 numpy array of shape (T,),
@@ -297,7 +300,10 @@ class Trajectory:
         the pose is T_i exp(τ log(T_i⁻¹ T_{i+1})): the rotation is the slerp of the two
         rotations (the shorter arc) and the position moves on the screw motion between
         them (a straight line when the rotations are equal). τ is computed in float64 from
-        the float64 timestamps, so epoch times lose no resolution. The same curve as
+        the float64 timestamps, so epoch times lose no resolution. Where rows closer than
+        float64 seconds resolve share a float64 second (EuRoC rows < ~240 ns apart), the
+        knots are the exact ``stamps_ns`` instead, as offsets from the first (and so are
+        the query's stamps when `t` is a `Trajectory` with stamps). The same curve as
         `splines.Slerp` of the poses.
 
         Arguments:
@@ -312,7 +318,8 @@ class Trajectory:
 
         Raises:
             ValueError: repeated timestamps (interpolation needs strictly increasing
-                times), fewer than two rows, times that are not finite and sorted, or an
+                times or exact stamps; the message names the index and what to do), fewer
+                than two rows, times that are not finite and sorted, or an
                 unknown `extrapolate`.
         """
         if isinstance(t, Trajectory):
@@ -323,18 +330,38 @@ class Trajectory:
             if times.ndim != 1:
                 raise ValueError(f"`t` must have shape (M,), got {times.shape}")
             _check_times(times, "t")
-        if np.any(np.diff(self.timestamps) <= 0):
-            raise ValueError(
-                "interpolation needs strictly increasing timestamps; this trajectory has "
-                "repeated ones (load it with duplicates='first' or 'last')"
-            )
+        knots, query = self.timestamps, times
+        if np.any(np.diff(knots) <= 0):
+            # Rows closer than float64 seconds resolve at their magnitude (≈ 238 ns at epoch
+            # times) share a float64 second; their exact stamps still tell them apart.
+            if self.stamps_ns is None or np.any(np.diff(self.stamps_ns) <= 0):
+                raise ValueError(self._repeat_advice())
+            knots, query = _exact_offsets(self.stamps_ns, times, ns)
         if len(self) < 2:
             raise ValueError(f"interpolation needs at least 2 rows, got {len(self)}")
         if extrapolate not in _EXTRAPOLATE:
             raise ValueError(f"`extrapolate` must be one of {_EXTRAPOLATE}, got {extrapolate!r}")
-        poses = _interpolated(self.timestamps, self.poses, times, extrapolate)
+        poses = _interpolated(knots, self.poses, query, extrapolate)
         note = f"interpolated at {times.size} times (Slerp, extrapolate={extrapolate!r})"
         return Trajectory._make(times, poses, _derived_report(self.report, times, note), ns)
+
+    def _repeat_advice(self) -> str:
+        """Why `interpolate` refuses these rows, and what to do (by where they came from)."""
+        t = self.timestamps
+        i = int(np.argmax(np.diff(t) <= 0)) + 1
+        what = (
+            f"interpolation needs strictly increasing timestamps: index {i} repeats t = {t[i]!r} s"
+        )
+        report = self.report
+        if report.format != "arrays" and report.policy == "keep":
+            return (
+                f"{what} (the file was loaded with duplicates='keep'): load it with "
+                "duplicates='first' or 'last'"
+            )
+        return (
+            f"{what}: keep one row per time, e.g. "
+            "traj[np.concatenate([[True], np.diff(traj.timestamps) > 0])]"
+        )
 
     @property
     def duration(self) -> float:
@@ -471,6 +498,22 @@ def _derived_report(report: TrajectoryReport, t: np.ndarray, note: str) -> Traje
 
 # ---------------------------------------------------------------------------------------
 # Interpolation.
+
+
+def _exact_offsets(
+    stamps_ns: np.ndarray, t: np.ndarray, t_ns: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Knots and query times as float64 seconds from the first stamp, from the exact stamps
+    (the query's own stamps when it has them, else its float seconds corrected by the
+    first stamp's rounding)."""
+    origin = int(stamps_ns[0])
+    knots = _ns_to_seconds(np.asarray(stamps_ns, np.int64) - origin)
+    if t_ns is not None:
+        return knots, _ns_to_seconds(np.asarray(t_ns, np.int64) - origin)
+    first = float(_ns_to_seconds(stamps_ns[:1])[0])
+    rounding = float(fractions.Fraction(first) - fractions.Fraction(origin, NS))
+    return knots, (t - first) + rounding
+
 
 _EXTRAPOLATE = ("nan", "clamp", "extrapolate")
 
