@@ -184,11 +184,16 @@ class Group(eqx.Module):
     def __getitem__(self: G, index: Any) -> G:
         """Indexes the batch axes: ``R[2]``, ``R[2:5]``, ``R[:, 0]``, ``R[mask]``, ``R[idx]``.
 
-        A concrete integer index out of range raises `IndexError` (as numpy does); traced
-        indices under `jit` are clamped, as everywhere in JAX.
+        The batch shape of the result is numpy's for an array of the batch shape: empty
+        index lists (``R[[]]``, ``R[[[]]]``) give empty batches, boolean lists and arrays
+        (also all False) select, integer lists and arrays gather. A concrete integer index
+        out of range, a mask of the wrong length, too many indices, or an index that is
+        not an integer, a boolean, a slice, ``None`` or ``...`` (a float, a string, a
+        ragged list) raise `IndexError`, as numpy does; traced indices under `jit` are
+        clamped, as everywhere in JAX.
         """
         index = index if isinstance(index, tuple) else (index,)
-        index = tuple(np.asarray(i) if isinstance(i, list) else i for i in index)
+        index = tuple(_index_entry(i) for i in index)
         _check_index(index, self.batch_shape, type(self).__name__)
         return self._map_leaves(lambda x: x[(*index, slice(None))])
 
@@ -384,6 +389,30 @@ def _check_index(index: tuple, shape: tuple[int, ...], what: str) -> None:
                     f"batch shape {shape}"
                 )
         axis += 1
+
+
+def _index_entry(i: Any) -> Any:
+    """One entry of an index tuple as numpy reads it: lists become integer or boolean
+    arrays (an empty list an empty integer array); anything numpy would not accept as an
+    index raises `IndexError` naming it."""
+    if i is None or i is Ellipsis or isinstance(i, slice | bool | np.bool_ | numbers.Integral):
+        return i
+    if isinstance(i, list | tuple):
+        try:
+            a = np.asarray(i)
+        except ValueError:
+            raise IndexError(f"an index list must be rectangular, got {i!r}") from None
+        if a.size == 0 and a.dtype.kind == "f":  # numpy reads [] and [[]] as integers
+            a = a.astype(np.intp)
+        i = a
+    kind = np.dtype(i.dtype).kind if hasattr(i, "dtype") else None
+    if kind not in ("b", "i", "u"):
+        what = f"dtype {i.dtype}" if kind is not None else f"type {type(i).__name__}"
+        raise IndexError(
+            "only integers, slices (`:`), ellipsis (`...`), None and integer or boolean "
+            f"arrays are valid indices; got {what}"
+        )
+    return i
 
 
 def _is_bool_mask(i: Any) -> bool:

@@ -54,10 +54,10 @@ def _is_group(x: Any) -> bool:
     return isinstance(x, Group)
 
 
-def _retract(g: Group, delta: Any, name: str) -> Group:
+def _retract(g: Group, delta: Any, name: str, g_name: str = "tree") -> Group:
     """g exp(δ) with the batch shapes broadcast, without renormalising or validating."""
     d = arrays.as_float_array(delta, name, (g.tangent_dim,))
-    shape = arrays.broadcast_batch("g", g.batch_shape, name, d.shape[:-1])
+    shape = arrays.broadcast_batch(g_name, g.batch_shape, name, d.shape[:-1])
     dtype = jnp.result_type(g.dtype, d.dtype)
     g = g if g.batch_shape == shape else g.broadcast_to(shape)
     d = jnp.broadcast_to(d, (*shape, g.tangent_dim)).astype(dtype)
@@ -72,20 +72,87 @@ def _retract(g: Group, delta: Any, name: str) -> Group:
     return type(g).from_parts(new_rot, trans.astype(dtype) + quat.rotate(q, step_trans))
 
 
-def _map_pairs(on_group: Callable, on_array: Callable, tree: Any, other: Any, what: str) -> Any:
-    """Maps over `tree` (groups are leaves) and the matching leaves of `other`."""
-    leaves, treedef = jax.tree_util.tree_flatten(tree, is_leaf=_is_group)
+def _describe(tree: Any) -> str:
+    """A short picture of a pytree for messages: groups and arrays by type and shape."""
+
+    def leaf(x: Any) -> str:
+        if _is_group(x):
+            return f"{type(x).__name__}{x.batch_shape}"
+        if hasattr(x, "shape"):
+            return f"array{tuple(x.shape)}"
+        return type(x).__name__
+
+    text = str(jax.tree_util.tree_map(leaf, tree, is_leaf=_is_group)).replace("'", "")
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def _map_pairs(
+    on_group: Callable,
+    on_array: Callable,
+    tree: Any,
+    other: Any,
+    names: tuple[str, str, str],
+) -> Any:
+    """Maps over `tree` (groups are leaves) and the matching leaves of `other`.
+
+    ``names`` = (function, name of `tree`, name of `other`), for messages; the leaf
+    functions get each pair's names (with the leaf's path, e.g. ``delta['a']``).
+    """
+    fn, tree_name, other_name = names
+    paths_leaves, treedef = jax.tree_util.tree_flatten_with_path(tree, is_leaf=_is_group)
     try:
         others = treedef.flatten_up_to(other)  # type: ignore[attr-defined]  # (jaxlib stub)
-    except (ValueError, TypeError) as e:
+    except (ValueError, TypeError):
         raise ValueError(
-            f"`{what}` does not have the structure of the first argument: {e}"
+            f"`{fn}`: `{other_name}` has structure {_describe(other)} but `{tree_name}` has "
+            f"{_describe(tree)}; they must match (a tangent array for each group leaf)"
         ) from None
-    out = [
-        on_group(a, b) if _is_group(a) else on_array(a, b)
-        for a, b in zip(leaves, others, strict=True)
-    ]
+    out = []
+    for (path, a), b in zip(paths_leaves, others, strict=True):
+        key = jax.tree_util.keystr(path)
+        pair = (f"{tree_name}{key}", f"{other_name}{key}")
+        out.append(on_group(a, b, *pair) if _is_group(a) else on_array(a, b, *pair))
     return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def _array_pair(fn: str, op: Callable) -> Callable:
+    """The ⊕/⊖ of array leaves (``+``/``-``), refusing groups and shapes that do not
+    broadcast with a message naming both leaves."""
+
+    def on_array(x: Any, y: Any, x_name: str, y_name: str) -> Any:
+        if _is_group(y):
+            raise ValueError(
+                f"`{fn}`: `{y_name}` is an {type(y).__name__} but `{x_name}` is an array "
+                "(they must both be SO3 or both SE3 at each group leaf, or both arrays)"
+            )
+        try:
+            jnp.broadcast_shapes(jnp.shape(x), jnp.shape(y))
+        except (ValueError, TypeError):
+            raise ValueError(
+                f"`{fn}`: `{y_name}` has shape {jnp.shape(y)} but `{x_name}` has shape "
+                f"{jnp.shape(x)}; they must broadcast"
+            ) from None
+        return op(x, y)
+
+    return on_array
+
+
+def _check_step(g: Group, d: Any, g_name: str, d_name: str) -> Any:
+    """The tangent step of group leaf `g`, its trailing shape and batch shape checked."""
+    if _is_group(d):
+        raise ValueError(
+            f"`rplus`: `{d_name}` is an {type(d).__name__}, not a tangent array (the step "
+            f"for the {type(g).__name__} `{g_name}` has shape (*batch, {g.tangent_dim}))"
+        )
+    d = arrays.as_float_array(d, d_name, ())
+    if d.ndim == 0 or d.shape[-1] != g.tangent_dim:
+        raise ValueError(
+            f"`rplus`: `{d_name}` must have shape (..., {g.tangent_dim}) (the step for the "
+            f"{type(g).__name__} `{g_name}` of batch shape {g.batch_shape}), got shape "
+            f"{tuple(d.shape)}"
+        )
+    arrays.broadcast_batch(g_name, g.batch_shape, d_name, d.shape[:-1])
+    return d
 
 
 def rplus(tree: T, delta: Any) -> T:
@@ -106,7 +173,13 @@ def rplus(tree: T, delta: Any) -> T:
         A pytree of the structure of `tree` (a group of the same type for a single group).
     """
 
-    return _map_pairs(_rplus_group, jnp.add, tree, delta, "delta")
+    def on_group(g: Group, d: Any, g_name: str, d_name: str) -> Group:
+        return _rplus_group(g, _check_step(g, d, g_name, d_name))
+
+    return _map_pairs(on_group, _array_pair("rplus", jnp.add), tree, delta, _RPLUS_NAMES)
+
+
+_RPLUS_NAMES = ("rplus", "tree", "delta")
 
 
 # Each group leaf's ⊕ and ⊖ is one compiled program (called eagerly, their steps would run
@@ -140,23 +213,17 @@ def rminus(a: T, b: T) -> Any:
         its tangent array and each array leaf by ``a - b``).
     """
 
-    def on_group(x: Group, y: Any) -> Array:
+    def on_group(x: Group, y: Any, x_name: str, y_name: str) -> Array:
         if type(y) is not type(x):
+            what = f"an {type(y).__name__}" if _is_group(y) else "an array"
             raise ValueError(
-                f"`a` and `b` must both be SO3 or both SE3 at each leaf, got "
-                f"{type(x).__name__} and {type(y).__name__}"
+                f"`rminus`: `{y_name}` is {what} but `{x_name}` is an {type(x).__name__} "
+                "(they must both be SO3 or both SE3 at each group leaf)"
             )
+        arrays.broadcast_batch(x_name, x.batch_shape, y_name, y.batch_shape)
         return _rminus_group(x, y)
 
-    def on_array(x: Any, y: Any) -> Any:
-        if _is_group(y):
-            raise ValueError(
-                f"`a` and `b` must both be SO3 or both SE3 at each leaf, got an array and "
-                f"{type(y).__name__}"
-            )
-        return jnp.subtract(x, y)
-
-    return _map_pairs(on_group, on_array, a, b, "b")
+    return _map_pairs(on_group, _array_pair("rminus", jnp.subtract), a, b, ("rminus", "a", "b"))
 
 
 def zero_tangents(tree: Any) -> Any:
@@ -226,7 +293,11 @@ def value_and_grad(
             moved = list(args)
             for i, d in zip(nums, deltas, strict=True):
                 moved[i] = _map_pairs(
-                    lambda g, s: _retract(g, s, "delta"), jnp.add, args[i], d, "delta"
+                    lambda g, s, *_: _retract(g, s, "delta"),
+                    lambda x, y, *_: x + y,
+                    args[i],
+                    d,
+                    ("value_and_grad", "args", "delta"),
                 )
             return f(*moved, **kwargs)
 

@@ -18,6 +18,7 @@ its neighbours as usual.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -29,6 +30,7 @@ __all__ = [
     "angle",
     "as_matrix",
     "canonical",
+    "compose",
     "conjugate",
     "exp",
     "from_matrix",
@@ -69,6 +71,22 @@ def multiply(p: Quaternion, q: Quaternion) -> Quaternion:
         ],
         axis=-1,
     )
+
+
+@kernel
+def compose(p: Quaternion, q: Quaternion) -> Quaternion:
+    """The product of rotations p ⊗ q, returned as a unit quaternion with w ≥ 0; (*, 4).
+
+    The Hamilton product of two unit quaternions has norm 1 only to rounding, and the
+    error grows without bound along a chain of products (R = R r R repeated); so the
+    product is rescaled by one reciprocal square root of its squared norm, which keeps
+    every result within a few ulp of the unit sphere. For unit inputs this changes the
+    product by rounding only, and the derivative along the sphere is the product's.
+    """
+    r = multiply(p, q)
+    w, x, y, z = r[..., 0:1], r[..., 1:2], r[..., 2:3], r[..., 3:4]
+    r = r * jax.lax.rsqrt(w * w + x * x + y * y + z * z)
+    return canonical(r)
 
 
 @kernel

@@ -106,7 +106,7 @@ class SE3(Group):
 
     def _compose(self, other: SE3) -> SE3:
         q1, q2 = self.rotation.wxyz, other.rotation.wxyz
-        q = quat.canonical(quat.multiply(q1, q2))
+        q = quat.compose(q1, q2)
         return self._wrap(q, quat.rotate(q1, other.translation) + self.translation)
 
     def _apply(self, points: Array) -> Array:

@@ -158,6 +158,6 @@ class Sim3(eqx.Module):
 def _move(q_s: Array, t_s: Array, s: Array, q: Array, t: Array) -> tuple[Array, Array]:
     """Poses (q, t) (*batch) moved by the similarity (q_s, t_s, s), in the poses' dtype."""
     qs = jnp.broadcast_to(q_s, q.shape).astype(q.dtype)
-    rot = quat.canonical(quat.multiply(qs, q))
+    rot = quat.compose(qs, q)
     moved = s.astype(t.dtype) * quat.rotate(qs, t) + jnp.broadcast_to(t_s, t.shape).astype(t.dtype)
     return rot, moved

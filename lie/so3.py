@@ -95,7 +95,7 @@ class SO3(Group):
         return self._from_parameters(quat.conjugate(self.wxyz))
 
     def _compose(self, other: SO3) -> SO3:
-        return self._from_parameters(quat.canonical(quat.multiply(self.wxyz, other.wxyz)))
+        return self._from_parameters(quat.compose(self.wxyz, other.wxyz))
 
     def _apply(self, points: Array) -> Array:
         return quat.rotate(self.wxyz, points)
