@@ -23,7 +23,6 @@ Any of the fits can use only the first n matched poses (``n=``). The result is a
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import numbers
 import warnings
@@ -34,12 +33,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import arrays, checks
+from . import _fits, arrays, checks
 from . import quaternion as quat
 from ._base import Group
+from ._fits import ALIGNMENTS
 from ._numerics import tolerance
 from ._padding import bucket_size, pad_rows
 from .compilation import kernel
+from .offset import TimeOffset, _nearest, _seconds, estimate_offset
 from .se3 import SE3
 from .sim3 import Sim3
 from .so3 import SO3, geodesic_distance
@@ -56,10 +57,6 @@ __all__ = [
     "estimate_offset",
     "pose_errors",
 ]
-
-#: The alignment methods of `align`.
-ALIGNMENTS = ("se3", "sim3", "origin", "4dof", "none")
-
 
 # ---------------------------------------------------------------------------------------
 # Time association.
@@ -83,17 +80,6 @@ def _host_times(x: Any, name: str, where: str) -> np.ndarray:
     if down.size:
         raise ValueError(f"`{name}` must be sorted: index {int(down[0]) + 1} is out of order")
     return t
-
-
-def _seconds(x: Any, name: str, positive: bool = False) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"`{name}` must be a number of seconds, got {x!r}") from None
-    if not np.isfinite(v) or v < 0 or (positive and v == 0):
-        what = "positive" if positive else "non-negative"
-        raise ValueError(f"`{name}` must be finite and {what}, got {v!r}")
-    return v
 
 
 def associate(
@@ -143,17 +129,6 @@ def associate(
     return iq[keep], ir[keep]
 
 
-def _nearest(r: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the nearest sorted reference time r for each q (any shape), and |q − r_j|."""
-    if r.size == 1:
-        j = np.zeros(q.shape, np.int64)
-    else:
-        j = np.clip(np.searchsorted(r, q), 1, r.size - 1)
-        left = np.abs(q - r[j - 1]) <= np.abs(q - r[j])
-        j = np.where(left, j - 1, j)
-    return j, np.abs(q - r[j])
-
-
 def associate_trajectories(
     reference: Trajectory, estimate: Trajectory, max_dt: float = 0.02, *, offset: float = 0.0
 ) -> tuple[Trajectory, Trajectory]:
@@ -190,164 +165,8 @@ def associate_trajectories(
     return ref, est
 
 
-@dataclasses.dataclass(frozen=True)
-class TimeOffset:
-    """The result of `estimate_offset`.
-
-    Attributes:
-        offset: seconds to add to the estimate's times (t_est + offset ≈ t_ref).
-        criterion: ``"ape"`` or ``"matches"``.
-        value: the criterion at `offset` (translation RMSE in metres, or the match count).
-        matches: estimate poses with a reference time within `max_dt` at `offset`.
-        offsets: the coarse grid searched, seconds, shape (C,).
-        values: the criterion on that grid, shape (C,) (inf where too few poses matched).
-    """
-
-    offset: float
-    criterion: str
-    value: float
-    matches: int
-    offsets: np.ndarray
-    values: np.ndarray
-
-
-def estimate_offset(
-    reference: Trajectory,
-    estimate: Trajectory,
-    *,
-    max_dt: float = 0.02,
-    window: float = 1.0,
-    step: float | None = None,
-    criterion: str = "ape",
-    with_scale: bool = False,
-) -> TimeOffset:
-    """Estimates a constant time offset between two trajectories' clocks.
-
-    ``criterion="ape"`` (default) minimises the translation RMSE after an SE(3) (or, with
-    `with_scale`, Sim(3)) Umeyama fit, with the reference positions linearly interpolated
-    at the shifted estimate times: a smooth function of the offset, searched on a grid and
-    refined twice around the best point (final resolution step/100). Offsets at which
-    fewer than half as many poses match as at the best-matching offset are not considered
-    (shifting the estimate into a gap would otherwise drop its hardest part).
-    ``criterion="matches"`` maximises the number of estimate poses with a reference time
-    within `max_dt` (the centre of the best plateau, at grid resolution): useful for large
-    offsets between streams sampled at similar rates, blind when the reference is much
-    denser than `max_dt`.
-
-    Arguments:
-        reference, estimate: `Trajectory` objects in the same time base up to the offset.
-        max_dt: a shifted estimate time counts as matched when a reference time is within
-            this many seconds.
-        window: search offsets in [−window, window] seconds.
-        step: the coarse grid step (default window/50).
-        criterion: ``"ape"`` or ``"matches"``.
-        with_scale: fit a similarity (for monocular estimates) in the ``"ape"`` criterion.
-
-    Returns:
-        A `TimeOffset`; pass ``result.offset`` as ``offset=`` to `associate`.
-
-    Raises:
-        ValueError: bad arguments, or no offset in the window with at least 3 matches.
-    """
-    if not isinstance(reference, Trajectory) or not isinstance(estimate, Trajectory):
-        raise ValueError("`reference` and `estimate` must be Trajectory objects")
-    if criterion not in ("ape", "matches"):
-        raise ValueError(f"`criterion` must be 'ape' or 'matches', got {criterion!r}")
-    max_dt = _seconds(max_dt, "max_dt")
-    window = _seconds(window, "window", positive=True)
-    step = window / 50 if step is None else _seconds(step, "step", positive=True)
-    t0 = reference.timestamps[0]
-    tr = reference.timestamps - t0
-    te = estimate.timestamps - t0
-    p_ref = _finite_positions(reference.poses, "reference")
-    p_est = _finite_positions(estimate.poses, "estimate")
-
-    def matched(offsets: np.ndarray) -> np.ndarray:
-        q = te[None, :] + offsets[:, None]
-        _, dist = _nearest(tr, q)
-        return (dist <= max_dt) & (q >= tr[0]) & (q <= tr[-1])
-
-    def ape(offsets: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
-        values, counts = [], []
-        for chunk in np.array_split(offsets, max(1, -(-offsets.size // 32))):
-            ok = matched(chunk)
-            q = te[None, :] + chunk[:, None]
-            y = np.stack([np.interp(q, tr, p_ref[:, k]) for k in range(3)], axis=-1)
-            w = ok.astype(np.float64)
-            n = w.sum(-1)
-            w_safe = np.where(n[:, None] > 0, w, 1.0)
-            x = np.broadcast_to(p_est, y.shape)
-            r, t, s, _ = _umeyama_core(np, x, y, w_safe, with_scale)
-            fitted = s[:, None, None] * np.einsum("cij,cnj->cni", r, x) + t[:, None, :]
-            sq = np.sum((y - fitted) ** 2, axis=-1)
-            rmse = np.sqrt(np.sum(w * sq, -1) / np.maximum(n, 1))
-            values.append(np.where((n >= 3) & (n >= floor), rmse, np.inf))
-            counts.append(n)
-        return np.concatenate(values), np.concatenate(counts)
-
-    grid = np.arange(-window, window + 0.5 * step, step)
-    counts = matched(grid).sum(-1).astype(np.float64)
-    if counts.max() < 3:
-        raise ValueError(
-            f"no offset in [−{window}, {window}] s matches 3 estimate poses within {max_dt} s"
-        )
-    if criterion == "matches":
-        best = counts.max()
-        i = int(np.argmax(counts == best))
-        j = i
-        while j + 1 < counts.size and counts[j + 1] == best:
-            j += 1
-        offset = 0.5 * (grid[i] + grid[j])
-        n = int(matched(np.asarray([offset])).sum())
-        return TimeOffset(float(offset), criterion, float(n), n, grid, counts)
-    floor = 0.5 * counts.max()
-    values, _ = ape(grid, floor)
-    offset, h = float(grid[int(np.argmin(values))]), step
-    for _ in range(2):  # refine: ±one step of the previous level, 21 points
-        fine = offset + np.linspace(-h, h, 21)
-        v, _ = ape(fine, floor)
-        offset, h = float(fine[int(np.argmin(v))]), h / 10
-    value, count = ape(np.asarray([offset]), floor)
-    return TimeOffset(offset, criterion, float(value[0]), int(count[0]), grid, values)
-
-
-def _finite_positions(poses: SE3, name: str) -> np.ndarray:
-    p = np.asarray(poses.translation, np.float64)
-    bad = ~np.all(np.isfinite(p), axis=-1)
-    if bad.any():
-        raise ValueError(f"`{name}` has a non-finite position at row {int(np.argmax(bad))}")
-    return p
-
-
 # ---------------------------------------------------------------------------------------
 # Alignment.
-
-
-def _umeyama_core(xp: Any, x: Any, y: Any, w: Any, with_scale: bool):
-    """Weighted Umeyama fit of y ≈ s R x + t, batched over leading axes; xp is numpy or
-    jax.numpy (one formula for the differentiable fit and the host-side offset search).
-
-    x, y: (..., N, 3); w: (..., N), non-negative with a positive sum.
-    Returns (R (..., 3, 3), t (..., 3), s (...,), singular values (..., 3)).
-    """
-    wn = w / xp.sum(w, axis=-1, keepdims=True)
-    mx = xp.sum(wn[..., None] * x, axis=-2)
-    my = xp.sum(wn[..., None] * y, axis=-2)
-    xc, yc = x - mx[..., None, :], y - my[..., None, :]
-    cov = xp.swapaxes(wn[..., None] * yc, -1, -2) @ xc  # Σ w (y − ȳ)(x − x̄)ᵀ
-    u, d, vt = xp.linalg.svd(cov)
-    sign = xp.sign(xp.linalg.det(u) * xp.linalg.det(vt))
-    sign = xp.where(sign == 0, xp.ones_like(sign), sign)
-    ones = xp.ones_like(sign)
-    s_diag = xp.stack([ones, ones, sign], axis=-1)
-    r = (u * s_diag[..., None, :]) @ vt
-    if with_scale:
-        var_x = xp.sum(wn * xp.sum(xc * xc, axis=-1), axis=-1)
-        scale = xp.sum(d * s_diag, axis=-1) / var_x
-    else:
-        scale = ones
-    t = my - scale[..., None] * (r @ mx[..., None])[..., 0]
-    return r, t, scale, d
 
 
 def _points_and_weights(source: Any, target: Any, weights: Any) -> tuple[Array, Array, Array]:
@@ -377,24 +196,34 @@ def _points_and_weights(source: Any, target: Any, weights: Any) -> tuple[Array, 
     return x, y, w
 
 
-def _check_fit(d: Array, x: Array, n_min: int, what: str) -> None:
-    """Concrete input: refuses coincident points, warns when the rotation is undetermined."""
-    if x.shape[0] < n_min:
-        raise ValueError(f"{what} needs at least {n_min} point pairs, got {x.shape[0]}")
-    if not arrays.is_concrete(d):
+def _check_points(x: Any, y: Any, w: Any, g: Any, names, what: str, noun: str) -> None:
+    """Concrete points: refuses degenerate ones (`lie._fits.check_points`, naming the
+    argument) and warns when se3/sim3 points are collinear; traced ones pass (the fit is
+    then NaN where degenerate)."""
+    if not all(arrays.is_concrete(a) for a in (x, y, w, g)):
         return
-    dn = np.asarray(d)
-    if not np.all(np.isfinite(dn)):
-        raise ValueError(f"{what}: the points are not finite")
-    if dn[0] == 0:
-        raise ValueError(f"{what}: the points coincide (no rotation or scale is defined)")
-    if dn[1] <= tolerance(x.dtype, "unit") * dn[0]:
+    g64 = None if g is None else np.asarray(g, np.float64)
+    d = _fits.check_points(x, y, w, g64, names, what, x.dtype, noun)
+    if g is None and d[1] <= tolerance(x.dtype, "unit") * d[0]:
         warnings.warn(
-            f"{what}: the points are (nearly) collinear, so the rotation about their line "
-            f"is not determined by the fit (singular values {dn.tolist()})",
+            f"{what}: the {noun} are (nearly) collinear, so the rotation about their line "
+            f"is not determined by the fit (singular values {d.tolist()})",
             RuntimeWarning,
             stacklevel=3,
         )
+
+
+def _checked(fit: tuple, what: str, dtype: Any) -> tuple:
+    """A concrete fit that came out NaN although the host test passed (a fit at the
+    edge of the dtype's resolution) is refused as well."""
+    if all(arrays.is_concrete(a) for a in fit) and not all(
+        np.all(np.isfinite(np.asarray(a))) for a in fit
+    ):
+        raise ValueError(
+            f"{what}: the fit is not defined at the resolution of {np.dtype(dtype).name} "
+            f"(the points nearly coincide, or are nearly uncorrelated)"
+        )
+    return fit
 
 
 def align_umeyama(
@@ -403,9 +232,11 @@ def align_umeyama(
     """The rigid (or similarity) transform that best maps `source` points onto `target`.
 
     Minimises Σ w_k ‖target_k − (s R source_k + t)‖² (Umeyama 1991), with the determinant
-    correction so that R is a rotation. Differentiable and traceable; on concrete input it
-    refuses coincident points and warns when the points are collinear (the rotation about
-    their line is then arbitrary).
+    correction so that R is a rotation. Differentiable and traceable. Degeneracy is judged
+    relative to the data's scale (`lie._fits`): on concrete input coincident `source` or
+    `target` points (spread within 100 ε of their magnitude) and uncorrelated point sets
+    raise `ValueError` naming the argument, collinear points warn (the rotation about
+    their line is then arbitrary); under `jit` a degenerate fit is NaN.
 
     Arguments:
         source: points, shape (N, 3), N ≥ 3 not all collinear.
@@ -421,19 +252,28 @@ def align_umeyama(
     x, y, w = _points_and_weights(source, target, weights)
     if x.shape[0] < 3:
         raise ValueError(f"align_umeyama needs at least 3 point pairs, got {x.shape[0]}")
-    q, t, scale, d = _run_fit(x, y, w, jnp.zeros(3, x.dtype), "sim3" if with_scale else "se3")
-    _check_fit(d, x, 3, "align_umeyama")
+    _check_points(x, y, w, None, ("source", "target"), "align_umeyama", "points")
+    g: Any = np.zeros(3, np.dtype(x.dtype))
+    fit = _run_fit(x, y, w, g, "sim3" if with_scale else "se3")
+    q, t, scale = _checked(fit, "align_umeyama", x.dtype)
     return SE3(SO3(q), t), scale
 
 
 @functools.partial(kernel, static_argnames="method")
 def _fit(x: Array, y: Array, w: Array, g: Array, method: str):
-    """(wxyz, t, s, singular values) of the se3 / sim3 / 4dof fit of y ≈ s R x + t."""
+    """(wxyz, t, s) of the se3 / sim3 / 4dof fit of y ≈ s R x + t, all NaN where the fit
+    is degenerate (`lie._fits.degenerate`)."""
     if method == "4dof":
-        q, t = _yaw_fit(x, y, w, g)
-        return q, t, jnp.ones((), x.dtype), jnp.zeros(3, x.dtype)
-    r, t, scale, d = _umeyama_core(jnp, x, y, w, method == "sim3")
-    return quat.from_matrix(r), t, scale, d
+        # The yaw ψ about unit axis g and translation t minimising Σ w ‖y − (R_g(ψ) x + t)‖².
+        sin_part, cos_part, mx, my = _fits.yaw_core(jnp, x, y, w, g)
+        q = quat.exp(jnp.arctan2(sin_part, cos_part) * g)
+        t, scale = my - quat.rotate(q, mx), jnp.ones((), x.dtype)
+        axis, d0 = g, jnp.hypot(sin_part, cos_part)
+    else:
+        r, t, scale, d = _fits.umeyama_core(jnp, x, y, w, method == "sim3")
+        q, axis, d0 = quat.from_matrix(r), None, d[0]
+    bad = _fits.degenerate(jnp, x, y, w, axis, d0, _fits.relative_tolerance(x.dtype))
+    return tuple(jnp.where(bad, jnp.nan, a) for a in (q, t, scale))
 
 
 def _run_fit(x: Array, y: Array, w: Array, g: Array, method: str):
@@ -445,21 +285,6 @@ def _run_fit(x: Array, y: Array, w: Array, g: Array, method: str):
     zero = np.zeros(3, x.dtype)
     xp, yp = pad_rows(x, size, zero), pad_rows(y, size, zero)
     return _fit(xp, yp, pad_rows(w, size, np.zeros((), w.dtype)), g, method)
-
-
-def _yaw_fit(x: Array, y: Array, w: Array, g: Array) -> tuple[Array, Array]:
-    """The yaw ψ about unit axis g and translation t minimising Σ w ‖y − (R_g(ψ) x + t)‖²."""
-    wn = w / jnp.sum(w)
-    mx = jnp.sum(wn[:, None] * x, axis=0)
-    my = jnp.sum(wn[:, None] * y, axis=0)
-    xc, yc = x - mx[None, :], y - my[None, :]
-    # Only the components perpendicular to g are rotated by a yaw.
-    xh = xc - jnp.sum(xc * g[None, :], axis=-1, keepdims=True) * g[None, :]
-    yh = yc - jnp.sum(yc * g[None, :], axis=-1, keepdims=True) * g[None, :]
-    sin_part = jnp.sum(wn * jnp.sum(jnp.cross(xh, yh) * g[None, :], axis=-1))
-    cos_part = jnp.sum(wn * jnp.sum(xh * yh, axis=-1))
-    q = quat.exp(jnp.arctan2(sin_part, cos_part) * g)
-    return q, my - quat.rotate(q, mx)
 
 
 def _poses(x: Any, name: str) -> SE3:
@@ -552,9 +377,10 @@ def align(
         g = g / jnp.sqrt(jnp.sum(g * g))
     elif count < 3:
         raise ValueError(f"a {method} alignment needs at least 3 pose pairs, got {count}")
-    q, t, scale, d = _run_fit(x, y, w, g, method)
-    if method != "4dof":
-        _check_fit(d, x, 3, f"align({method!r})")
+    what = f"align({method!r})"
+    names = ("estimate", "reference")
+    _check_points(x, y, w, g if method == "4dof" else None, names, what, "positions")
+    q, t, scale = _checked(_run_fit(x, y, w, g, method), what, dtype)
     return Sim3(SO3(q), t, scale)
 
 

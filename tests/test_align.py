@@ -12,9 +12,9 @@ from scipy.spatial.transform import Rotation
 
 import lie.checks
 from lie import SE3, SO3
+from lie._fits import umeyama_core as _umeyama_core
 from lie.align import (
     Sim3,
-    _umeyama_core,
     align,
     align_umeyama,
     associate,
