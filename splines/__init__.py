@@ -13,6 +13,7 @@ from ._base import AbstractSpline
 from .bspline import CumulativeBSpline
 from .chunked import evaluate_in_chunks
 from .fit import fit_bspline
+from .gyro import integrate_gyro, read_gyro
 from .interpolate import bezier, se3_decoupled, se3_geodesic, slerp
 from .park_ravani import ParkRavani
 from .piecewise import Slerp
@@ -30,6 +31,8 @@ __all__ = [
     "bezier",
     "evaluate_in_chunks",
     "fit_bspline",
+    "integrate_gyro",
+    "read_gyro",
     "se3_decoupled",
     "se3_geodesic",
     "slerp",
