@@ -11,7 +11,7 @@ rotation-vector arithmetic is written), the groups `SO3` and `SE3` (one abstract
 for optimisers), `lie.checks` (validation), `lie.euler` (Euler-angle kernels),
 `lie.interop` (scipy and jaxlie conversions), `lie.trajectory` (timestamped poses),
 `lie.io` (trajectory files), `lie.align` and `lie.metrics` (comparison), `lie.camera`
-(pinhole geometry);
+(pinhole geometry) and `lie.image` (bilinear resampling of frames);
 `lie.compilation` makes every compiled function of the packages.
 """
 
@@ -22,6 +22,7 @@ from . import camera as camera
 from . import checks as checks
 from . import compilation as compilation
 from . import euler as euler
+from . import image as image
 from . import interop as interop
 from . import kinematics as kinematics
 from . import manifold as manifold
@@ -66,6 +67,7 @@ __all__ = [
     "euler",
     "geodesic_distance",
     "hat",
+    "image",
     "interop",
     "kinematics",
     "manifold",
