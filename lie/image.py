@@ -160,8 +160,12 @@ def _remap(
         return flat.at[i].get(mode="promise_in_bounds", unique_indices=False)
 
     if integer and n_channels <= 4:
-        # packed once into memory (XLA would otherwise repack inside each gather)
-        words = jax.lax.optimization_barrier(_pack(images, n_channels).reshape(-1))
+        words = _pack(images, n_channels).reshape(-1)
+        if maps.size:
+            # words // 1 with a divisor XLA cannot fold: XLA does not copy a division into
+            # its consumers, so the words are packed once instead of inside each of the
+            # four gathers (lie._numerics.materialize does the same for floats).
+            words = words // (jnp.isnan(maps[0, 0, 0, 0]).astype(jnp.uint32) + 1)
         samples = [gather(words, i) for i in corners]
         planes = []
         for c in range(n_channels):
