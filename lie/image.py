@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import arrays
+from ._numerics import materialize
 from .compilation import kernel
 
 Array = jax.Array
@@ -142,6 +143,9 @@ def _remap(
     n_out = len(image_index)
     images = images.reshape(-1, height, width, n_channels)
     maps = jnp.broadcast_to(maps, (*batch, out_h, out_w, 2)).reshape(n_out, out_h, out_w, 2)
+    # computed once: maps made in the same program (a homography per pixel) would
+    # otherwise be recomputed inside each gather and each channel (7× slower on the CPU)
+    maps = materialize(maps)
     n_images = images.shape[0]
     valid, index, weights = _neighbours(maps, height, width)
     step_x = 1 if width > 1 else 0

@@ -1,0 +1,242 @@
+"""Video warping speed: `lie.image.remap` against OpenCV, and maps + warp per frame.
+
+Run:  python examples/benchmarks/video_speed.py            (50 calls per row)
+      python examples/benchmarks/video_speed.py --quick    (20 calls per row)
+
+One 800 × 600 RGB uint8 frame and float32 sampling maps (a small rotation of the phone
+video's camera, so almost every pixel has a source). Rows:
+
+- ``remap``: `lie.image.remap` against ``cv2.remap(..., INTER_LINEAR,
+  BORDER_CONSTANT)`` on the same precomputed maps (uint8 in and out).
+- ``maps (global shutter)``: the sampling map of a rotated global-shutter camera
+  (`lie.camera.rotation_homography` applied to every pixel), alone and with the warp
+  in one compiled program.
+- ``maps (rolling shutter)``: `splines.rolling_shutter.inverse_map` for one frame (the
+  source row solved by iteration), alone and with the warp, when that function exists.
+
+Each time is the median of ≥ 20 calls after a compiling call, every call blocked on; the
+two sides of a comparison are timed alternately, call by call, so that a change of the
+machine's load hits both. The CPU time (all threads of the process) is given beside the
+wall time: on a loaded machine it is the steadier of the two.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import load, print_rows, row
+
+import lie
+from lie.camera import PinholeCamera, apply_homography, rotation_homography
+
+WIDTH, HEIGHT = 800, 600
+TABLE = "video"
+#: The phone video's intrinsics (docs of the shared data; only their scale matters here).
+INTRINSICS = (573.8534, 575.0448, 406.0101, 309.0112, -0.6974)
+
+
+def _calls(functions, n: int) -> list[tuple[float, float]]:
+    """(median wall time, median CPU time) in seconds of each function, called n times
+    each after one warm-up call, alternately."""
+    for f in functions:
+        f()
+    wall: list[list[float]] = [[] for _ in functions]
+    cpu: list[list[float]] = [[] for _ in functions]
+    for _ in range(n):
+        for k, f in enumerate(functions):
+            c0, t0 = time.process_time(), time.perf_counter()
+            f()
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+    return [(statistics.median(w), statistics.median(c)) for w, c in zip(wall, cpu, strict=True)]
+
+
+def _frame(seed: int = 0) -> np.ndarray:
+    """A textured 800 × 600 RGB uint8 frame (smooth pattern plus noise)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float32)
+    base = 128 + 60 * np.sin(xx / 17.0)[..., None] * np.cos(yy / 23.0)[..., None]
+    noisy = base + rng.normal(scale=20.0, size=(HEIGHT, WIDTH, 3))
+    return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+
+
+def _setup():
+    cam = PinholeCamera(*(np.float32(x) for x in INTRINSICS), width=WIDTH, height=HEIGHT)
+    grid = cam.pixel_grid(jnp.float32)
+    R_from = lie.SO3.exp(jnp.asarray([0.004, -0.006, 0.01], jnp.float32))
+    R_to = lie.SO3.identity(dtype=jnp.float32)
+
+    def maps_of(r_from, r_to):
+        # output pixel x (camera R_to) samples the source (camera R_from) at H⁻¹ x
+        H = rotation_homography(r_to, r_from, cam)
+        return apply_homography(H, grid)
+
+    return cam, R_from, R_to, maps_of
+
+
+def _rolling_shutter_maps(cam, R_from):
+    """A function (rotation) → maps from `splines.rolling_shutter.inverse_map`, or None
+    when that function is not there (or its call does not fit what is tried here)."""
+    try:
+        from splines import rolling_shutter
+    except ImportError:
+        return None
+    inverse_map = getattr(rolling_shutter, "inverse_map", None)
+    if inverse_map is None:
+        return None
+    try:
+        return _inverse_map_call(rolling_shutter, inverse_map, cam)
+    except Exception as e:  # an API that moved: say so instead of failing the table
+        print(f"(splines.rolling_shutter.inverse_map not measured: {type(e).__name__}: {e})")
+        return None
+
+
+def _inverse_map_call(rolling_shutter, inverse_map, cam):
+    """A closure making frame k+1's rolling-shutter geometry from frame k's: the gyro
+    path is a constant rotation rate (0.3 rad/s about the camera's axes), 30 frames/s,
+    a readout of 30 ms."""
+    import splines
+
+    rate = np.asarray([0.2, -0.3, 0.1])
+    t = np.arange(0.0, 1.0, 1 / 400)
+    path = splines.integrate_gyro(t, np.broadcast_to(rate, (t.size, 3)))
+    rs = splines.RollingShutterCamera(cam, 0.03)
+    frame_time = 0.5
+    target_rows = path.evaluate(jnp.asarray(rs.row_times(np.asarray([frame_time + 1 / 30]))[0]))
+
+    def maps_of():
+        return inverse_map(rs, path, frame_time, target_rows, cam)
+
+    return maps_of
+
+
+def measure(quick: bool) -> list[dict]:
+    """The rows of the video speed table (see the module docstring)."""
+    import cv2
+
+    n = 20 if quick else 50
+    frame = _frame()
+    cam, R_from, R_to, maps_of = _setup()
+    maps_kernel = lie.compilation.kernel(maps_of)
+
+    def maps_and_warp(image, r_from, r_to):
+        return lie.image.remap(image, maps_of(r_from, r_to))
+
+    fused = lie.compilation.kernel(maps_and_warp)
+    maps = np.asarray(maps_kernel(R_from, R_to), np.float32)
+    mx, my = np.ascontiguousarray(maps[..., 0]), np.ascontiguousarray(maps[..., 1])
+    image, device_maps = jnp.asarray(frame), jnp.asarray(maps)
+
+    out, valid = lie.image.remap(image, device_maps)
+    ref = cv2.remap(frame, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    inner = np.array(valid)
+    inner[:2], inner[-2:], inner[:, :2], inner[:, -2:] = False, False, False, False
+    worst = int(np.abs(np.asarray(out, int) - ref.astype(int))[inner].max())
+
+    (lie_w, lie_c), (cv_w, cv_c) = _calls(
+        [
+            lambda: jax.block_until_ready(lie.image.remap(image, device_maps)),
+            lambda: cv2.remap(frame, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT),
+        ],
+        n,
+    )
+    size = f"{WIDTH} × {HEIGHT} RGB uint8"
+    rows = [
+        row(
+            TABLE,
+            "remap (bilinear, validity mask)",
+            size,
+            lie_w,
+            {"OpenCV remap": cv_w},
+            **{
+                "CPU time lietraj / OpenCV": f"{lie_c * 1e3:.3g} / {cv_c * 1e3:.3g} ms "
+                f"({lie_c / cv_c:.2f})",
+                "frames/s": f"{1 / lie_w:.0f}",
+                "max |Δ| inside": f"{worst} level",
+            },
+        )
+    ]
+    (m_w, m_c), (f_w, f_c) = _calls(
+        [
+            lambda: jax.block_until_ready(maps_kernel(R_from, R_to)),
+            lambda: jax.block_until_ready(fused(image, R_from, R_to)),
+        ],
+        n,
+    )
+    rows.append(
+        row(
+            TABLE,
+            "maps (global shutter, rotation homography)",
+            size,
+            m_w,
+            **{"CPU time lietraj / OpenCV": f"{m_c * 1e3:.3g} ms", "frames/s": f"{1 / m_w:.0f}"},
+        )
+    )
+    rows.append(
+        row(
+            TABLE,
+            "maps + warp (global shutter), one program",
+            size,
+            f_w,
+            **{"CPU time lietraj / OpenCV": f"{f_c * 1e3:.3g} ms", "frames/s": f"{1 / f_w:.0f}"},
+        )
+    )
+    rs_maps = _rolling_shutter_maps(cam, R_from)
+    if rs_maps is not None:
+        rs_kernel = rs_maps
+        rs_map = rs_kernel()
+        (r_w, r_c), (rw_w, rw_c) = _calls(
+            [
+                lambda: jax.block_until_ready(rs_kernel()),
+                lambda: jax.block_until_ready(lie.image.remap(image, rs_kernel())),
+            ],
+            n,
+        )
+        del rs_map
+        rows.append(
+            row(
+                TABLE,
+                "maps (rolling shutter, inverse_map)",
+                size,
+                r_w,
+                **{
+                    "CPU time lietraj / OpenCV": f"{r_c * 1e3:.3g} ms",
+                    "frames/s": f"{1 / r_w:.0f}",
+                },
+            )
+        )
+        rows.append(
+            row(
+                TABLE,
+                "maps + warp (rolling shutter)",
+                size,
+                rw_w,
+                **{
+                    "CPU time lietraj / OpenCV": f"{rw_c * 1e3:.3g} ms",
+                    "frames/s": f"{1 / rw_w:.0f}",
+                },
+            )
+        )
+    return rows
+
+
+def main(argv=None) -> None:
+    """Prints the table (markdown) and the load average."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="20 calls per row instead of 50")
+    args = p.parse_args(argv)
+    print(f"load average before: {load()}; backend: {jax.default_backend()}")
+    print_rows(measure(args.quick))
+
+
+if __name__ == "__main__":
+    main()
