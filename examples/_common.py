@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import math
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -43,9 +45,69 @@ EMBEDDED = HERE / "data" / "freiburg1_xyz-groundtruth.txt"
 SHARED = HERE.parent.parent / "shared" / "data"
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An `argparse.ArgumentParser` whose errors are one line on stderr (exit status 2):
+    ``evaluate.py: error: argument --offset: must be seconds or 'auto', got 'abc'``."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
+
+
+def run(main, argv=None) -> int:
+    """Runs an example's `main(argv)` as a command: a bad option, a missing or unreadable
+    file and input the library refuses (a `ValueError` or `OSError`, such as degenerate
+    positions for an alignment) end in one line on stderr and exit status 2 instead of a
+    traceback. Returns the exit status (0 on success)."""
+    try:
+        main(argv)
+    except (ValueError, OSError) as err:
+        prog = os.path.basename(sys.argv[0]) or "example"
+        text = " ".join(str(err).split())
+        print(f"{prog}: error: {text}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _number(text: str, what: str, ok) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+    if not (math.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a finite number."""
+    return _number(text, "a finite number", lambda v: True)
+
+
+def non_negative_float(text: str) -> float:
+    """An argparse type: a finite number ≥ 0."""
+    return _number(text, "a finite number ≥ 0", lambda v: v >= 0)
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    return _number(text, "a finite number > 0", lambda v: v > 0)
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer ≥ 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer ≥ 1, got {text!r}")
+    return value
+
+
 def base_parser(description: str) -> argparse.ArgumentParser:
-    """The options every example has: --quick, --out, --seed, --no-cache."""
-    p = argparse.ArgumentParser(description=description)
+    """The options every example has: --quick, --out, --seed, --no-cache. Its errors are
+    one line (`OneLineParser`)."""
+    p = OneLineParser(description=description)
     p.add_argument("--quick", action="store_true", help="a small, fast run (what CI runs)")
     p.add_argument("--out", default="out", help="folder for the figures (default: out/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise")

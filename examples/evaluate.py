@@ -20,6 +20,7 @@ noise (--noise-cm per axis, --noise-deg per axis), in another frame, and with it
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 import jax
@@ -30,10 +31,14 @@ from _common import (
     add_noise,
     base_parser,
     break_at_gaps,
-    non_negative,
+    finite_float,
+    non_negative_float,
+    positive_float,
+    positive_int,
     print_table,
     pyplot,
     rolling_median,
+    run,
     save_figure,
     use_compilation_cache,
 )
@@ -78,6 +83,16 @@ def synthetic_estimate(ref: Trajectory, args) -> Trajectory:
     return Trajectory(sub.timestamps + args.shift, frame.apply_to(noisy))
 
 
+def _seconds_or_auto(text: str):
+    """--offset: a finite number of seconds or "auto"."""
+    if text == "auto":
+        return text
+    try:
+        return finite_float(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be seconds or 'auto', got {text!r}") from None
+
+
 def parse_args(argv=None):
     p = base_parser(__doc__.splitlines()[0])
     p.add_argument("--ref", default=str(EMBEDDED), help="reference trajectory (TUM/EuRoC/KITTI)")
@@ -86,17 +101,41 @@ def parse_args(argv=None):
     p.add_argument("--ref-times", default=None, help="times file for a KITTI reference")
     p.add_argument("--est-times", default=None, help="times file for a KITTI estimate")
     p.add_argument("--align", choices=ALIGNMENTS, default="se3")
-    p.add_argument("--n-align", type=int, default=None, help="align on the first n poses")
-    p.add_argument("--gravity", type=float, nargs=3, default=(0.0, 0.0, 1.0))
-    p.add_argument("--max-dt", type=float, default=0.02, help="association tolerance [s]")
-    p.add_argument("--offset", default="0", help="seconds added to the estimate, or 'auto'")
-    p.add_argument("--rpe-delta", type=float, default=1.0)
+    p.add_argument("--n-align", type=positive_int, default=None, help="align on the first n poses")
+    p.add_argument("--gravity", type=finite_float, nargs=3, default=(0.0, 0.0, 1.0))
+    p.add_argument(
+        "--max-dt", type=non_negative_float, default=0.02, help="association tolerance [s]"
+    )
+    p.add_argument(
+        "--offset",
+        type=_seconds_or_auto,
+        default=0.0,
+        help="seconds added to the estimate, or 'auto' (searched with the --align fit)",
+    )
+    p.add_argument(
+        "--offset-window",
+        type=positive_float,
+        default=1.0,
+        help="--offset auto searches [-w, w] seconds (default 1)",
+    )
+    p.add_argument("--rpe-delta", type=positive_float, default=1.0)
     p.add_argument("--rpe-unit", choices=DELTA_UNITS, default="frames")
     p.add_argument("--all-pairs", action="store_true", help="RPE over all pairs")
-    p.add_argument("--noise-cm", type=float, default=1.0, help="synthetic estimate only")
-    p.add_argument("--noise-deg", type=float, default=0.5, help="synthetic estimate only")
-    p.add_argument("--shift", type=float, default=0.0, help="synthetic clock offset [s]")
-    return p.parse_args(argv)
+    p.add_argument(
+        "--noise-cm", type=non_negative_float, default=1.0, help="synthetic estimate only"
+    )
+    p.add_argument(
+        "--noise-deg", type=non_negative_float, default=0.5, help="synthetic estimate only"
+    )
+    p.add_argument("--shift", type=finite_float, default=0.0, help="synthetic clock offset [s]")
+    args = p.parse_args(argv)
+    if not any(args.gravity):
+        p.error(f"argument --gravity: must be a non-zero vector, got {args.gravity}")
+    if args.rpe_unit == "frames" and not float(args.rpe_delta).is_integer():
+        p.error(
+            f"argument --rpe-delta: must be an integer with --rpe-unit frames, got {args.rpe_delta:g}"
+        )
+    return args
 
 
 def _row(name: str, res) -> list:
@@ -107,8 +146,6 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     use_compilation_cache(args)
     jax.config.update("jax_enable_x64", True)
-    non_negative("--noise-cm", args.noise_cm)
-    non_negative("--noise-deg", args.noise_deg)
     ref = load(args.ref, args.format, args.ref_times)
     if args.est is None:
         est = synthetic_estimate(ref, args)
@@ -120,14 +157,26 @@ def main(argv=None) -> dict:
         est = load(args.est, args.format, args.est_times)
 
     if args.offset == "auto":
-        found = estimate_offset(ref, est, max_dt=args.max_dt)
+        try:
+            found = estimate_offset(
+                ref,
+                est,
+                max_dt=args.max_dt,
+                window=args.offset_window,
+                align=args.align,
+                n_align=args.n_align,
+                gravity=args.gravity,
+            )
+        except ValueError as err:
+            text = str(err).replace("`window`", "--offset-window")
+            raise ValueError(f"--offset auto: {text}") from None
         offset = found.offset
         print(
-            f"estimated time offset {1e3 * offset:+.2f} ms (translation RMSE {found.value:.4g} m "
-            f"with {found.matches} poses matched)"
+            f"estimated time offset {1e3 * offset:+.2f} ms ({args.align} fit: translation RMSE "
+            f"{found.value:.4g} m with {found.matches} poses matched)"
         )
     else:
-        offset = float(args.offset)
+        offset = args.offset
     options = dict(align=args.align, n_align=args.n_align, gravity=args.gravity)
     options.update(max_dt=args.max_dt, offset=offset)
     a_t = ape(ref, est, **options)
@@ -256,4 +305,4 @@ def plot(a_t, r_t, ref: Trajectory, args) -> str:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(run(main, sys.argv[1:]))

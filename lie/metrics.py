@@ -230,11 +230,27 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
                 f"`{name}` of `{where}` is traced: metrics run on the host (association, "
                 f"pair selection, statistics); call them outside jit/vmap/grad"
             )
+    if not isinstance(align_with, Sim3) and not (
+        isinstance(align_with, str) and align_with in ALIGNMENTS
+    ):
+        raise ValueError(f"`align` must be one of {ALIGNMENTS} or a Sim3, got {align_with!r}")
     if isinstance(reference, Trajectory) and isinstance(estimate, Trajectory):
+        for name, traj in (("reference", reference), ("estimate", estimate)):
+            if len(traj) == 0:
+                raise ValueError(f"`{name}` has no poses")
         if isinstance(offset, str):
             if offset != "auto":
                 raise ValueError(f"`offset` must be seconds or 'auto', got {offset!r}")
-            offset = estimate_offset(reference, estimate, max_dt=max_dt).offset
+            # The search fits the alignment that the errors will be measured after.
+            found = estimate_offset(
+                reference,
+                estimate,
+                max_dt=max_dt,
+                align=align_with,
+                n_align=n_align,
+                gravity=gravity,
+            )
+            offset = found.offset
         ref_m, est_m = associate_trajectories(reference, estimate, max_dt, offset=offset)
         ref, est = ref_m.poses, est_m.poses
         t_ref, t_est = ref_m.timestamps, est_m.timestamps
@@ -255,14 +271,14 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
             f"or both SE3 of batch shape (N,) (already matched), got "
             f"{type(reference).__name__} and {type(estimate).__name__}"
         )
+    if ref.batch_shape[0] == 0:
+        raise ValueError("`reference` and `estimate` hold no matched poses (they are empty)")
     _check_finite_poses(ref, "reference")
     _check_finite_poses(est, "estimate")
     if isinstance(align_with, Sim3):
         sim = align_with
-    elif isinstance(align_with, str) and align_with in ALIGNMENTS:
-        sim = align(ref, est, align_with, n=n_align, gravity=gravity)
     else:
-        raise ValueError(f"`align` must be one of {ALIGNMENTS} or a Sim3, got {align_with!r}")
+        sim = align(ref, est, align_with, n=n_align, gravity=gravity)
     return ref, sim.apply_to(est), t_ref, t_est, sim, float(offset)
 
 
