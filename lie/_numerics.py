@@ -147,10 +147,10 @@ _CLOSED_FORMS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
 }
 
 
-def _terms(theta: Array, theta2: Array) -> dict[str, Callable[[], Array]]:
-    """The terms of `_CLOSED_FORMS` from one half-angle sincos: sin θ = 2 sin(θ/2) cos(θ/2)
-    and 1 − cos θ = 2 sin²(θ/2) (no cancellation). Lazy: only the terms used are traced."""
-    sh, ch = sincos(0.5 * theta)
+def _terms(theta: Array, theta2: Array, sh: Array, ch: Array) -> dict[str, Callable[[], Array]]:
+    """The terms of `_CLOSED_FORMS` from one half-angle sincos (sh, ch) = sincos(θ/2):
+    sin θ = 2 sin(θ/2) cos(θ/2) and 1 − cos θ = 2 sin²(θ/2) (no cancellation). Lazy: only
+    the terms used are traced."""
     s = 2.0 * sh * ch
     omc = 2.0 * sh * sh
     return {
@@ -176,7 +176,82 @@ def _ratio(terms: dict[str, Callable[[], Array]], weights: dict[str, float]) -> 
     return out
 
 
-def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tuple[Array, ...]:
+# ---------------------------------------------------------------------------------------
+# Large angles. For θ beyond a few thousand radians the closed forms' denominators θ³ … θ⁵
+# overflow long before ω does (θ⁵ at 5e7 in float32), and the products of ω that the
+# coefficients multiply (ωωᵀ in [ω]×²) overflow where the coefficients underflow. So there
+# the maps are written with ω = m e, m a power of two and e of size 1 (|e| = r ∈ [1, 2√3)),
+# and each coefficient c that multiplies a product of k factors of ω is returned as c·mᵏ:
+# c·mᵏ = B·m^(k−p+a)/rᵖ for c = N/θᵖ with the numerator N = mᵃ B, B of size 1 (below). Below
+# the threshold m = 1 exactly, so e = ω and c·mᵏ = c bit for bit.
+
+# θ² from which the scaled forms are used (θ ≥ 1024 in float32, 2²⁰ ≈ 1e6 in float64).
+_LARGE_THETA2 = {4: 2.0**20, 8: 2.0**40}
+
+
+def large_angle_scale(omega: Array, theta2: Array) -> tuple[Array, Array, Array]:
+    """(e, m, r²) with ω = m e: m = 1 (and e = ω) unless θ² ≥ the large-angle threshold
+    (or overflows), else m = 2^(k−1) for the largest |ω_i| = f·2^k, f ∈ [½, 1), so that
+    e has components of size ≤ 2 and r² = |e|² ∈ [1, 12].
+
+    Arguments:
+        omega: rotation vectors, shape (*batch, 3).
+        theta2: their squared norms (may be inf), shape (*batch,).
+
+    Returns:
+        e (*batch, 3), m (*batch,) and r² (*batch,) (r² = 1 where m = 1).
+    """
+    x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
+    large = ~(theta2 < _LARGE_THETA2[_size(theta2)])  # also inf and NaN
+    biggest = jnp.maximum(jnp.maximum(jnp.abs(x), jnp.abs(y)), jnp.abs(z))
+    _, k = jnp.frexp(jnp.where(large, biggest, jnp.ones_like(biggest)))
+    one = jnp.ones_like(biggest)
+    k = jnp.where(large, k - 1, 0)
+    m = jnp.ldexp(one, k)
+    # e = ω/m as two exact scalings by normal numbers (1/m is subnormal for the largest m,
+    # and the CPU flushes it to zero).
+    half = k // 2
+    e = omega * jnp.ldexp(one, -half)[..., None] * jnp.ldexp(one, half - k)[..., None]
+    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
+    r2 = jnp.where(large, ex * ex + ey * ey + ez * ez, jnp.ones_like(theta2))
+    return e, m, r2
+
+
+def _power(x: Array, m: Array, j: int) -> Array:
+    """x·mʲ by repeated multiplication or division (underflows gradually, never 0 · inf)."""
+    for _ in range(abs(j)):
+        x = x * m if j > 0 else x / m
+    return x
+
+
+def _large_form(name: str, k: int, m: Array, r: Array, sh: Array, ch: Array) -> Array:
+    """c·mᵏ of the coefficient `name` at θ = m r (θ/2 has the sincos (sh, ch))."""
+    s = 2.0 * sh * ch  # sin θ
+    omc = 2.0 * sh * sh  # 1 − cos θ
+    # name: (B, a, p) with c = N/θᵖ, N = mᵃ B.
+    if name == "one_minus_cos":
+        b, a, p = omc, 0, 2
+    elif name == "t_minus_sin":
+        b, a, p = r - s / m, 1, 3
+    elif name == "left_jacobian_inverse":  # den θ² sin(θ/2)
+        b, a, p = (sh / m - 0.5 * r * ch) / sh, 1, 2
+    elif name == "pr_alpha1":
+        b, a, p = r * s - 2.0 * omc / m, 1, 4
+    elif name == "pr_alpha2":
+        b, a, p = r * omc - 3.0 * (r - s / m), 1, 5
+    elif name == "se3_q2":
+        b, a, p = 0.5 * (r * r - 2.0 * omc / m / m), 2, 4
+    else:  # se3_q3
+        b, a, p = 0.5 * (3.0 * (r - s / m) - r * omc), 1, 5
+    return _power(b, m, k - p + a) / r**p
+
+
+def coefficients(
+    theta2: Array,
+    *names: str,
+    stacked: bool = True,
+    scale: tuple[Array, Array, Sequence[int]] | None = None,
+) -> Array | tuple[Array, ...]:
     """Coefficients f(θ)/θᵏ of the exp map and its Jacobians, from θ², sharing one θ, one
     sincos and one small-angle switch.
 
@@ -204,6 +279,9 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
             ``"pr_alpha2"`` ((3 sin θ − θ cos θ − 2θ)/θ⁵) and ``"left_jacobian_inverse"``
             ((1 − (θ/2) cot(θ/2))/θ², singular at θ = 2πk, k ≥ 1).
         stacked: one stacked division (default) or one per coefficient.
+        scale: for large angles, (m, r², powers) from `large_angle_scale` (θ = m r) and
+            for each name the number k of factors of ω in the product it multiplies: the
+            result is then c·mᵏ (c itself where m = 1), finite for every finite ω.
 
     Returns:
         shape (len(names), *batch) (a tuple of len(names) arrays (*batch,) when not
@@ -235,17 +313,42 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
         return out
 
     small = theta2 < _LONG_SERIES_THRESHOLD
-    theta2_exact = jnp.where(small, jnp.ones_like(theta2), theta2)
+    if scale is None:
+        theta2_exact = jnp.where(small, jnp.ones_like(theta2), theta2)
+        theta = jnp.sqrt(theta2_exact)
+        half = 0.5 * theta
+    else:
+        m, r2, powers = scale
+        large = m > 1
+        # Double where: the closed forms never see the large angles (θ³ … overflow there).
+        theta2_exact = jnp.where(small | large, jnp.ones_like(theta2), theta2)
+        theta = jnp.sqrt(theta2_exact)
+        r = jnp.sqrt(r2)
+        half = jnp.where(large, m * (0.5 * r), 0.5 * theta)  # θ/2 = m r/2 is finite
     theta2_series = spread(jnp.where(small, theta2, jnp.zeros_like(theta2)))
-    terms = _terms(jnp.sqrt(theta2_exact), theta2_exact)
+    sh, ch = sincos(half)
+    terms = _terms(theta, theta2_exact, sh, ch)
+
+    def with_large(values: list[Array]) -> list[Array]:
+        if scale is None:
+            return values
+        return [
+            jnp.where(large, _large_form(n, k, m, r, sh, ch), c)
+            for n, k, c in zip(names, powers, values, strict=True)
+        ]
+
     if not stacked:
         return tuple(
-            jnp.where(
-                small,
-                horner(theta2_series[0], _SERIES[n]),
-                _ratio(terms, _CLOSED_FORMS[n][0]) / _ratio(terms, _CLOSED_FORMS[n][1]),
+            with_large(
+                [
+                    jnp.where(
+                        small,
+                        horner(theta2_series[0], _SERIES[n]),
+                        _ratio(terms, _CLOSED_FORMS[n][0]) / _ratio(terms, _CLOSED_FORMS[n][1]),
+                    )
+                    for n in names
+                ]
             )
-            for n in names
         )
     num, den = combination(terms, 0), combination(terms, 1)
     # Horner across the leading axis; shorter series padded with zeros (adds 0 exactly).
@@ -255,7 +358,10 @@ def coefficients(theta2: Array, *names: str, stacked: bool = True) -> Array | tu
     for k in range(n_terms - 2, -1, -1):
         series = series * theta2_series + weights([c[k] for c in table])
     small = spread(small)
-    return jnp.where(small, series, num) / jnp.where(small, jnp.ones_like(den), den)
+    out = jnp.where(small, series, num) / jnp.where(small, jnp.ones_like(den), den)
+    if scale is None:
+        return out
+    return jnp.stack(with_large(list(out)), axis=0)
 
 
 # ---------------------------------------------------------------------------------------

@@ -78,34 +78,50 @@ def _jr_derivative_apply(p: Vector, pd: Vector, g1: Array, g2: Array, f2: Array)
     return -dp * g1 * pxd + dp * g2 * jnp.cross(p, pxd) + f2 * jnp.cross(pd, pxd)
 
 
+# The four maps below hold for every finite rotation vector: beyond θ ≈ 1e3 (float32) /
+# 1e6 (float64) they work with ω = m e (`lie._numerics.large_angle_scale`), so neither θ³
+# nor ωωᵀ overflows: J_l(ω) → the projection n̂n̂ᵀ as θ → ∞, and J_l⁻¹ stays finite (its
+# entries grow like θ). Below that m = 1 and the values are the plain formulas' bit for bit.
+
+
 @kernel
 def left_jacobian(omega: Vector) -> Matrix:
-    """J_l(ω), shape (*, 3, 3); J_r(ω) = J_l(−ω)."""
-    c = nm.coefficients(_theta2(omega), "one_minus_cos", "t_minus_sin")
-    return _matrix(omega, c[0], c[1])
+    """J_l(ω), shape (*, 3, 3); J_r(ω) = J_l(−ω). Finite for every finite ω."""
+    t2 = _theta2(omega)
+    e, m, r2 = nm.large_angle_scale(omega, t2)
+    c = nm.coefficients(t2, "one_minus_cos", "t_minus_sin", scale=(m, r2, (1, 2)))
+    return _matrix(e, c[0], c[1])
 
 
 @kernel
 def left_jacobian_inverse(omega: Vector) -> Matrix:
-    """J_l⁻¹(ω), shape (*, 3, 3); J_r⁻¹(ω) = J_l⁻¹(−ω)."""
+    """J_l⁻¹(ω), shape (*, 3, 3); J_r⁻¹(ω) = J_l⁻¹(−ω). Finite for every finite ω
+    except θ = 2πk (k ≥ 1)."""
     t2 = _theta2(omega)
-    h = nm.coefficients(t2, "left_jacobian_inverse")[0]
-    return _matrix(omega, jnp.full_like(t2, -0.5), h)
+    e, m, r2 = nm.large_angle_scale(omega, t2)
+    h = nm.coefficients(t2, "left_jacobian_inverse", scale=(m, r2, (2,)))[0]
+    return _matrix(e, -0.5 * m, h)
 
 
 @kernel
 def jr_apply(p: Vector, v: Vector) -> Vector:
-    """J_r(p) v = v − (1 − cos θ)/θ² p × v + (θ − sin θ)/θ³ p × (p × v)."""
-    f1, f2 = nm.coefficients(_theta2(p), "one_minus_cos", "t_minus_sin", stacked=False)
-    return _jr_apply(p, v, f1[..., None], f2[..., None])
+    """J_r(p) v = v − (1 − cos θ)/θ² p × v + (θ − sin θ)/θ³ p × (p × v); every finite p."""
+    t2 = _theta2(p)
+    e, m, r2 = nm.large_angle_scale(p, t2)
+    f1, f2 = nm.coefficients(
+        t2, "one_minus_cos", "t_minus_sin", stacked=False, scale=(m, r2, (1, 2))
+    )
+    return _jr_apply(e, v, f1[..., None], f2[..., None])
 
 
 @kernel
 def jr_inv_apply(p: Vector, v: Vector) -> Vector:
-    """J_r⁻¹(p) v = v + ½ p × v + (1 − (θ/2) cot(θ/2))/θ² p × (p × v)."""
-    h = nm.coefficients(_theta2(p), "left_jacobian_inverse", stacked=False)[0][..., None]
-    pxv = jnp.cross(p, v)
-    return v + 0.5 * pxv + h * jnp.cross(p, pxv)
+    """J_r⁻¹(p) v = v + ½ p × v + (1 − (θ/2) cot(θ/2))/θ² p × (p × v); every finite p."""
+    t2 = _theta2(p)
+    e, m, r2 = nm.large_angle_scale(p, t2)
+    h = nm.coefficients(t2, "left_jacobian_inverse", stacked=False, scale=(m, r2, (2,)))[0]
+    pxv = jnp.cross(e, v)
+    return v + (0.5 * m)[..., None] * pxv + h[..., None] * jnp.cross(e, pxv)
 
 
 @kernel

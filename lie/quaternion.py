@@ -137,17 +137,18 @@ def exp(omega: Vector) -> Quaternion:
     small = theta2 < nm.tolerance(omega.dtype, "small_angle")
     # Double where: the closed form never sees θ = 0, so its gradient cannot be NaN there.
     theta = jnp.sqrt(jnp.where(small, jnp.ones_like(theta2), theta2))
-    # θ² overflows for finite ω beyond ~1e154 (f64) / 1e19 (f32): there θ is computed from
-    # ω scaled by its largest component, so every finite ω still gives a unit quaternion.
+    # θ² overflows for finite ω beyond ~1e154 (f64) / 1e19 (f32): there ω = m e with m a
+    # power of two and e of size 1 (`_numerics.large_angle_scale`), θ/2 = m |e|/2 (finite)
+    # and the vector part is sin(θ/2) e/|e| (sin(θ/2)/θ itself underflows near the largest
+    # floats), so every finite ω still gives a unit quaternion. Elsewhere m = 1, e = ω.
     huge = jnp.isinf(theta2)
-    m = jnp.maximum(jnp.maximum(jnp.abs(x), jnp.abs(y)), jnp.abs(z))
-    m = jnp.where(huge, m, jnp.ones_like(m))
-    xs, ys, zs = x / m, y / m, z / m
-    r2 = jnp.where(huge, xs * xs + ys * ys + zs * zs, jnp.ones_like(theta2))  # double where
-    theta = jnp.where(huge, m * jnp.sqrt(r2), theta)
-    sin_half, cos_half = nm.sincos(0.5 * theta)
+    e, m, r2 = nm.large_angle_scale(omega, jnp.where(huge, theta2, jnp.zeros_like(theta2)))
+    r = jnp.sqrt(r2)
+    half = jnp.where(huge, m * (0.5 * r), 0.5 * theta)
+    sin_half, cos_half = nm.sincos(half)
     # Series: sin(θ/2)/θ ≈ ½ − θ²/48 + θ⁴/3840, cos(θ/2) ≈ 1 − θ²/8 + θ⁴/384.
-    s = jnp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, sin_half / theta)
+    den = jnp.where(huge, r, theta)
+    s = jnp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, sin_half / den)
     c = jnp.where(small, 1.0 - theta2 / 8.0 + theta2 * theta2 / 384.0, cos_half)
     # Canonical sign (w ≥ 0): for 2π < θ < 4π (mod 4π) the half angle has cos < 0.
     s = jnp.where(c < 0, -s, s)
@@ -156,7 +157,8 @@ def exp(omega: Vector) -> Quaternion:
     # before stacking them: otherwise XLA's CPU fusion recomputes the whole scalar chain
     # once per output component (docs/design.md §6.2).
     s, c = nm.materialize((s, c))
-    return jnp.stack(nm.materialize((c, s * x, s * y, s * z)), axis=-1)
+    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
+    return jnp.stack(nm.materialize((c, s * ex, s * ey, s * ez)), axis=-1)
 
 
 @kernel

@@ -384,31 +384,55 @@ def _blocks(top_left: Array, top_right: Array, bottom_right: Array) -> Array:
 
 
 _Q_COEFFICIENTS = ("one_minus_cos", "t_minus_sin", "pr_alpha1", "se3_q3")
+# The number of factors of ω in the product each coefficient multiplies (for large angles,
+# `lie._numerics.large_angle_scale`): (1 − cos θ)/θ² [ω]×, (θ − sin θ)/θ³ [ω]×²,
+# α₁ (ωᵀv) [ω]×, c₃ (ωᵀv) [ω]×², (1 − (θ/2)cot(θ/2))/θ² [ω]×².
+_POWERS = {
+    "one_minus_cos": 1,
+    "t_minus_sin": 2,
+    "pr_alpha1": 2,
+    "se3_q3": 3,
+    "left_jacobian_inverse": 2,
+}
 
 
-def _rotation_parts(xi: Array, *names: str) -> tuple[_Block, _Block, tuple[Array, ...]]:
-    """[ω]×, [ω]×² and the coefficients `names` of θ (one sincos for all of them)."""
-    x, y, z = xi[..., 3], xi[..., 4], xi[..., 5]
-    c = nm.coefficients(x * x + y * y + z * z, *names)
-    return _skew(x, y, z), _skew_squared(x, y, z), tuple(c)
+def _rotation_parts(
+    xi: Array, *names: str
+) -> tuple[Array, Array, _Block, _Block, tuple[Array, ...]]:
+    """(ξ', m, [e]×, [e]×², coefficients): ω = m e with m = 1 (e = ω) except for large
+    angles, ξ' = (v, e), and the coefficients `names` as c·mᵏ (one sincos for all)."""
+    omega = xi[..., 3:]
+    x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
+    t2 = x * x + y * y + z * z
+    e, m, r2 = nm.large_angle_scale(omega, t2)
+    c = nm.coefficients(t2, *names, scale=(m, r2, tuple(_POWERS[n] for n in names)))
+    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
+    scaled = jnp.concatenate([xi[..., :3], e], axis=-1)
+    return scaled, m, _skew(ex, ey, ez), _skew_squared(ex, ey, ez), tuple(c)
+
+
+def _q_block(xi: Array, m: Array, skew: _Block, skew2: _Block, c: tuple[Array, ...]) -> Array:
+    """Q(v, ω) from ξ' = (v, e) and the scaled coefficients: (1 − cos θ)/θ² multiplies
+    [v]× (no factor of ω) and (θ − sin θ)/θ³ the products vωᵀ + ωvᵀ (one), hence the
+    divisions by m (by 1 exactly below the large angles)."""
+    c_cos, c_sin, alpha1, q3 = c
+    return _matrix(_se3_q(xi, skew, skew2, c_cos / m, c_sin / m, alpha1, q3), xi)
 
 
 @kernel
 def _left(xi: Array) -> Array:
-    """[[J_l(ω), Q(v, ω)], [0, J_l(ω)]]."""
-    skew, skew2, (c_cos, c_sin, alpha1, q3) = _rotation_parts(xi, *_Q_COEFFICIENTS)
-    j = _matrix(_so3_block(c_cos, skew, c_sin, skew2), xi)
-    return _blocks(j, _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin, alpha1, q3), xi), j)
+    """[[J_l(ω), Q(v, ω)], [0, J_l(ω)]]; finite for every finite ξ."""
+    scaled, m, skew, skew2, c = _rotation_parts(xi, *_Q_COEFFICIENTS)
+    j = _matrix(_so3_block(c[0], skew, c[1], skew2), xi)
+    return _blocks(j, _q_block(scaled, m, skew, skew2, c), j)
 
 
 @kernel
 def _left_inverse(xi: Array) -> Array:
-    """[[J_l⁻¹, −J_l⁻¹ Q J_l⁻¹], [0, J_l⁻¹]]."""
-    skew, skew2, (c_cos, c_sin, alpha1, q3, h) = _rotation_parts(
-        xi, *_Q_COEFFICIENTS, "left_jacobian_inverse"
-    )
-    jinv = _matrix(_so3_block(jnp.full_like(h, -0.5), skew, h, skew2), xi)
-    q = _matrix(_se3_q(xi, skew, skew2, c_cos, c_sin, alpha1, q3), xi)
+    """[[J_l⁻¹, −J_l⁻¹ Q J_l⁻¹], [0, J_l⁻¹]]; finite for every finite ξ but θ = 2πk."""
+    scaled, m, skew, skew2, c = _rotation_parts(xi, *_Q_COEFFICIENTS, "left_jacobian_inverse")
+    jinv = _matrix(_so3_block(-0.5 * m, skew, c[4], skew2), xi)
+    q = _q_block(scaled, m, skew, skew2, c[:4])
     return _blocks(jinv, -arrays.matmul(arrays.matmul(jinv, q), jinv), jinv)
 
 

@@ -184,7 +184,9 @@ class SO3(Group):
                 matrix in the Frobenius norm (`lie.nearest_rotation_matrix`: SVD with the
                 determinant sign corrected, and a derivative that stays finite at exact
                 rotations), at the price of an SVD per matrix; any matrix with a positive
-                determinant is accepted.
+                determinant (relative to its scale) is accepted, at any finite scale
+                (s·R for s from the smallest to the largest normal float: the matrix is
+                scaled by a power of two before its determinant and SVD are formed).
 
         Returns:
             An `SO3` of batch shape (*batch,), with w ≥ 0.
@@ -197,6 +199,8 @@ class SO3(Group):
         tol = nm.tolerance(m.dtype, "rotation_matrix")
         if arrays.is_concrete(m):
             _refuse_non_rotations(np.asarray(m), tol, project)
+            if project:  # (without `project` the input has entries of size 1)
+                m = _rescale_subnormal(m, axes=(-2, -1))
         checks.check_rotation_matrix(m, "matrix", orthogonal=not project)
         return cls._from_parameters(_from_matrix(m, tol, project))
 
@@ -361,7 +365,9 @@ def _from_matrix(m: Array, tol: float, project: bool) -> Array:
     # Refused elements become NaN matrices, so every later value of theirs is NaN.
     m = jnp.where(bad[..., None, None], jnp.nan, m)
     if project:
-        m = nearest_rotation_matrix(m)
+        # The projection is invariant under positive scaling: scaled by a power of two
+        # first, so the SVD of s·R sees entries of size 1 for any finite s.
+        m = nearest_rotation_matrix(checks.scale_to_unit(m))
     return quat.from_matrix(m)
 
 
@@ -370,12 +376,19 @@ def _refuse_non_rotations(m: np.ndarray, tol: float, project: bool) -> None:
     shape = m.shape[:-2]
     finite = np.all(np.isfinite(flat), axis=(-2, -1))
     safe = np.where(finite[:, None, None], flat, 0.0)
-    det = np.linalg.det(safe)
-    # Relative to the scale s³ (s² = mean squared column norm), as `checks.non_rotation_mask`.
-    s2 = np.sum(safe * safe, axis=(-2, -1)) / 3.0
-    degenerate = ~(det > tol * s2 * np.sqrt(s2))
-    gram = np.swapaxes(safe, -1, -2) @ safe
-    err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
+    # The determinant relative to the scale s³ (s² = mean squared column norm), as
+    # `checks.non_rotation_mask`, of the matrix scaled by a power of two to entries of
+    # size 1: det and s² of s·R would overflow (or underflow) for valid finite s.
+    big = np.max(np.abs(safe), axis=(-2, -1))
+    _, e = np.frexp(np.where(big > 0, big, 1.0))
+    unit = np.ldexp(safe, -e[:, None, None])
+    det_unit = np.linalg.det(unit)
+    s2 = np.sum(unit * unit, axis=(-2, -1)) / 3.0
+    degenerate = ~(det_unit > tol * s2 * np.sqrt(s2))
+    with np.errstate(over="ignore", invalid="ignore"):
+        det = det_unit * np.exp2(3.0 * e)  # for the message only (may be inf)
+        gram = np.swapaxes(safe, -1, -2) @ safe
+        err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
     first = arrays.first_true(~finite | degenerate | (~np.asarray(project) & ~(err <= tol)), shape)
     if first is None:
         return
@@ -387,7 +400,7 @@ def _refuse_non_rotations(m: np.ndarray, tol: float, project: bool) -> None:
             f"has determinant {det[i]:.3g}, not positive relative to its scale "
             "(a reflection or a singular matrix)"
         )
-        if det[i] <= 0:
+        if det_unit[i] <= 0:
             problem = f"has determinant {det[i]:.3g} ≤ 0 (a reflection or a singular matrix)"
     else:
         problem = (
@@ -399,12 +412,13 @@ def _refuse_non_rotations(m: np.ndarray, tol: float, project: bool) -> None:
     )
 
 
-def _rescale_subnormal(q: Any) -> Any:
-    """Concrete quaternions with a subnormal component, scaled on the host by an
-    exact power of two into the normal range (the CPU backend flushes subnormal inputs to
-    zero, which would turn them into NaN); other input is returned unchanged."""
+def _rescale_subnormal(q: Any, axes: tuple[int, ...] = (-1,)) -> Any:
+    """Concrete quaternions (or matrices, with ``axes=(-2, -1)``) with a subnormal
+    component, scaled on the host by an exact power of two into the normal range (the CPU
+    backend flushes subnormal inputs to zero, which would turn them into NaN or a wrong
+    rotation); other input is returned unchanged."""
     a = np.asarray(q)
-    m = np.abs(a).max(axis=-1, keepdims=True)
+    m = np.abs(a).max(axis=axes, keepdims=True)
     if not np.any((a != 0) & (np.abs(a) < np.finfo(a.dtype).tiny)):
         return q
     _, e = np.frexp(np.where(m > 0, m, 1.0))
