@@ -74,7 +74,16 @@ def test_rotation_homography_against_numpy(dtype):
     rv[0, 0] = 0.0  # identity
     rv[1, 0] = [1e-8, 0, 0]  # next to it
     R_from, R_to = lie.SO3.exp(jnp.asarray(rv[0], dtype)), lie.SO3.exp(jnp.asarray(rv[1], dtype))
-    H = rotation_homography(R_from, R_to, cam, zoomed)
+    uv = jnp.asarray([[0.0, 0.0], [799.0, 599.0], [400.0, 300.0], [12.5, 580.0]], dtype)
+
+    @lie.compilation.jit
+    def compute(R_from, R_to, cam, zoomed, uv):
+        H = rotation_homography(R_from, R_to, cam, zoomed)
+        d = (R_to.inverse() @ R_from).apply(cam.backproject(uv))
+        one = lie.SO3.identity(dtype=dtype)
+        return H, apply_homography(H, uv), zoomed.project(d), rotation_homography(one, one, cam)
+
+    H, mapped, projected, eye = compute(R_from, R_to, cam, zoomed, uv)
     assert H.shape == (4, 3, 3) and H.dtype == dtype
     Kz = _k_np((INTR[0] * 1.15, INTR[1] * 1.15, INTR[2], INTR[3], INTR[4] * 1.15))
     Rf, Rt = Rotation.from_rotvec(rv[0]).as_matrix(), Rotation.from_rotvec(rv[1]).as_matrix()
@@ -82,16 +91,13 @@ def test_rotation_homography_against_numpy(dtype):
     np.testing.assert_allclose(
         np.asarray(H, np.float64), want, rtol=TOL[dtype] / 10, atol=TOL[dtype]
     )
-    uv = jnp.asarray([[0.0, 0.0], [799.0, 599.0], [400.0, 300.0], [12.5, 580.0]], dtype)
-    got = np.asarray(apply_homography(H, uv), np.float64)
+    got = np.asarray(mapped, np.float64)
     x = np.concatenate([np.asarray(uv, np.float64), np.ones((4, 1))], axis=1)
     hx = np.einsum("bij,bj->bi", want, x)
     np.testing.assert_allclose(got, hx[:, :2] / hx[:, 2:], atol=TOL[dtype] * 20, rtol=0)
     # the same as projecting the rotated back-projected ray
-    d = (R_to.inverse() @ R_from).apply(cam.backproject(uv))
-    np.testing.assert_allclose(got, np.asarray(zoomed.project(d), np.float64), atol=TOL[dtype] * 20)
+    np.testing.assert_allclose(got, np.asarray(projected, np.float64), atol=TOL[dtype] * 20)
     # identity rotations: H = K K⁻¹ = I for the same camera
-    eye = rotation_homography(lie.SO3.identity(dtype=dtype), lie.SO3.identity(dtype=dtype), cam)
     np.testing.assert_allclose(np.asarray(eye, np.float64), np.eye(3), atol=TOL[dtype] / 100)
 
 
@@ -142,7 +148,8 @@ def test_gradients_against_finite_differences():
         )
 
     args = (jnp.asarray(INTR), p0, rv0)
-    grads = jax.grad(f, argnums=(0, 1, 2))(*args)
+    grads = lie.compilation.kernel(jax.grad(f, argnums=(0, 1, 2)))(*args)
+    f = lie.compilation.kernel(f)
     for i, g in enumerate(grads):
         assert np.isfinite(np.asarray(g)).all()
         num = np.zeros(args[i].shape)
