@@ -46,6 +46,7 @@ from _common import (
     print_table,
     pyplot,
     rmse,
+    run,
     save_figure,
     use_compilation_cache,
 )
@@ -271,4 +272,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(run(main, sys.argv[1:]))

@@ -47,6 +47,7 @@ from _common import (  # noqa: E402
     pyplot,
     rmse,
     rolling_median,
+    run,
     save_figure,
     use_compilation_cache,
 )
@@ -296,4 +297,4 @@ def plot(args, t, pick, noisy, truth_at, smoothed, fitted, curves, selection) ->
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(run(main, sys.argv[1:]))

@@ -24,6 +24,7 @@ from _common import (
     non_negative,
     print_table,
     pyplot,
+    run,
     save_figure,
     use_compilation_cache,
 )
@@ -133,4 +134,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(run(main, sys.argv[1:]))

@@ -22,6 +22,7 @@ from _common import (
     base_parser,
     print_table,
     pyplot,
+    run,
     save_figure,
     timed,
     use_compilation_cache,
@@ -152,4 +153,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(run(main, sys.argv[1:]))
