@@ -171,19 +171,27 @@ def _remap(
             # four gathers (lie._numerics.materialize does the same for floats).
             words = words // (jnp.isnan(maps[0, 0, 0, 0]).astype(jnp.uint32) + 1)
         samples = [gather(words, i) for i in corners]
-        planes = []
+        word = jnp.zeros(samples[0].shape, jnp.uint32)
         for c in range(n_channels):
             parts = [((s >> (8 * c)) & 255).astype(blend) for s in samples]
-            planes.append(_blend(weights, parts))
-        out = jnp.stack(planes, axis=-1)
+            level = jnp.floor(_blend(weights, parts) + 0.5).astype(jnp.uint32)
+            word = word | (level << (8 * c))
+        word = jnp.where(valid, word, _pack(fill, n_channels))
+        # The result is one word per pixel, split into its bytes by a bitcast (XLA cannot
+        # fuse a bitcast into the blend, so the weights are computed once per pixel rather
+        # than once per channel: 1.7× faster). Byte c is bits 8c … 8c + 7 on the
+        # little-endian machines XLA runs on; the tests check the channel order.
+        out = jax.lax.bitcast_convert_type(word, jnp.uint8)[..., :n_channels]
     else:
         flat = images.reshape(-1)
         lane = jnp.arange(n_channels, dtype=jnp.int32).reshape(1, 1, 1, n_channels)
         samples = [gather(flat, i[..., None] * n_channels + lane).astype(blend) for i in corners]
         out = _blend(tuple(w[..., None] for w in weights), samples)
-    if integer:
-        out = jnp.floor(out + 0.5)
-    out = jnp.where(valid[..., None], out.astype(images.dtype), jnp.reshape(fill, (1, 1, 1, -1)))
+        if integer:
+            out = jnp.floor(out + 0.5)
+        out = jnp.where(
+            valid[..., None], out.astype(images.dtype), jnp.reshape(fill, (1, 1, 1, -1))
+        )
     out = out.reshape(*batch, out_h, out_w, *((n_channels,) if has_channels else ()))
     return out, valid.reshape(*batch, out_h, out_w)
 
