@@ -19,6 +19,12 @@ Alignments (`align`), each the transform S with S·estimate ≈ reference:
 Any of the fits can use only the first n matched poses (``n=``). The result is a
 `lie.sim3.Sim3` (rotation, translation, scale; also importable from here), applied with
 `Sim3.apply` (points) or `Sim3.apply_to` (poses, trajectories).
+
+Every fit judges degeneracy relative to the data's scale (`lie._fits`): positions that
+coincide (their spread within 100 ε of their magnitude, at any point, not only the
+origin), 4dof positions on one line along the gravity axis, and uncorrelated sets raise a
+`ValueError` naming the argument on concrete input and give NaN under `jit`. The offset
+search (`estimate_offset`, `TimeOffset`) lives in `lie.offset` and is re-exported here.
 """
 
 from __future__ import annotations
@@ -322,8 +328,11 @@ def align(
         A `Sim3` (scale 1 except for ``"sim3"``). Traceable under `jit` for SE3 inputs.
 
     Raises:
-        ValueError: unknown `method`, mismatched or too few poses, coincident positions, or
-            a zero `gravity`; a `RuntimeWarning` when se3/sim3 positions are collinear.
+        ValueError: unknown `method`, mismatched or too few poses, a zero `gravity`, or
+            degenerate positions of `estimate` or `reference` (coincident; for 4dof on one
+            line along `gravity`; uncorrelated), judged relative to their magnitude (under
+            `jit` the result is NaN instead); a `RuntimeWarning` when se3/sim3 positions
+            are collinear.
     """
     if method not in ALIGNMENTS:
         raise ValueError(f"`method` must be one of {ALIGNMENTS}, got {method!r}")

@@ -348,14 +348,17 @@ def ape(
         n_align: fit the alignment to the first n matched poses only.
         gravity: the gravity axis for ``align="4dof"``.
         max_dt: association tolerance, seconds.
-        offset: seconds added to the estimate's times, or ``"auto"`` (`estimate_offset`).
+        offset: seconds added to the estimate's times, or ``"auto"`` (`estimate_offset`,
+            searched with this call's `align`, `n_align` and `gravity`).
 
     Returns:
         A `MetricResult` with one error per matched pose.
 
     Raises:
-        ValueError: unknown options, no matched poses, a non-finite pose, or too few poses
-            for the alignment. TypeError: traced input (these functions run on the host).
+        ValueError: unknown options, no matched poses (naming `reference`/`estimate`), a
+            non-finite pose, too few or degenerate poses for the alignment, or an
+            ``"auto"`` offset at the edge of the search window. TypeError: traced input
+            (these functions run on the host).
     """
     _check_relation(relation)
     ref, est, t_ref, _, sim, off = _prepare(
