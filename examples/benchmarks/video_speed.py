@@ -101,20 +101,22 @@ def _rolling_shutter_maps(cam, R_from):
 
 
 def _inverse_map_call(rolling_shutter, inverse_map, cam):
-    """A closure making frame k+1's rolling-shutter geometry from frame k's: the gyro
-    path is a constant rotation rate (0.3 rad/s about the camera's axes), 30 frames/s,
-    a readout of 30 ms."""
+    """A function () → maps warping frame k into frame k+1's rolling-shutter geometry
+    (output row v at frame k+1's row-v time), as the aligned output of the video
+    example: the row rotations of frame k+1 from the spline, then `inverse_map` (the
+    source row solved by iteration). The gyro path turns at a constant 0.35 rad/s, 30
+    frames/s, a readout of 30 ms."""
     import splines
 
-    rate = np.asarray([0.2, -0.3, 0.1])
+    rate = np.asarray([0.2, -0.25, 0.1], np.float32)
     t = np.arange(0.0, 1.0, 1 / 400)
-    path = splines.integrate_gyro(t, np.broadcast_to(rate, (t.size, 3)))
-    rs = splines.RollingShutterCamera(cam, 0.03)
-    frame_time = 0.5
-    target_rows = path.evaluate(jnp.asarray(rs.row_times(np.asarray([frame_time + 1 / 30]))[0]))
+    path = splines.integrate_gyro(t, np.broadcast_to(rate, (t.size, 3)).copy())
+    rs = rolling_shutter.RollingShutterCamera(cam, 0.03)
+    frame_time, next_time = 0.5, 0.5 + 1 / 30
 
     def maps_of():
-        return inverse_map(rs, path, frame_time, target_rows, cam)
+        target = rs.row_rotations(path, next_time)
+        return inverse_map(path, rs, frame_time, target, cam)
 
     return maps_of
 
