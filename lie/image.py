@@ -179,7 +179,7 @@ def _remap(
         word = jnp.where(valid, word, _pack(fill, n_channels))
         # The result is one word per pixel, split into its bytes by a bitcast (XLA cannot
         # fuse a bitcast into the blend, so the weights are computed once per pixel rather
-        # than once per channel: 1.7× faster). Byte c is bits 8c … 8c + 7 on the
+        # than once per channel: 1.4× less CPU time). Byte c is bits 8c … 8c + 7 on the
         # little-endian machines XLA runs on; the tests check the channel order.
         out = jax.lax.bitcast_convert_type(word, jnp.uint8)[..., :n_channels]
     else:
