@@ -117,9 +117,7 @@ def prepare_weights(weights: Any, batch_shape: tuple[int, ...], dtype, name: str
         # numpy, not jnp: an eager jnp.ones is a compiled program of its own (a first call
         # pays for its compilation); the means compile the arrays they are given anyway.
         return np.ones(batch_shape, np.dtype(dtype))
-    w = jnp.asarray(weights)
-    if w.dtype.kind not in "biuf":
-        raise ValueError(f"`{name}` must be real, got dtype {w.dtype}")
+    w = real_array(weights, name)
     if tuple(w.shape) != tuple(batch_shape):
         if w.ndim > len(batch_shape):
             raise ValueError(
@@ -219,14 +217,44 @@ def check_init(init: Any, q: Array, default: str = "quaternion") -> tuple[str, A
 
 
 def solver_tolerances(dtype, rtol: float | None, atol: float | None) -> tuple[float, float]:
-    """(rtol, atol), defaulting to ``lie.tolerance(dtype, "solve")``; refuses bad values."""
+    """(rtol, atol), defaulting to ``lie.tolerance(dtype, "solve")``; refuses bad values
+    (not a number, negative, NaN or infinite: an infinite tolerance would report any
+    first step as converged)."""
     tol = lie.tolerance(dtype, "solve")
     rtol = tol if rtol is None else rtol
     atol = tol if atol is None else atol
     for name, value in (("rtol", rtol), ("atol", atol)):
-        if not (isinstance(value, (int, float, np.floating, np.integer)) and value >= 0):
-            raise ValueError(f"`{name}` must be a non-negative number, got {value!r}")
+        if not (is_number(value) and 0 <= value < np.inf):
+            raise ValueError(f"`{name}` must be a finite non-negative number, got {value!r}")
     return float(rtol), float(atol)
+
+
+def is_number(value: Any) -> bool:
+    """True for a Python or numpy real scalar that is not a boolean (nor a string)."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    return isinstance(value, (int, float, np.floating, np.integer))
+
+
+def check_flag(value: Any, name: str) -> bool:
+    """`value` as a bool if it is one (Python or numpy): a string such as "no" is truthy."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"`{name}` must be True or False, got {value!r}")
+    return bool(value)
+
+
+def real_array(x: Any, name: str) -> Array:
+    """`x` as a JAX array if it holds real numbers (booleans count as 0/1 weights);
+    strings, None entries and other objects raise ValueError naming `name`."""
+    dtype = getattr(x, "dtype", None)
+    if dtype is None:
+        try:
+            dtype = np.asarray(x).dtype
+        except (TypeError, ValueError):  # ragged sequences
+            dtype = np.dtype(object)
+    if np.dtype(dtype).kind not in "biuf":
+        raise ValueError(f"`{name}` must hold real numbers, got {x!r} (dtype {dtype})")
+    return jnp.asarray(x)
 
 
 def check_positive_int(value: Any, name: str, minimum: int = 1) -> int:

@@ -10,6 +10,13 @@ lo_i): the hi difference of nearby samples is exact (Sterbenz), so differences k
 twice the dtype's precision whatever the span. Only the period of "wrap" rounds; a span
 whose rounding there exceeds `_F32_TIME_TOL` σ is refused with what to do instead.
 `time_geometry` and `gaussian_weights` give one block's weights (see `smooth._block`).
+
+Every comparison of a time difference with a length in seconds (the radius, the distance
+to a segment's end in "shrink", max_gap) allows the slack ε = `SLACK_STEPS` · Δ₊ + 2u
+(`time_slack`; Δ₊ the median positive time step, u the rounding unit of the largest given
+time): on a regular grid a radius of a whole number of steps (3σ for σ = k steps) is met
+by time differences that round either side of it, and the window must not depend on
+that last bit.
 """
 
 from __future__ import annotations
@@ -34,6 +41,9 @@ GAP_STEPS = 5.0
 _F32_TIME_TOL = 1e-3
 # Samples per chunk when counting the samples within the radius (bounded host memory).
 _CHUNK = 1 << 20
+# The slack of every comparison of a time difference with a length in seconds, as a
+# fraction of the median positive time step (see the module notes).
+SLACK_STEPS = 1e-3
 
 
 class TimeWindows(NamedTuple):
@@ -43,7 +53,8 @@ class TimeWindows(NamedTuple):
     times_lo: Array | None  # the same shape: offsets − hi ("lo"); None when hi is exact
     sigma: Array  # (2,) standard deviations in seconds: for rotations, for translations
     radius: Array  # (2,) half widths in seconds: for rotations, for translations
-    max_gap: Array  # () windows do not cross a time step longer than this
+    max_gap: Array  # () windows do not cross a time step longer than this (+ slack)
+    slack: Array  # () ε, seconds: the tolerance of every comparison with a length
 
 
 class Geometry(NamedTuple):
@@ -62,7 +73,9 @@ def time_geometry(tw: TimeWindows, mode: str, start: Any, length: int, h: int) -
 
     Beyond the ends the times continue at the mean step Δ = (t_{T−1} − t_0)/(T − 1), or
     periodically (period t_{T−1} − t_0 + Δ) for "wrap". In "shrink" and "truncate" the
-    ends of the sequence end a segment too.
+    ends of the sequence end a segment too, and in "nearest" and "wrap" when the mean
+    step is 0 (all times equal: no time beyond the ends to give the repeated samples).
+    A step is a gap when it exceeds max_gap + ε (`TimeWindows.slack`).
     """
     times, lo = tw.times, tw.times_lo
     lead, t_len = times.shape[:-1], times.shape[-1]
@@ -83,10 +96,13 @@ def time_geometry(tw: TimeWindows, mode: str, start: Any, length: int, h: int) -
         tau, tau_lo = tau + extra, None
     else:
         tau_lo = jnp.take_along_axis(lo, src, axis=-1) + extra
-    step_ok = _difference(tau, tau_lo, 1, 0) <= tw.max_gap
+    step_ok = _difference(tau, tau_lo, 1, 0) <= tw.max_gap + tw.slack
+    real = (g >= 0) & (g <= t_len - 1)
+    edge = real[..., 1:] != real[..., :-1]
     if mode in ("shrink", "truncate"):
-        real = (g >= 0) & (g <= t_len - 1)
-        step_ok = step_ok & (real[..., 1:] == real[..., :-1])
+        step_ok = step_ok & ~edge
+    else:  # the repeated samples would sit at the end's own time
+        step_ok = step_ok & ~(edge & ~(step > 0))
     cut = jnp.concatenate([jnp.ones_like(step_ok[..., :1]), ~step_ok], axis=-1)
     seg = jnp.cumsum(cut.astype(jnp.int32), axis=-1)
     to_end = jnp.full((*lead, length), jnp.inf, times.dtype)
@@ -128,9 +144,12 @@ def centred(x: Array, i: Any, h: int, length: int) -> Array:
     return jax.lax.dynamic_slice_in_dim(x, h + 1 + i, length, axis=x.ndim - 1)
 
 
-def gaussian_weights(geo: Geometry, sigma: Array, radius: Array, exclude_centre: bool):
+def gaussian_weights(
+    geo: Geometry, sigma: Array, radius: Array, slack: Array, exclude_centre: bool
+):
     """weight(i) → (*bt, L): exp(−(τ_{j+i} − τ_j)²/(2σ²)) for the taps of the same segment
-    within `radius` (and, for "shrink", within the distance to the segment's nearer end).
+    within `radius` (and, for "shrink", within the distance to the segment's nearer end),
+    plus the slack ε (`TimeWindows.slack`, passed as `slack`).
 
     With `exclude_centre` (leave-one-out windows) the centre tap gets 0 and the weights are
     divided by the nearer neighbour's, so that they never all underflow, even for σ much
@@ -140,7 +159,7 @@ def gaussian_weights(geo: Geometry, sigma: Array, radius: Array, exclude_centre:
     tau_c, seg_c = centred(geo.tau, 0, h, length), centred(geo.seg, 0, h, length)
     tau_lo = geo.tau_lo
     lo_c = None if tau_lo is None else centred(tau_lo, 0, h, length)
-    reach = jnp.minimum(radius, geo.to_end)
+    reach = jnp.minimum(radius, geo.to_end) + slack
 
     def d2_ok(i):
         d = centred(geo.tau, i, h, length) - tau_c
@@ -198,15 +217,28 @@ def mask_bad_time_window(tw: TimeWindows) -> tuple[TimeWindows, Array]:
 # The public arguments.
 
 
+def check_real(x: Any, name: str, pair: bool = True) -> None:
+    """Refuses what is not a real number (or, with `pair`, a pair of them): strings, None,
+    booleans, complex numbers, other shapes; traced values by their dtype and shape."""
+    dtype = getattr(x, "dtype", None)
+    try:
+        shape = tuple(np.shape(x))
+        if dtype is None:
+            dtype = np.asarray(x).dtype
+    except (TypeError, ValueError):  # ragged sequences and other objects
+        shape, dtype = (), np.dtype(object)
+    shape_ok = shape == () or (pair and shape == (2,))
+    if np.dtype(dtype).kind not in "iuf" or not shape_ok:
+        what = "a number or a pair (rotation, translation)" if pair else "a number"
+        raise ValueError(
+            f"`{name}` must be {what} in seconds, got {x!r} (shape {shape}, dtype {dtype})"
+        )
+
+
 def _pair(x: Any, name: str) -> Array:
     """A scalar or a pair (rotations, translations) as a (2,) float array."""
-    a = jnp.asarray(x)
-    if a.dtype.kind not in "biuf" or a.ndim > 1 or (a.ndim == 1 and a.shape[0] != 2):
-        raise ValueError(
-            f"`{name}` must be a number or a pair (rotation, translation), got shape "
-            f"{tuple(a.shape)} of dtype {a.dtype}"
-        )
-    return jnp.broadcast_to(a, (2,))
+    check_real(x, name)
+    return jnp.broadcast_to(jnp.asarray(x), (2,))
 
 
 def _one_value(x: Any) -> bool:
@@ -218,7 +250,9 @@ def _one_value(x: Any) -> bool:
 
 
 def check_seconds(x: Any, name: str, positive: bool = False) -> None:
-    """Concrete σ and radius must be finite and ≥ 0 (max_gap > 0, may be inf)."""
+    """σ and radius must be real numbers or pairs (max_gap a number); concrete ones finite
+    and ≥ 0 (max_gap > 0, may be inf)."""
+    check_real(x, name, pair=name != "max_gap")
     if not lie.checks.is_concrete(x):
         return
     v = np.asarray(x, np.float64)
@@ -239,6 +273,9 @@ def host_offsets(times: Any, t_len: int) -> tuple[np.ndarray, float]:
             ns = np.asarray(times.stamps_ns, np.int64)[None]
             return (ns - ns[:, :1]).astype(np.float64) * 1e-9, float(times.timestamps[0])
         times = times.timestamps
+    kind = np.asarray(times).dtype.kind
+    if kind not in "iuf":
+        raise ValueError(f"`times` must be real numbers (seconds), got dtype kind {kind!r}")
     tn = np.asarray(times, np.float64).reshape(-1, t_len)
     if not np.all(np.isfinite(tn)):
         i = np.unravel_index(int(np.argmin(np.isfinite(tn))), np.shape(times))
@@ -252,6 +289,47 @@ def host_offsets(times: Any, t_len: int) -> tuple[np.ndarray, float]:
             f"({tn[r, k + 1]!r}) is before time {k} ({tn[r, k]!r})"
         )
     return offsets, float(tn[0, 0])
+
+
+def median_step(offsets: np.ndarray) -> float:
+    """The median of the positive time steps of host `offsets` (rows, T); 0.0 when every
+    time is equal (equal times are repeated samples, not steps)."""
+    steps = np.diff(offsets, axis=-1)
+    positive = steps[steps > 0]
+    return float(np.median(positive)) if positive.size else 0.0
+
+
+def input_unit(times: Any) -> float:
+    """u: the spacing of the largest |time| of concrete `times` in their own float dtype
+    (their rounding); 0 for integer times and a `Trajectory`'s exact ns stamps."""
+    values = times
+    if isinstance(times, Trajectory):
+        values = None if times.stamps_ns is not None else times.timestamps
+    if values is None:
+        return 0.0
+    a = np.asarray(values)
+    if a.dtype.kind != "f" or not a.size:
+        return 0.0
+    return float(np.spacing(np.max(np.abs(a)).astype(a.dtype)))
+
+
+def time_slack(times: Any, offsets: np.ndarray) -> float:
+    """ε = `SLACK_STEPS` · Δ₊ + 2u of concrete `times` (module notes): Δ₊ the median
+    positive step of their `offsets` (rows, T), u = `input_unit(times)`."""
+    return SLACK_STEPS * median_step(offsets) + 2.0 * input_unit(times)
+
+
+def _traced_slack(times: Array) -> Array:
+    """`time_slack` of traced `times` (*b, T), computed in the program."""
+    times = jnp.asarray(times)
+    if times.dtype.kind != "f":
+        times = times.astype(lie.checks.default_float(None))
+    steps = jnp.diff(times, axis=-1)
+    median = jnp.nanmedian(jnp.where(steps > 0, steps, jnp.nan))
+    median = jnp.where(jnp.isfinite(median), median, jnp.zeros_like(median))
+    unit = jnp.spacing(jnp.max(jnp.abs(times)))
+    unit = jnp.where(jnp.isfinite(unit), unit, jnp.zeros_like(unit))
+    return SLACK_STEPS * median + 2.0 * unit
 
 
 def split_offsets(
@@ -293,16 +371,20 @@ def split_offsets(
     return hi, lo
 
 
-def _half_width(offsets: np.ndarray, radius: float, mode: str) -> int:
-    """The most samples within `radius` seconds on one side of any sample (rows of
-    `offsets`), counting the samples beyond the ends for "nearest" and "wrap"."""
+def _half_width(offsets: np.ndarray, radius: float, mode: str, unit: float = 0.0) -> int:
+    """The most samples within `radius` + 2ε seconds on one side of any sample (rows of
+    `offsets`), counting the samples beyond the ends for "nearest" and "wrap" (none where
+    all times are equal: see `time_geometry`). ε = `SLACK_STEPS` · Δ₊ + 2 `unit` is the
+    windows' slack (`time_slack`); twice it, so that this count on the host never misses
+    a tap that the program's comparison (rounded differently) takes."""
+    radius = radius + 2.0 * (SLACK_STEPS * median_step(offsets) + 2.0 * unit)
     best = 0
     t_len = offsets.shape[-1]
     for row in offsets:
         step = (row[-1] - row[0]) / max(t_len - 1, 1)
         ext = row
         shift = 0
-        if mode == "wrap":
+        if mode == "wrap" and step > 0:
             period = row[-1] - row[0] + step
             ext = np.concatenate([row - period, row, row + period])
             shift = t_len
@@ -339,7 +421,7 @@ def time_windows(
         )
     values = times.timestamps if isinstance(times, Trajectory) else times
     kind = np.dtype(getattr(values, "dtype", None) or np.asarray(values).dtype).kind
-    if kind not in "biuf":
+    if kind not in "iuf":
         raise ValueError(f"`times` must be real numbers (seconds), got dtype kind {kind!r}")
     check_seconds(sigma, "sigma")
     sig = _pair(sigma, "sigma")
@@ -349,16 +431,19 @@ def time_windows(
     if max_gap is not None:
         check_seconds(max_gap, "max_gap", positive=True)
     float_dtype = jnp.dtype(dtype)  # the poses' (float) dtype: the same whatever x64 says
+    slack: Any
     if isinstance(times, Trajectory) or lie.checks.is_concrete(times):
         offsets, t0 = host_offsets(times, t_len)
         hi, lo = split_offsets(offsets, t0, sigma, float_dtype, mode)
+        slack = time_slack(times, offsets)
         if max_gap is None:
-            median = float(np.median(np.diff(offsets, axis=-1))) if t_len > 1 else 0.0
+            median = median_step(offsets)
             max_gap = GAP_STEPS * median if median > 0 else np.inf
         if half_width is None:
             if not lie.checks.is_concrete(rad):
                 raise ValueError("a traced `sigma` or `radius` needs `half_width` (samples)")
-            half_width = _half_width(offsets, float(np.max(np.asarray(rad))), mode)
+            reach = float(np.max(np.asarray(rad)))
+            half_width = _half_width(offsets, reach, mode, input_unit(times))
         t_arr = jnp.asarray(hi.reshape(shape), float_dtype)
         t_lo = None if lo is None else jnp.asarray(lo.reshape(shape), float_dtype)
     else:
@@ -370,6 +455,7 @@ def time_windows(
             )
         t_arr = jnp.asarray(times).astype(float_dtype)
         t_lo = None
+        slack = _traced_slack(times)
     h = check_positive_int(half_width, "half_width", minimum=0)
     tw = TimeWindows(
         t_arr,
@@ -377,6 +463,7 @@ def time_windows(
         sig.astype(float_dtype),
         rad.astype(float_dtype),
         jnp.asarray(max_gap, float_dtype),
+        jnp.asarray(slack, float_dtype),
     )
     shared = _one_value(sigma) and (radius is None or _one_value(radius))
     return tw, h, shared

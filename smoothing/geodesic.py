@@ -38,7 +38,9 @@ from lie import quaternion as quat
 from lie.compilation import jit
 
 from ._input import (
+    check_flag,
     finish,
+    is_number,
     mask_bad_weights,
     nan_where,
     prepare_iterative,
@@ -360,6 +362,8 @@ def geodesic_mean(
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
+    throw, structured = check_flag(throw, "throw"), check_flag(structured, "structured")
+    return_info = check_flag(return_info, "return_info")
     p = prepare_iterative(R, weights, init, max_steps, rtol, atol, default_init="quaternion")
     if solver is not None or adjoint is not None:
         import optimistix as optx  # here, not at `import smoothing` (see the top)
@@ -445,8 +449,9 @@ def manton_mean(
     Returns:
         An `SO3` (or `SE3`) of batch shape (*b,); with ``return_info`` a pair (mean, info).
     """
-    if tol is not None and not (isinstance(tol, (int, float, np.floating)) and tol > 0):
-        raise ValueError(f"`tol` must be a positive number, got {tol!r}")
+    if tol is not None and not (is_number(tol) and 0 < tol < np.inf):
+        raise ValueError(f"`tol` must be a finite positive number, got {tol!r}")
+    return_info = check_flag(return_info, "return_info")
     p = prepare_iterative(R, weights, init, max_steps, tol, tol, min_steps=0)
     mean, t_mean, info = _manton_kernel(p.q, p.w, p.t, p.q_init, (p.init_mode, p.max_steps, p.atol))
     return finish(p.cls, mean, t_mean, info, return_info)

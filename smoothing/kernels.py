@@ -11,7 +11,17 @@ from jaxtyping import Array, Float
 
 import lie
 
+from ._input import is_number
+
 __all__ = ["binomial_kernel", "gaussian_kernel"]
+
+
+def _float_dtype(dtype: Any) -> Any:
+    """The result's dtype: jax's default float, or the given one if it is a float."""
+    out = lie.checks.default_float(dtype)
+    if out.kind != "f":
+        raise ValueError(f"`dtype` must be a float dtype, got {dtype!r}")
+    return out
 
 
 def binomial_kernel(n: int, dtype: Any = None) -> Float[Array, " n"]:
@@ -29,7 +39,7 @@ def binomial_kernel(n: int, dtype: Any = None) -> Float[Array, " n"]:
         An array of shape (n,).
 
     Raises:
-        ValueError: if `n` is not an odd positive integer.
+        ValueError: if `n` is not an odd positive integer, or `dtype` not a float dtype.
     """
     if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)):
         raise ValueError(f"`n` must be an odd positive integer, got {n!r}")
@@ -38,7 +48,7 @@ def binomial_kernel(n: int, dtype: Any = None) -> Float[Array, " n"]:
     n = int(n)
     scale = 2 ** (n - 1)
     taps = np.array([math.comb(n - 1, k) / scale for k in range(n)], dtype=np.float64)
-    return jnp.asarray(taps / taps.sum(), dtype=lie.checks.default_float(dtype))
+    return jnp.asarray(taps / taps.sum(), dtype=_float_dtype(dtype))
 
 
 def gaussian_kernel(
@@ -55,11 +65,15 @@ def gaussian_kernel(
         An array of shape (2·radius + 1,).
 
     Raises:
-        ValueError: if `sigma` ≤ 0 or `radius` is negative or not an integer.
+        ValueError: if `sigma` is not a positive finite number (a string, a boolean, an
+            array of more than one value, ≤ 0, NaN or inf), `radius` is negative or not an
+            integer, or `dtype` is not a float dtype.
     """
+    if np.ndim(sigma) == 0 and np.dtype(getattr(sigma, "dtype", object)).kind in "iuf":
+        sigma = float(sigma)  # a 0-d numpy or JAX array
+    if not (is_number(sigma) and 0 < sigma < math.inf):
+        raise ValueError(f"`sigma` must be a positive finite number (samples), got {sigma!r}")
     sigma = float(sigma)
-    if not sigma > 0 or not math.isfinite(sigma):
-        raise ValueError(f"`sigma` must be positive and finite, got {sigma!r}")
     if radius is None:
         radius = math.ceil(3.0 * sigma)
     if isinstance(radius, (bool, np.bool_)) or not isinstance(radius, (int, np.integer)):
@@ -68,4 +82,4 @@ def gaussian_kernel(
         raise ValueError(f"`radius` must be a non-negative integer, got {radius!r}")
     j = np.arange(-int(radius), int(radius) + 1, dtype=np.float64)
     taps = np.exp(-0.5 * (j / sigma) ** 2)
-    return jnp.asarray(taps / taps.sum(), dtype=lie.checks.default_float(dtype))
+    return jnp.asarray(taps / taps.sum(), dtype=_float_dtype(dtype))

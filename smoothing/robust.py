@@ -103,8 +103,10 @@ def _robust_kernel(q, w, t, q_init, threshold, is_l1, cfg):
 
 def _check_threshold(threshold: Any, dtype) -> Array:
     """The Huber threshold as a scalar array; a concrete non-positive one raises."""
-    c = jnp.asarray(threshold)
-    if c.ndim != 0 or c.dtype.kind not in "biuf":
+    if isinstance(threshold, (bool, np.bool_)):
+        raise ValueError(f"`threshold` must be a real scalar, got {threshold!r}")
+    c = _input.real_array(threshold, "threshold")
+    if c.ndim != 0 or c.dtype.kind not in "iuf":
         raise ValueError(f"`threshold` must be a real scalar, got {threshold!r}")
     if lie.checks.is_concrete(threshold):
         value = float(np.asarray(threshold))
@@ -167,6 +169,8 @@ def robust_mean(
     """
     if loss not in _LOSSES:
         raise ValueError(f"`loss` must be one of {_LOSSES}, got {loss!r}")
+    throw = _input.check_flag(throw, "throw")
+    return_info = _input.check_flag(return_info, "return_info")
     p = _input.prepare_iterative(R, weights, init, max_steps, rtol, atol)
     c = _check_threshold(threshold, p.q.dtype) if loss == "huber" else jnp.ones((), p.q.dtype)
     is_l1 = jnp.asarray(loss == "l1")  # traced: both losses share one compiled program

@@ -174,7 +174,18 @@ def _candidates(candidates: Any, median_dt: float) -> np.ndarray:
         if not median_dt > 0:
             return np.zeros(1)
         return np.concatenate([[0.0], median_dt * _STEPS])
-    c = np.asarray(candidates, np.float64).reshape(-1)
+    if not lie.checks.is_concrete(candidates):
+        raise ValueError("`candidates` must be concrete: select_sigma returns Python numbers")
+    try:
+        raw = np.asarray(candidates)
+    except (TypeError, ValueError):  # ragged sequences
+        raw = np.asarray(None)
+    if raw.dtype.kind not in "iuf" or raw.ndim > 1:
+        raise ValueError(
+            f"`candidates` must be a 1-D array of seconds, got {candidates!r} (shape "
+            f"{raw.shape}, dtype {raw.dtype})"
+        )
+    c = raw.astype(np.float64).reshape(-1)
     if c.size == 0 or not np.all(np.isfinite(c)) or np.any(c < 0):
         raise ValueError(f"`candidates` must be finite, non-negative seconds, got {candidates!r}")
     return np.unique(np.concatenate([[0.0], c]))
@@ -238,8 +249,11 @@ def select_sigma(
             i = tuple(int(k) for k in np.argwhere(bad)[0])
             raise ValueError(f"`trajectory` has a non-finite {part} at index {i}")
     batch = tuple(q.shape[:-1])
-    if len(batch) == 0 or batch[-1] < 2:
-        raise ValueError(f"`trajectory` needs at least 2 samples along time, got batch {batch}")
+    if len(batch) == 0 or batch[-1] < 3:
+        raise ValueError(
+            f"`trajectory` needs at least 3 samples along time (the noise estimate takes "
+            f"each sample with its two neighbours), got batch {batch}"
+        )
     t_len = batch[-1]
     shape = (t_len,) if isinstance(times, Trajectory) else tuple(np.shape(times))
     if len(shape) == 0 or shape[-1] != t_len or (len(shape) > 1 and shape != batch):
@@ -251,12 +265,16 @@ def select_sigma(
         raise ValueError("`times` must be concrete: select_sigma returns Python numbers")
     offsets, t0 = _time.host_offsets(times, t_len)
     steps = np.diff(offsets, axis=-1)
-    median_dt = float(np.median(steps))
+    # The median of the positive steps: repeated timestamps are samples, not steps.
+    median_dt = _time.median_step(offsets)
+    if not median_dt > 0:
+        raise ValueError("`times` are all equal: there is no time step to choose σ in")
     if max_gap is None:
-        max_gap = _time.GAP_STEPS * median_dt if median_dt > 0 else float("inf")
+        max_gap = _time.GAP_STEPS * median_dt
     else:
         _time.check_seconds(max_gap, "max_gap", positive=True)
         max_gap = float(max_gap)
+    slack = _time.time_slack(times, offsets)
     cand = _candidates(candidates, median_dt)
     positive = cand[cand > 0]
     smallest = float(positive[0]) if positive.size else 0.0
@@ -264,7 +282,7 @@ def select_sigma(
     # Reach of the largest window; an infinite max_gap (all times equal) reaches nothing
     # more than the candidates' radius.
     reach = max(3.0 * float(cand[-1]), max_gap if np.isfinite(max_gap) else 0.0)
-    near = steps <= max_gap
+    near = steps <= max_gap + slack  # as the windows compare (smoothing._time)
     pad = np.zeros((steps.shape[0], 1), bool)
     valid = np.concatenate([near, pad], -1) | np.concatenate([pad, near], -1)
     rows = offsets.shape[0]
@@ -293,6 +311,17 @@ def select_sigma(
     span_ok = (offsets[..., 2:] - offsets[..., :-2]) > 0
     inner = near[..., 1:] & near[..., :-1] & span_ok
     inner_b = np.broadcast_to(inner.reshape((*shape[:-1], t_len - 2)), (*batch[:-1], t_len - 2))
+    if not np.any(valid_b):
+        raise ValueError(
+            f"no sample has a neighbour within `max_gap` = {max_gap!r} s: nothing to score "
+            "(give a longer max_gap)"
+        )
+    if not np.any(inner_b):
+        raise ValueError(
+            f"no sample has both neighbours within `max_gap` = {max_gap!r} s (at distinct "
+            "times): the noise, and so the score of σ = 0, cannot be estimated (give a "
+            "longer max_gap, or at least 3 samples)"
+        )
     rot, trans, nu_r, nu_t = _scores(
         q, t, tw, np.asarray(cand[1:], tw.times.dtype), valid_b, inner_b, cfg
     )

@@ -51,9 +51,11 @@ from lie.io import Trajectory
 
 from ._input import (
     build_group,
+    check_flag,
     check_group_values,
     check_positive_int,
     nan_where,
+    real_array,
     report_if,
     rescale,
     split_group,
@@ -101,7 +103,7 @@ class _Config(NamedTuple):
 
 def _check_kernel(kernel, dtype):
     """The kernel as a (K,) array of `dtype`, after the eager shape and value checks."""
-    k = jnp.asarray(kernel)
+    k = real_array(kernel, "kernel")
     if k.ndim != 1:
         raise ValueError(f"`kernel` must be 1-D, got shape {tuple(k.shape)}")
     if k.shape[0] % 2 == 0:
@@ -345,10 +347,10 @@ def _run(q, t, spec, cfg: _Config):
             w = _sample_weights(spec, cfg.mode, start, length, t_len, cfg.exclude_centre)
             return _Weights(w, w)
         geo = time_geometry(spec, cfg.mode, start, length, cfg.h)
-        wr = gaussian_weights(geo, spec.sigma[0], spec.radius[0], cfg.exclude_centre)
+        wr = gaussian_weights(geo, spec.sigma[0], spec.radius[0], spec.slack, cfg.exclude_centre)
         if t is None or cfg.shared_sigma:
             return _Weights(wr, wr)
-        wt = gaussian_weights(geo, spec.sigma[1], spec.radius[1], cfg.exclude_centre)
+        wt = gaussian_weights(geo, spec.sigma[1], spec.radius[1], spec.slack, cfg.exclude_centre)
         return _Weights(wr, wt)
 
     def block(start):
@@ -494,6 +496,7 @@ def smooth(
         raise ValueError(f"`method` must be one of {_METHODS}, got {method!r}")
     if mode not in _MODES:
         raise ValueError(f"`mode` must be one of {_MODES}, got {mode!r}")
+    return_info = check_flag(return_info, "return_info")
     if (kwargs or return_info) and method in ("quaternion", "chordal"):
         extra = sorted(kwargs) + (["return_info"] if return_info else [])
         raise ValueError(f"method {method!r} takes no extra arguments, got {extra}")
