@@ -130,6 +130,9 @@ def test_batched_cameras_vmap_jit():
     assert cam.matrix().shape == (3, 3, 3) and cam.inverse_matrix().shape == (3, 3, 3)
     # a camera batch against one point broadcasts; an incompatible batch is named
     assert cam.project(p[0]).shape == (3, 2)
+    two = cam.project(jnp.stack([p, 2 * p]))  # points (2, 3, 3) against cameras (3,)
+    np.testing.assert_allclose(np.asarray(two), np.stack([np.asarray(direct)] * 2), rtol=1e-14)
+    assert cam.zoomed(jnp.asarray([1.0, 2.0, 3.0])).fx.tolist() == [500.0, 1200.0, 2100.0]
     with pytest.raises(ValueError, match="points"):
         cam.project(jnp.zeros((2, 3)))
 
@@ -194,6 +197,11 @@ def test_refusals():
     )(Ks)
     assert np.isfinite(np.asarray(out[0])).all() and np.isnan(np.asarray(out[1])).all()
     cam = _camera(np.float64)
+    # a half turn puts the image behind the target camera: NaN, not a mirrored pixel
+    half_turn = rotation_homography(
+        lie.SO3.exp(jnp.asarray([0.0, np.pi, 0.0])), lie.SO3.identity(), cam
+    )
+    assert np.isnan(np.asarray(apply_homography(half_turn, jnp.asarray([400.0, 300.0])))).all()
     with pytest.raises(ValueError, match="`frames`"):
         cam.check_image(np.zeros((2, 600, 801, 3), np.uint8), "frames")
     assert cam.check_image(np.zeros((2, 600, 800, 3), np.uint8)) is not None
