@@ -83,7 +83,7 @@ def _setup():
     return cam, R_from, R_to, maps_of
 
 
-def _rolling_shutter_maps(cam, R_from):
+def _rolling_shutter_maps(cam):
     """A function (rotation) → maps from `splines.rolling_shutter.inverse_map`, or None
     when that function is not there (or its call does not fit what is tried here)."""
     try:
@@ -160,74 +160,27 @@ def measure(quick: bool) -> list[dict]:
             lie_w,
             {"OpenCV remap": cv_w},
             **{
-                "CPU time lietraj / OpenCV": f"{lie_c * 1e3:.3g} / {cv_c * 1e3:.3g} ms "
-                f"({lie_c / cv_c:.2f})",
+                "CPU time": f"{lie_c * 1e3:.3g} ms (OpenCV {cv_c * 1e3:.3g} ms, "
+                f"ratio {lie_c / cv_c:.2f})",
                 "frames/s": f"{1 / lie_w:.0f}",
                 "max |Δ| inside": f"{worst} level",
             },
         )
     ]
-    (m_w, m_c), (f_w, f_c) = _calls(
-        [
-            lambda: jax.block_until_ready(maps_kernel(R_from, R_to)),
-            lambda: jax.block_until_ready(fused(image, R_from, R_to)),
-        ],
-        n,
-    )
-    rows.append(
-        row(
-            TABLE,
-            "maps (global shutter, rotation homography)",
-            size,
-            m_w,
-            **{"CPU time lietraj / OpenCV": f"{m_c * 1e3:.3g} ms", "frames/s": f"{1 / m_w:.0f}"},
-        )
-    )
-    rows.append(
-        row(
-            TABLE,
-            "maps + warp (global shutter), one program",
-            size,
-            f_w,
-            **{"CPU time lietraj / OpenCV": f"{f_c * 1e3:.3g} ms", "frames/s": f"{1 / f_w:.0f}"},
-        )
-    )
-    rs_maps = _rolling_shutter_maps(cam, R_from)
+    timed = [
+        ("maps (global shutter, rotation homography)", lambda: maps_kernel(R_from, R_to)),
+        ("maps + warp (global shutter), one program", lambda: fused(image, R_from, R_to)),
+    ]
+    rs_maps = _rolling_shutter_maps(cam)
     if rs_maps is not None:
-        rs_kernel = rs_maps
-        rs_map = rs_kernel()
-        (r_w, r_c), (rw_w, rw_c) = _calls(
-            [
-                lambda: jax.block_until_ready(rs_kernel()),
-                lambda: jax.block_until_ready(lie.image.remap(image, rs_kernel())),
-            ],
-            n,
-        )
-        del rs_map
-        rows.append(
-            row(
-                TABLE,
-                "maps (rolling shutter, inverse_map)",
-                size,
-                r_w,
-                **{
-                    "CPU time lietraj / OpenCV": f"{r_c * 1e3:.3g} ms",
-                    "frames/s": f"{1 / r_w:.0f}",
-                },
-            )
-        )
-        rows.append(
-            row(
-                TABLE,
-                "maps + warp (rolling shutter)",
-                size,
-                rw_w,
-                **{
-                    "CPU time lietraj / OpenCV": f"{rw_c * 1e3:.3g} ms",
-                    "frames/s": f"{1 / rw_w:.0f}",
-                },
-            )
-        )
+        timed += [
+            ("maps (rolling shutter, inverse_map)", rs_maps),
+            ("maps + warp (rolling shutter)", lambda: lie.image.remap(image, rs_maps())),
+        ]
+    results = _calls([lambda f=f: jax.block_until_ready(f()) for _, f in timed], n)
+    for (op, _), (wall, cpu) in zip(timed, results, strict=True):
+        extra = {"CPU time": f"{cpu * 1e3:.3g} ms", "frames/s": f"{1 / wall:.0f}"}
+        rows.append(row(TABLE, op, size, wall, **extra))
     return rows
 
 
