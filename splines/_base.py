@@ -253,7 +253,7 @@ class AbstractSpline(eqx.Module):
             out_shape = batch
             rows, width = math.prod(batch), 1
         else:
-            lead = lie.checks.broadcast_batch("spline", batch, "t[..., 0]", s.shape[:-1])
+            lead = _time_batch(batch, tuple(s.shape))
             out_shape = (*lead, s.shape[-1])
             rows, width = math.prod(lead), s.shape[-1]
         s2 = jnp.broadcast_to(s, out_shape).reshape(rows, width)
@@ -384,6 +384,20 @@ class AbstractSpline(eqx.Module):
         """
         self._check_linear()
         return self._evaluate(t, 2, linear=True)[0]
+
+
+def _time_batch(batch: tuple[int, ...], shape: tuple[int, ...]) -> tuple[int, ...]:
+    """The leading axes of evaluation times of `shape` broadcast against the spline's
+    `batch`, or a `ValueError` naming `t`, its shape and the batch shape."""
+    try:
+        return tuple(np.broadcast_shapes(batch, shape[:-1]))
+    except ValueError:
+        fits = "(" + ", ".join([*map(str, batch), "T"]) + ")"
+        raise ValueError(
+            f"`t` of shape {shape} does not fit the spline's batch shape {batch}: the last "
+            f"axis of `t` is time and its leading axes {shape[:-1]} must broadcast against "
+            f"{batch} (pass t of shape (T,), {fits} or a scalar)"
+        ) from None
 
 
 def _evaluate_points(

@@ -8,6 +8,8 @@ values and name the first bad index; traced ones are checked only with validatio
 
 from __future__ import annotations
 
+import numbers
+import sys
 from typing import Any
 
 import jax
@@ -20,12 +22,17 @@ import lie
 __all__ = [
     "EXTRAPOLATE",
     "SPACING_RTOL",
+    "TOL_MAX",
     "check_extrapolate",
     "check_keys",
+    "check_max_steps",
+    "check_solver",
+    "check_tol",
     "check_vector",
     "key_times",
     "prepare_keys",
     "reference_time",
+    "refuse_trajectory",
     "segment_table",
 ]
 
@@ -36,6 +43,12 @@ EXTRAPOLATE = ("nan", "clamp", "extrapolate")
 #: keys' dtype (0.1 %: in float32, 100 Hz keys over a hundred seconds fit, over a thousand
 #: do not).
 SPACING_RTOL = 1e-3
+
+#: The loosest Newton tolerance accepted (`check_tol`): the update relative to each key's
+#: velocity scale. Above it the solve may stop while its local sweeps still run (they stop
+#: below 1e-2, `splines._park_ravani_solve`), a step or two from the root: at tol = 0.5 the
+#: angular acceleration of a converged spline jumped by 5 % of its size at the keys.
+TOL_MAX = 1e-2
 
 
 # ---------------------------------------------------------------------------------------
@@ -70,11 +83,98 @@ def check_keys(keys: Any, name: str, groups: tuple[type, ...] = (lie.SO3,), leas
 
 
 def check_vector(x: Any, name: str, batch: tuple[int, ...], dtype) -> Array:
-    """A vector argument of shape (3,) or (*batch, 3), broadcast to (*batch, 3)."""
+    """A vector argument of shape (3,) or (*batch, 3), broadcast to (*batch, 3); concrete
+    values must be finite (a `ValueError` naming the argument and the index)."""
+    refuse_trajectory(x, name)
     v = lie.checks.as_float_array(x, name, (3,)).astype(dtype)
     if v.shape != (3,) and v.shape != (*batch, 3):
         raise ValueError(f"`{name}` must have shape (3,) or {(*batch, 3)}, got {tuple(v.shape)}")
+    if lie.checks.is_concrete(v):
+        a = np.asarray(v)
+        if not np.all(np.isfinite(a)):
+            k = np.unravel_index(int(np.argmax(~np.isfinite(a))), a.shape)
+            raise ValueError(f"`{name}` must be finite: {name}{_at(k)} = {float(a[k])!r}")
     return lie.checks.check_finite(jnp.broadcast_to(v, (*batch, 3)), name)
+
+
+def _real_scalar(x: Any) -> bool:
+    """A concrete real number: a Python or numpy real (not bool), or a 0-d real array."""
+    if isinstance(x, (bool, np.bool_)):
+        return False
+    if isinstance(x, numbers.Real):
+        return True
+    return (
+        lie.checks.is_concrete(x)
+        and hasattr(x, "dtype")
+        and np.ndim(x) == 0
+        and np.asarray(x).dtype.kind in "fiu"
+    )
+
+
+def check_tol(tol: Any, dtype, name: str = "tol") -> float:
+    """A Newton tolerance: None (``lie.tolerance(dtype, "newton")``) or a real number in
+    (0, `TOL_MAX`], as a Python float (it is static: a traced tolerance is refused)."""
+    if tol is None:
+        return lie.tolerance(dtype, "newton")
+    if _real_scalar(tol):
+        v = float(tol)
+        if 0.0 < v <= TOL_MAX:
+            return v
+    default = lie.tolerance(dtype, "newton")
+    raise ValueError(
+        f"`{name}` must be a number in (0, {TOL_MAX:g}] (the Newton update relative to each "
+        f"key's velocity scale; default {default:g} for {jnp.dtype(dtype).name}), got {tol!r}: "
+        "a looser stop reports converged on a spline that is not C², and a tolerance that is "
+        "not positive cannot be met"
+    )
+
+
+def check_max_steps(max_steps: Any, name: str = "max_steps") -> int:
+    """An iteration limit: a positive Python or numpy integer (not bool), as an int."""
+    if isinstance(max_steps, (bool, np.bool_)) or not isinstance(max_steps, numbers.Integral):
+        raise ValueError(f"`{name}` must be a positive integer, got {max_steps!r}")
+    if int(max_steps) < 1:
+        raise ValueError(f"`{name}` must be a positive integer, got {max_steps!r}")
+    return int(max_steps)
+
+
+def check_solver(solver: Any, kind: str = "root") -> Any:
+    """None, or an optimistix solver of `kind`: ``"root"`` (an `AbstractRootFinder`) or
+    ``"least_squares"`` (an `AbstractLeastSquaresSolver` or `AbstractMinimiser`)."""
+    if solver is None:
+        return None
+    import optimistix as optx  # here: `import splines` does not import optimistix
+
+    if kind == "root":
+        ok, what = isinstance(solver, optx.AbstractRootFinder), "root finder"
+        example = "optimistix.Newton(rtol=1e-8, atol=1e-8)"
+    else:
+        types = (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)
+        ok, what = isinstance(solver, types), "least-squares solver or minimiser"
+        example = "optimistix.LevenbergMarquardt(rtol=1e-9, atol=1e-9)"
+    if not ok:
+        raise ValueError(
+            f"`solver` must be None or an optimistix {what} (e.g. {example}), got "
+            f"{type(solver).__name__}"
+        )
+    return solver
+
+
+def refuse_trajectory(x: Any, name: str) -> None:
+    """A `lie.trajectory.Trajectory` passed where arrays or groups are expected: a
+    `ValueError` naming the argument and saying what to pass."""
+    # Without `lie.trajectory` imported nothing is a Trajectory (and it stays unimported).
+    module = sys.modules.get("lie.trajectory")
+    if module is not None and isinstance(x, module.Trajectory):
+        if name in ("rotations", "poses", "control"):
+            raise ValueError(
+                f"`{name}` is a Trajectory: pass its poses, traj.poses (an SE3; "
+                "traj.poses.rotation for the rotations), with its times traj.timestamps"
+            )
+        raise ValueError(
+            f"`{name}` is a Trajectory: pass traj.timestamps (float64 seconds) as `{name}` "
+            "and traj.poses as the keys"
+        )
 
 
 def reference_time(first: float, span: float) -> float:
@@ -127,8 +227,14 @@ def key_times(times: Any, n: int, batch: tuple[int, ...], dtype, name: str = "ti
         (t_ref, offsets): a Python float and an array of `dtype`.
     """
     shapes = f"({n},) or {(*batch, n)}"
+    refuse_trajectory(times, name)
     if lie.checks.is_concrete(times):
-        t = np.asarray(times)
+        try:
+            t = np.asarray(times)
+        except (TypeError, ValueError) as e:
+            raise ValueError(
+                f"`{name}` must be an array of times, got {type(times).__name__}: {e}"
+            ) from None
         if t.dtype.kind not in "fiu":
             raise ValueError(f"`{name}` must be real, got dtype {t.dtype}")
         t = t.astype(np.float64)
@@ -178,6 +284,8 @@ def prepare_keys(
         (extrapolate, t_ref, offsets): see `check_extrapolate` and `key_times`.
     """
     policy = check_extrapolate(extrapolate)
+    refuse_trajectory(times, "times")
+    refuse_trajectory(rotations, "rotations")
     check_keys(rotations, "rotations", groups)
     shape = rotations.batch_shape
     t_ref, knots = key_times(times, shape[-1], shape[:-1], rotations.dtype)

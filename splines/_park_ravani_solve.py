@@ -13,8 +13,8 @@ F is quadratic in ω with a block-tridiagonal Jacobian. This module holds:
   (`_local_solve`: every row solved for its own key, a cubic per key in closed form),
   with the merit along the step a quartic in the step length minimised on a grid;
 - the optimistix path (`_optimistix`), for any optimistix root finder on the same F;
-- `knot_velocities`, the solve with reverse-mode derivatives from the implicit function
-  theorem (a `custom_vjp`: one transposed block solve).
+- `knot_velocities`, the solve with derivatives from the implicit function theorem (a
+  `custom_jvp` whose tangent is one block solve, transposed for reverse mode).
 """
 
 from __future__ import annotations
@@ -411,10 +411,8 @@ def _optimistix(sys: _System, tol: float, max_steps: int, solver):
     return w, sol.stats["num_steps"], ok, worst
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
-def knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
-    """Knot velocities ω solving F(ω) = 0, x = J_r(r)⁻¹ ω[1:] (for the Hermite coefficients,
-    from the solve's J_r⁻¹) and (steps, converged, worst key)."""
+def _solve(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
+    """The solve of `knot_velocities` (its primal)."""
     sys = _system(r, h, ends)
     if solver is None:
         w, k, ok, worst = _newton(sys, tol, max_steps)
@@ -424,23 +422,45 @@ def knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_step
     return w, mv(sys.jr_inv, w[1:]), (k.astype(jnp.int32), ok, worst.astype(jnp.int32))
 
 
-def _knot_velocities_fwd(r, h, ends, tol, max_steps, solver):
-    out = knot_velocities(r, h, ends, tol, max_steps, solver)
-    return out, (r, h, ends, out[0])
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
+def knot_velocities(r: Array, h: Array, ends: Array | None, tol: float, max_steps: int, solver):
+    """Knot velocities ω solving F(ω) = 0, x = J_r(r)⁻¹ ω[1:] (for the Hermite coefficients,
+    from the solve's J_r⁻¹) and (steps, converged, worst key).
+
+    Derivatives (both modes) from the implicit function theorem: a `custom_jvp` whose
+    tangent is one block-tridiagonal solve, ω̇ = −(∂F/∂ω)⁻¹ (∂F/∂θ) θ̇, written as a
+    `jax.lax.custom_linear_solve` whose transpose is the transposed block solve, so that
+    reverse mode costs one transposed solve (as a `custom_vjp` would) and `jvp`/`jacfwd`
+    work too."""
+    return _solve(r, h, ends, tol, max_steps, solver)
 
 
-def _knot_velocities_bwd(tol, max_steps, solver, res, cotangents):
-    # Implicit function theorem at F(ω*, θ) = 0: solve (∂F/∂ω)ᵀ λ = ω̄, then
-    # θ̄ = −(∂F/∂θ)ᵀ λ (docs/design.md §4.4): one more block-tridiagonal solve.
-    r, h, ends, w = res
-    # x = J_r(r)⁻¹ ω[1:] contributes to ω̄ and r̄ directly.
-    _, vjp_x = jax.vjp(lambda r_, w_: kin.jr_inv_apply(r_, w_[1:]), r, w)
-    r_bar_x, w_bar_x = vjp_x(cotangents[1])
-    w_bar = cotangents[0] + w_bar_x
-    lam = block_solve(*transpose_blocks(*_jacobian(w, _system(r, h, ends))), w_bar)
-    _, vjp = jax.vjp(lambda r_, h_, e_: _residual(w, _system(r_, h_, e_)), r, h, ends)
-    r_bar, h_bar, e_bar = vjp(lam)
-    return r_bar_x - r_bar, -h_bar, None if e_bar is None else -e_bar
+def _block_matvec(lower: Array, diag: Array, upper: Array, v: Array) -> Array:
+    """The block-tridiagonal product: row k is lower[k] v[k−1] + diag[k] v[k] + upper[k] v[k+1]
+    (blocks (n, 3, 3), v (n, 3))."""
+    z = jnp.zeros_like(v[:1])
+    before = jnp.concatenate([z, v[:-1]])
+    after = jnp.concatenate([v[1:], z])
+    return mv(lower, before) + mv(diag, v) + mv(upper, after)
 
 
-knot_velocities.defvjp(_knot_velocities_fwd, _knot_velocities_bwd)
+@knot_velocities.defjvp
+def _knot_velocities_jvp(tol, max_steps, solver, primals, tangents):
+    # Implicit function theorem at F(ω*, θ) = 0: (∂F/∂ω) ω̇ = −(∂F/∂θ) θ̇ (docs/design.md
+    # §4.4): one more block-tridiagonal solve; its transpose (reverse mode) the transposed one.
+    r, h, ends = primals
+    out = _solve(r, h, ends, tol, max_steps, solver)
+    w = out[0]
+    _, f_dot = jax.jvp(lambda r_, h_, e_: _residual(w, _system(r_, h_, e_)), primals, tangents)
+    blocks = _jacobian(w, _system(r, h, ends))
+    blocks_t = transpose_blocks(*blocks)
+    w_dot = jax.lax.custom_linear_solve(
+        functools.partial(_block_matvec, *blocks),
+        -f_dot,
+        solve=lambda _, b: block_solve(*blocks, b),
+        transpose_solve=lambda _, b: block_solve(*blocks_t, b),
+    )
+    # x = J_r(r)⁻¹ ω[1:] depends on r directly too.
+    _, x_dot = jax.jvp(lambda r_, w_: kin.jr_inv_apply(r_, w_[1:]), (r, w), (tangents[0], w_dot))
+    info_dot = tuple(np.zeros(np.shape(v), jax.dtypes.float0) for v in out[2])
+    return out, (w_dot, x_dot, info_dot)

@@ -53,12 +53,14 @@ for a `BandedProblem`, returning an `LMSolution`.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from collections.abc import Callable
 from typing import Any, NamedTuple, Protocol
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
@@ -152,9 +154,12 @@ class BandedLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     settings may be traced values, so changing them does not recompile.
 
     Arguments:
-        rtol: relative decrease of the cost below which an accepted step ends the run.
-        atol: max-norm of a step below which the run ends (units of the step space).
-        initial_damping: μ at the start (relative to diag(JᵀJ)).
+        rtol: relative decrease of the cost below which an accepted step ends the run,
+            in [0, 1).
+        atol: max-norm of a step below which the run ends (units of the step space),
+            finite and ≥ 0.
+        initial_damping: μ at the start (relative to diag(JᵀJ)), finite and > 0.
+            Concrete settings out of range raise a `ValueError` naming them.
         retract: the problem's ``retract(y, step, args)`` (default `add_step`, y + step).
         progress: None, or called inside the loop with the `LMState` after each step
             (e.g. to emit a `jax.debug.callback`); it is part of the compiled program.
@@ -169,6 +174,14 @@ class BandedLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     progress: Callable[[LMState], None] | None = eqx.field(static=True, default=None)
     #: optimistix's interface asks for a norm; the step test is always in the max norm.
     norm: Callable[[Any], Scalar] = eqx.field(static=True, default=optx.max_norm)
+
+    def __check_init__(self) -> None:
+        """Concrete settings are checked (traced ones are taken as given): ``rtol`` in
+        [0, 1) (at 1 any accepted step would end the run as converged), ``atol`` ≥ 0 and
+        finite, ``initial_damping`` > 0 and finite."""
+        _check_setting("rtol", self.rtol, 0.0, 1.0, "a number in [0, 1)")
+        _check_setting("atol", self.atol, 0.0, np.inf, "a finite number ≥ 0")
+        _check_setting("initial_damping", self.initial_damping, None, np.inf, "a finite number > 0")
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags) -> LMState:
         """The state before the first step (which linearises at `y`)."""
@@ -273,6 +286,25 @@ class BandedLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         return state.best, aux, stats
 
 
+def _check_setting(name: str, value: Any, low: float | None, high: float, what: str) -> None:
+    """A concrete real setting with low ≤ value < high (low None: value > 0), or a
+    `ValueError` naming it; traced values pass."""
+    if isinstance(value, jax.core.Tracer):
+        return
+    ok = not isinstance(value, (bool, np.bool_))
+    if ok:
+        try:
+            a = np.asarray(value)
+            ok = a.ndim == 0 and a.dtype.kind in "fiu"
+        except (TypeError, ValueError):
+            ok = False
+    if ok:
+        v = float(a)
+        ok = (v > 0.0 if low is None else v >= low) and v < high
+    if not ok:
+        raise ValueError(f"`{name}` must be {what}, got {value!r}")
+
+
 def _damped_step(model: Linearisation, damping: Scalar) -> tuple[Array, Scalar]:
     """δ = −(JᵀJ + μD)⁻¹ Jᵀr and the decrease δᵀ(μDδ − Jᵀr) the linear model predicts."""
     d = model.diagonal
@@ -313,7 +345,18 @@ def least_squares(
 
     Returns:
         An `LMSolution`.
+
+    Raises:
+        ValueError: a concrete `max_steps` that is not a positive integer.
     """
+    if not isinstance(max_steps, jax.core.Tracer):
+        steps = max_steps
+        if isinstance(steps, jax.Array) and steps.ndim == 0 and steps.dtype.kind in "iu":
+            steps = int(steps)
+        if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, numbers.Integral):
+            raise ValueError(f"`max_steps` must be a positive integer, got {max_steps!r}")
+        if int(steps) < 1:
+            raise ValueError(f"`max_steps` must be a positive integer, got {max_steps!r}")
     solver = dataclasses.replace(solver, retract=problem.retract, progress=progress)
     sol: Any = optx.least_squares(
         problem.linearise,

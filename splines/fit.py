@@ -42,6 +42,7 @@ import lie
 from lie.compilation import kernel
 
 from . import _fit_problem as problem
+from ._keys import check_solver, refuse_trajectory
 from .bspline import CumulativeBSpline
 
 __all__ = ["FitInfo", "FitProgress", "fit_bspline"]
@@ -289,10 +290,22 @@ def fit_bspline(
         first time) and a `FitInfo` (solver steps, whether it converged, the final cost).
 
     Raises:
-        ValueError: a bad shape or value, naming the argument (and the first bad index).
+        ValueError: a bad shape or value, naming the argument (and the first bad index);
+            a `solver` that is not an optimistix least-squares solver or minimiser; `throw`
+            or `verbose` not a bool; a `callback` that is not callable.
         TypeError: traced inputs (fit_bspline runs on the host and cannot be traced).
     """
+    refuse_trajectory(times, "times")
+    refuse_trajectory(poses, "poses")
     t, q, p, dt, max_steps = _check_inputs(times, poses, knot_spacing, max_steps)
+    solver = check_solver(solver, "least_squares")
+    for name, flag in (("throw", throw), ("verbose", verbose)):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise ValueError(f"`{name}` must be True or False, got {flag!r}")
+    if callback is not None and not callable(callback):
+        raise ValueError(
+            f"`callback` must be None or a function of a FitProgress, got {callback!r}"
+        )
     sigma_r = _positive("rotation_sigma", rotation_sigma)
     sigma_p = _positive("translation_sigma", translation_sigma)
     weights = problem.Weights(dt, sigma_r, sigma_p, *_smoothness(smoothness))

@@ -55,7 +55,14 @@ from lie import quaternion as quat
 from lie.compilation import jit
 
 from ._base import AbstractKnotSpline, Segment
-from ._keys import check_vector, prepare_keys, segment_table
+from ._keys import (
+    check_max_steps,
+    check_solver,
+    check_tol,
+    check_vector,
+    prepare_keys,
+    segment_table,
+)
 from ._park_ravani_solve import knot_velocities
 
 __all__ = ["ParkRavani", "park_ravani_coefficients"]
@@ -144,9 +151,9 @@ def park_ravani_coefficients(
         ends: "recursive": (ω₀, ω̇₀), shape (*batch, 2, 3); "global": None (natural ends)
             or the clamped end velocities, shape (*batch, 2, 3).
         method: ``"global"`` or ``"recursive"``.
-        tol: global only; relative tolerance on the Newton update of the knot velocities
-            (default ``lie.tolerance(dtype, "newton")``).
-        max_steps: global only; the limit on Newton steps.
+        tol: global only; relative tolerance on the Newton update of the knot velocities,
+            in (0, 1e-2] (default ``lie.tolerance(dtype, "newton")``).
+        max_steps: global only; the limit on Newton steps, a positive integer.
         solver: global only; None (damped Newton) or an optimistix root finder.
 
     Returns:
@@ -157,9 +164,13 @@ def park_ravani_coefficients(
         converged).
     """
     batch, n = q.shape[:-2], q.shape[-2]
-    tol = lie.tolerance(q.dtype, "newton") if tol is None else float(tol)
+    tol = check_tol(tol, q.dtype)
     fn = functools.partial(
-        _one_sequence, method=method, tol=tol, max_steps=int(max_steps), solver=solver
+        _one_sequence,
+        method=method,
+        tol=tol,
+        max_steps=check_max_steps(max_steps),
+        solver=check_solver(solver),
     )
     if not batch:
         return fn(knots, q, ends)
@@ -193,11 +204,25 @@ def _refuse_non_finite(q: np.ndarray, name: str = "rotations") -> None:
 
 
 def _refuse_unconverged(
-    ok: np.ndarray, worst: np.ndarray, q: Array, max_steps: int, name: str = "rotations"
+    ok: np.ndarray,
+    worst: np.ndarray,
+    q: Array,
+    max_steps: int,
+    name: str = "rotations",
+    tol: float | None = None,
 ) -> None:
-    """Raises naming the key with the largest remaining update of a failed global solve."""
+    """Raises naming the key with the largest remaining update of a failed global solve
+    (or, for a `tol` below the dtype's default, saying that rounding may not reach it)."""
     if ok.all():
         return
+    default = lie.tolerance(q.dtype, "newton")
+    if tol is not None and tol < default:
+        raise ValueError(
+            f"ParkRavani(method='global'): the C² equations did not converge within "
+            f"max_steps={max_steps} Newton steps to tol={tol:g}, below the default "
+            f"{default:g} for {jnp.dtype(q.dtype).name}: rounding can keep the updates above "
+            "it; use a larger `tol` (or float64 keys)"
+        )
     b = np.unravel_index(int(np.argmax(~ok)), ok.shape)
     k = int(worst[b])
     seq = np.asarray(q)[b]
@@ -290,8 +315,10 @@ class ParkRavani(AbstractParkRavaniSpline):
             (*batch, 3) (default 0).
         tol: global only; the solve stops when every key's Newton update is below
             ``tol · (‖ω_k‖∞ + ‖r‖∞/h of its segments)`` (default
-            ``lie.tolerance(dtype, "newton")``: 1e-10 in float64, 1e-5 in float32).
-        max_steps: global only; maximum Newton steps (default 256).
+            ``lie.tolerance(dtype, "newton")``: 1e-10 in float64, 1e-5 in float32). A
+            number in (0, 1e-2]: a looser stop would report converged on a spline that is
+            not C² (a `ValueError` naming `tol` otherwise).
+        max_steps: global only; maximum Newton steps (default 256), a positive integer.
             A solve that does not converge raises a `ValueError` naming the key with the
             largest remaining update (concrete input); under `jit` that sequence's knot
             velocities and values are NaN and `converged` is False.
@@ -302,8 +329,10 @@ class ParkRavani(AbstractParkRavaniSpline):
             ``"extrapolate"`` (the end cubic with τ < 0 or τ > 1).
 
     Raises:
-        ValueError: for non-finite concrete keys (naming the key), or when the global
-            solve does not converge (naming the key).
+        ValueError: for a bad option (`tol`, `max_steps`, `solver`, `method`, or non-finite
+            concrete `end_velocities` / `initial_velocity` / `initial_acceleration`, named,
+            before any solve), non-finite concrete keys (naming the key), or when the
+            global solve does not converge (naming the key).
 
     Attributes:
         keys: the key rotations.
@@ -334,6 +363,10 @@ class ParkRavani(AbstractParkRavaniSpline):
     ):
         if method not in _METHODS:
             raise ValueError(f"`method` must be one of {_METHODS}, got {method!r}")
+        # The options first: a bad one is named, never reported as a failed solve.
+        tol = check_tol(tol, rotations.dtype if isinstance(rotations, lie.SO3) else float)
+        max_steps = check_max_steps(max_steps)
+        solver = check_solver(solver)
         self.extrapolate, self.t_ref, self._knots = prepare_keys(times, rotations, extrapolate)
         batch, dtype = rotations.batch_shape[:-1], rotations.dtype
         ends = None
@@ -365,13 +398,12 @@ class ParkRavani(AbstractParkRavaniSpline):
                     ],
                     axis=-2,
                 )
-        tol = lie.tolerance(dtype, "newton") if tol is None else float(tol)
         q = rotations.wxyz
         if lie.checks.is_concrete(q):
             _refuse_non_finite(np.asarray(q))
         self.keys = rotations
         a, b, c, w, info, self._table = _park_ravani_tables(
-            self._knots, q, ends, method, tol, int(max_steps), solver
+            self._knots, q, ends, method, tol, max_steps, solver
         )
         self.a, self.b, self.c, self.knot_velocities = a, b, c, w
         self.num_steps, self.converged, worst = info
@@ -379,7 +411,9 @@ class ParkRavani(AbstractParkRavaniSpline):
             if all(lie.checks.is_concrete(x) for x in (a, b, c)):
                 _warn_growth(np.asarray(a), np.asarray(b), np.asarray(c))
         elif lie.checks.is_concrete(worst) and lie.checks.is_concrete(self.converged):
-            _refuse_unconverged(np.asarray(self.converged), np.asarray(worst), q, max_steps)
+            _refuse_unconverged(
+                np.asarray(self.converged), np.asarray(worst), q, max_steps, tol=tol
+            )
 
     @property
     def value_type(self) -> type:

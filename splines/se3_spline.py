@@ -25,7 +25,7 @@ from lie.compilation import jit
 
 from ._banded import tridiagonal
 from ._base import Segment
-from ._keys import prepare_keys, segment_table
+from ._keys import check_max_steps, check_tol, prepare_keys, segment_table
 from .park_ravani import (
     AbstractParkRavaniSpline,
     _refuse_non_finite,
@@ -102,14 +102,16 @@ class SE3Spline(AbstractParkRavaniSpline):
     Arguments:
         times: key times, shape (N,) or (*batch, N), strictly increasing, N ≥ 2.
         poses: key poses, an `SE3` of batch shape (*batch, N).
-        tol: tolerance of the rotation's Newton solve (see `ParkRavani`).
-        max_steps: iteration limit of the rotation's Newton solve (see `ParkRavani`).
+        tol: tolerance of the rotation's Newton solve, in (0, 1e-2] (see `ParkRavani`).
+        max_steps: iteration limit of the rotation's Newton solve, a positive integer
+            (see `ParkRavani`).
         extrapolate: outside [times[0], times[-1]]: ``"nan"`` (default), ``"clamp"`` or
             ``"extrapolate"`` (the end cubics continued).
 
     Raises:
-        ValueError: for non-finite concrete key rotations or a rotation solve that does
-            not converge (naming the key); see `ParkRavani`.
+        ValueError: for a bad `tol` or `max_steps` (named, before any solve), non-finite
+            concrete key rotations or a rotation solve that does not converge (naming the
+            key); see `ParkRavani`.
 
     Attributes:
         keys: the key poses.
@@ -135,24 +137,25 @@ class SE3Spline(AbstractParkRavaniSpline):
         max_steps: int = 32,
         extrapolate: str = "nan",
     ):
+        tol = check_tol(tol, poses.dtype if isinstance(poses, lie.SE3) else float)
+        max_steps = check_max_steps(max_steps)
         self.extrapolate, self.t_ref, self._knots = prepare_keys(
             times, poses, extrapolate, (lie.SE3,)
         )
         rot, trans = poses.parts()
         q = rot.wxyz
         assert trans is not None
-        tol = lie.tolerance(q.dtype, "newton") if tol is None else float(tol)
         if lie.checks.is_concrete(q):
             _refuse_non_finite(np.asarray(q), "poses.rotation")
         self.keys = poses
         a, b, c, w, info, self._table = _se3_tables(
-            self._knots, q, trans.astype(q.dtype), tol, int(max_steps)
+            self._knots, q, trans.astype(q.dtype), tol, max_steps
         )
         self.a, self.b, self.c, self.knot_velocities = a, b, c, w
         self.num_steps, self.converged, worst = info
         if lie.checks.is_concrete(worst) and lie.checks.is_concrete(self.converged):
             _refuse_unconverged(
-                np.asarray(self.converged), np.asarray(worst), q, max_steps, "poses"
+                np.asarray(self.converged), np.asarray(worst), q, max_steps, "poses", tol
             )
 
     @property
