@@ -13,9 +13,10 @@ How it is computed (one compiled program per shape): the four integer neighbour 
 and the four weights are computed once per output pixel; uint8 pixels of up to four
 channels are packed into one 32-bit word, so each neighbour is one scalar gather from a
 flat array of words (XLA's CPU gather of scalars is several times faster than a gather of
-rows); other images gather from the flat array of values. The result is blended in
-float32 (uint8) or in the image's float dtype (at least float32) and rounded.
-docs/video.md states the conventions and the measured speed against OpenCV.
+rows), and the blended channels go back into one word per pixel; other images gather
+from the flat array of values. uint8 is blended in float32, floats in their own dtype
+(at least float32). docs/video.md states the conventions;
+``examples/benchmarks/video_speed.py`` measures the speed against OpenCV's `remap`.
 """
 
 from __future__ import annotations
