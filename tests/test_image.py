@@ -12,7 +12,6 @@
 - the validity mask at the borders, broadcasting, chunked == unchunked, gradients.
 """
 
-import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -52,6 +51,7 @@ def _reference(images, maps, fill=0.0):
 
 
 def _cv2(image, maps):
+    cv2 = pytest.importorskip("cv2")  # the `examples` extra
     m = maps.astype(np.float32)
     return cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
