@@ -67,6 +67,7 @@ def check_keys(keys: Any, name: str, groups: tuple[type, ...] = (lie.SO3,), leas
 
     With validation on (`lie.checks`) the values are checked too, under `name`.
     """
+    refuse_trajectory(keys, name)
     if not isinstance(keys, groups):
         kinds = " or ".join(f"lie.{g.__name__}" for g in groups)
         raise ValueError(f"`{name}` must be a {kinds}, got {type(keys).__name__}")
@@ -249,9 +250,16 @@ def key_times(times: Any, n: int, batch: tuple[int, ...], dtype, name: str = "ti
         if np.any(step <= 0):
             k = np.unravel_index(int(np.argmax(step <= 0)), step.shape)
             k1 = (*k[:-1], k[-1] + 1)
+            hint = ""
+            if t[k] == t[k1] and abs(float(t[k])) >= 2.0**20:
+                hint = (
+                    f" (if they were distinct stamps, float64 cannot tell them apart at this "
+                    f"magnitude, {float(np.spacing(t[k])):.3g} s apart: pass offsets from a "
+                    "reference time, e.g. (traj.stamps_ns - traj.stamps_ns[0]) * 1e-9)"
+                )
             raise ValueError(
                 f"`{name}` must be strictly increasing: {name}{_at(k)} = {float(t[k])!r} and "
-                f"{name}{_at(k1)} = {float(t[k1])!r}"
+                f"{name}{_at(k1)} = {float(t[k1])!r}{hint}"
             )
         first = float(t[..., 0].min())
         t_ref = reference_time(first, float(t[..., -1].max()) - first)
@@ -285,7 +293,6 @@ def prepare_keys(
     """
     policy = check_extrapolate(extrapolate)
     refuse_trajectory(times, "times")
-    refuse_trajectory(rotations, "rotations")
     check_keys(rotations, "rotations", groups)
     shape = rotations.batch_shape
     t_ref, knots = key_times(times, shape[-1], shape[:-1], rotations.dtype)

@@ -31,11 +31,12 @@ Two ways to choose the coefficients:
   below ``tol`` relative to that key's velocity scale; a solve that does not converge raises a
   `ValueError` naming a key (concrete input) or gives NaN for that sequence (under jit).
   Any optimistix root finder can be passed instead (`solver=`), applied to the same
-  scaled equations. Reverse-mode gradients with respect to the key rotations and times
-  come from the implicit function theorem (a `custom_vjp`: one transposed block solve),
-  so `grad` costs about one more Newton step. Forward-mode derivatives (`jvp`,
-  `jacfwd`) through the global constructor are not supported. The result stays bounded
-  on long sequences.
+  scaled equations. Derivatives with respect to the key rotations, the key times and the
+  clamped end velocities come from the implicit function theorem (a `custom_jvp` whose
+  tangent is one block solve, a `jax.lax.custom_linear_solve` whose transpose is the
+  transposed block solve): `jvp`/`jacfwd` cost one block solve per direction and `grad`
+  one transposed solve, about one more Newton step. The result stays bounded on long
+  sequences.
 """
 
 from __future__ import annotations

@@ -224,3 +224,16 @@ def test_a_trajectory_as_key_times_says_what_to_pass():
         splines.Slerp(t, traj)
     with pytest.raises(ValueError, match=r"^`times` is a Trajectory"):
         fit_bspline(traj, poses, 1.0)
+    with pytest.raises(ValueError, match=r"^`control` is a Trajectory: pass .*traj\.poses"):
+        splines.CumulativeBSpline(traj, 0.0, 1.0)
+
+
+def test_key_times_equal_as_float64_say_how_to_keep_them_apart():
+    ns = 1403636579758555392 + np.array([0, 100, 5_000_000])
+    _, poses = _poses(3)
+    with pytest.raises(ValueError, match=r"strictly increasing.*stamps_ns - traj\.stamps_ns\[0\]"):
+        splines.Slerp(ns / 1e9, poses)
+    with pytest.raises(
+        ValueError, match=r"strictly increasing: times\[1\] = 2\.0 and times\[2\] = 2\.0$"
+    ):
+        splines.Slerp(np.array([1.0, 2.0, 2.0]), poses)
