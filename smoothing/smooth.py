@@ -371,7 +371,14 @@ def _run(q, t, spec, cfg: _Config):
         )
 
     def buffer(s):  # the output for all of T of a block result s (*b, L, ...)
-        return jnp.zeros((*s.shape[:axis], t_len, *s.shape[axis + 1 :]), s.dtype)
+        # Zeros "like" the inputs: inside `shard_map` they then vary along the mesh axes
+        # the inputs vary along, as the blocks written into them do (a loop's carry must
+        # keep its type). Every sample is overwritten by a block.
+        shape = (*s.shape[:axis], t_len, *s.shape[axis + 1 :])
+        z = jnp.zeros_like(q, shape=shape, dtype=s.dtype)
+        if t is not None:
+            z = jnp.where(jnp.zeros_like(t, shape=shape, dtype=bool), z, z)
+        return z
 
     outs0 = jax.tree_util.tree_map(buffer, jax.eval_shape(block, jnp.asarray(0)))
     return jax.lax.fori_loop(0, n_blocks, body, outs0)
