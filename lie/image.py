@@ -124,53 +124,31 @@ def _pack(images: Array, channels: int) -> Array:
     return words
 
 
-@kernel(static_argnames=("has_channels", "batch", "image_index"))
-def _remap(
-    images: Array,
-    maps: Array,
-    fill: Array,
-    *,
-    has_channels: bool,
-    batch: tuple[int, ...],
-    image_index: tuple[int, ...],
-):
-    """The compiled body: images (*ibatch, H, W[, C]), maps (*mbatch, H_out, W_out, 2),
-    batch = broadcast(ibatch, mbatch); image_index: for each of the prod(batch) outputs
-    (flattened), the flat index of the image it samples (static)."""
-    spatial = images.shape[images.ndim - (3 if has_channels else 2) :]
-    height, width = spatial[:2]
-    n_channels = spatial[2] if has_channels else 1
-    out_h, out_w = maps.shape[-3:-1]
-    n_out = len(image_index)
-    images = images.reshape(-1, height, width, n_channels)
-    maps = jnp.broadcast_to(maps, (*batch, out_h, out_w, 2)).reshape(n_out, out_h, out_w, 2)
+def _frame(image: Array, maps: Array, fill: Array) -> tuple[Array, Array]:
+    """One output frame: image (H, W, C), maps (H_out, W_out, 2), fill (C,) →
+    (out (H_out, W_out, C), valid (H_out, W_out))."""
+    height, width, n_channels = image.shape
     # computed once: maps made in the same program (a homography per pixel) would
     # otherwise be recomputed inside each gather and each channel (7× slower on the CPU)
     maps = materialize(maps)
-    n_images = images.shape[0]
     valid, index, weights = _neighbours(maps, height, width)
     step_x = 1 if width > 1 else 0
     step_y = width if height > 1 else 0
-    if n_images > 1 and image_index == tuple(range(n_out)):
-        index = index + (jnp.arange(n_out, dtype=jnp.int32) * (height * width))[:, None, None]
-    elif n_images > 1:
-        offsets = np.asarray(image_index, np.int32) * (height * width)
-        index = index + jnp.asarray(offsets)[:, None, None]
     corners = (index, index + step_x, index + step_y, index + step_x + step_y)
-    integer = images.dtype == jnp.uint8
-    blend = jnp.float32 if integer else jnp.promote_types(images.dtype, jnp.float32)
+    integer = image.dtype == jnp.uint8
+    blend = jnp.float32 if integer else jnp.promote_types(image.dtype, jnp.float32)
     weights = tuple(w.astype(blend) for w in weights)
 
     def gather(flat: Array, i: Array) -> Array:
         return flat.at[i].get(mode="promise_in_bounds", unique_indices=False)
 
     if integer and n_channels <= 4:
-        words = _pack(images, n_channels).reshape(-1)
+        words = _pack(image, n_channels).reshape(-1)
         if maps.size:
             # words // 1 with a divisor XLA cannot fold: XLA does not copy a division into
             # its consumers, so the words are packed once instead of inside each of the
             # four gathers (lie._numerics.materialize does the same for floats).
-            words = words // (jnp.isnan(maps[0, 0, 0, 0]).astype(jnp.uint32) + 1)
+            words = words // (jnp.isnan(maps[0, 0, 0]).astype(jnp.uint32) + 1)
         samples = [gather(words, i) for i in corners]
         word = jnp.zeros(samples[0].shape, jnp.uint32)
         for c in range(n_channels):
@@ -184,15 +162,48 @@ def _remap(
         # the little-endian machines XLA runs on; the tests check the channel order.
         out = jax.lax.bitcast_convert_type(word, jnp.uint8)[..., :n_channels]
     else:
-        flat = images.reshape(-1)
-        lane = jnp.arange(n_channels, dtype=jnp.int32).reshape(1, 1, 1, n_channels)
+        flat = image.reshape(-1)
+        lane = jnp.arange(n_channels, dtype=jnp.int32).reshape(1, 1, n_channels)
         samples = [gather(flat, i[..., None] * n_channels + lane).astype(blend) for i in corners]
         out = _blend(tuple(w[..., None] for w in weights), samples)
         if integer:
             out = jnp.floor(out + 0.5)
-        out = jnp.where(
-            valid[..., None], out.astype(images.dtype), jnp.reshape(fill, (1, 1, 1, -1))
-        )
+        out = jnp.where(valid[..., None], out.astype(image.dtype), jnp.reshape(fill, (1, 1, -1)))
+    return out, valid
+
+
+@kernel(static_argnames=("has_channels", "batch", "image_index"))
+def _remap(
+    images: Array,
+    maps: Array,
+    fill: Array,
+    *,
+    has_channels: bool,
+    batch: tuple[int, ...],
+    image_index: tuple[int, ...],
+):
+    """The compiled body: images (*ibatch, H, W[, C]), maps (*mbatch, H_out, W_out, 2),
+    batch = broadcast(ibatch, mbatch); image_index: for each of the prod(batch) outputs
+    (flattened), the flat index of the image it samples (static). Frames are resampled
+    one after the other (a loop in the program): each frame's intermediates stay small
+    enough for the CPU's caches (a batch of 8 frames at once took twice the time per
+    frame)."""
+    spatial = images.shape[images.ndim - (3 if has_channels else 2) :]
+    height, width = spatial[:2]
+    n_channels = spatial[2] if has_channels else 1
+    out_h, out_w = maps.shape[-3:-1]
+    n_out = len(image_index)
+    images = images.reshape(-1, height, width, n_channels)
+    maps = jnp.broadcast_to(maps, (*batch, out_h, out_w, 2)).reshape(n_out, out_h, out_w, 2)
+    fill = jnp.asarray(fill)
+    if n_out == 1:
+        out, valid = _frame(images[image_index[0]], maps[0], fill)
+        out, valid = out[None], valid[None]
+    elif image_index == tuple(range(n_out)) and images.shape[0] == n_out:
+        out, valid = jax.lax.map(lambda xs: _frame(xs[0], xs[1], fill), (images, maps))
+    else:
+        which = jnp.asarray(np.asarray(image_index, np.int32))
+        out, valid = jax.lax.map(lambda xs: _frame(images[xs[0]], xs[1], fill), (which, maps))
     out = out.reshape(*batch, out_h, out_w, *((n_channels,) if has_channels else ()))
     return out, valid.reshape(*batch, out_h, out_w)
 
