@@ -9,6 +9,7 @@ averages them (no weight for the samples beyond the ends); `select_sigma` uses t
 of the positive steps and refuses what it cannot score.
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -71,6 +72,22 @@ def test_every_interior_window_of_a_regular_grid_has_the_same_taps(
             np.testing.assert_allclose(got, ref, rtol=0, atol=tol * ref.max())
 
 
+def test_traced_times_get_the_same_windows():
+    # Under jit the slack is computed in the program from the traced times.
+    step = 0.01
+    times = jnp.asarray(np.arange(T) * step)
+
+    @jax.jit
+    def f(tr, tm):
+        return smoothing.smooth(tr, times=tm, sigma=2 * step, half_width=24, max_gap=0.05)
+
+    x = np.asarray(f(spikes(np.float64), times).translation[..., 0])
+    assert np.all(np.count_nonzero(x > 0, axis=-1) == 13)
+    ref = gaussian_response(2)
+    for row, c in enumerate(CENTRES):
+        np.testing.assert_allclose(x[row, c - 6 : c + 7], ref, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("mode", ["nearest", "shrink", "truncate", "wrap"])
 def test_smoothing_does_not_depend_on_the_time_origin(mode):
     # The same grid from two origins rounds its differences differently; σ = 2 steps,
@@ -114,6 +131,15 @@ def test_all_times_equal_gives_the_mean_of_all_samples(mode, sigma):
     for k in range(9):
         assert float(angle_np(np.asarray(out.rotation.wxyz[k]), np.asarray(mean.wxyz))) < 1e-12
         np.testing.assert_allclose(np.asarray(out.translation[k]), np.mean(tr, 0), atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["chordal", "geodesic"])
+def test_all_times_equal_gives_each_methods_mean(method):
+    R = noisy_rotations(9, 3)
+    out = smoothing.smooth(R, times=np.zeros(9), sigma=0.0, method=method)
+    mean = {"chordal": smoothing.chordal_mean, "geodesic": smoothing.geodesic_mean}[method](R)
+    err = angle_np(np.asarray(out.wxyz), np.asarray(mean.wxyz)[None])
+    assert float(np.max(err)) < 1e-9
 
 
 @pytest.mark.parametrize("mode", ["nearest", "shrink", "truncate", "wrap"])
