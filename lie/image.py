@@ -21,6 +21,7 @@ from the flat array of values. uint8 is blended in float32, floats in their own 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import jax
@@ -33,7 +34,7 @@ from .compilation import kernel
 
 Array = jax.Array
 
-__all__ = ["remap", "remap_in_chunks"]
+__all__ = ["remap", "remap_chunks", "remap_in_chunks"]
 
 #: The largest flat index of the gathered array (int32 indices).
 _MAX_INDEX = 2**31 - 1
@@ -262,17 +263,18 @@ def remap(
     )
 
 
-def remap_in_chunks(
+def remap_chunks(
     images: Any, maps: Any, *, chunk: int, fill: Any = 0, channels: bool | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """`remap` of a long video a few frames at a time, with bounded device memory.
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """`remap` of a long video a few frames at a time: yields each piece as it is done,
+    so that neither the device nor the host holds more than one piece of the output
+    (write each piece to disk, then drop it).
 
     The first axis of the broadcast batch (the frames) is cut into pieces of `chunk`
     frames; each piece is moved to the device, resampled by one compiled program (the
-    last piece is padded to `chunk` frames, so every piece reuses it) and copied back
-    into host (numpy) arrays. `images` and `maps` may be numpy arrays or memory maps on
-    the host; either may lack the frame axis (or have it of size 1), and is then shared
-    by every frame.
+    last piece is padded to `chunk` frames, so every piece reuses it) and copied back to
+    the host. `images` and `maps` may be numpy arrays or memory maps on the host; either
+    may lack the frame axis (or have it of size 1), and is then shared by every frame.
 
     Arguments:
         images: (F, *rest, H_in, W_in[, C]) or broadcasting to it, as for `remap`.
@@ -280,8 +282,9 @@ def remap_in_chunks(
         chunk: frames per piece (a positive int).
         fill, channels: as for `remap`.
 
-    Returns:
-        (out, valid) as numpy arrays, equal to ``remap(images, maps, ...)``.
+    Yields:
+        (start, out, valid): the first frame's index and numpy arrays of frames
+        start … start + n − 1 (n ≤ chunk), equal to those of ``remap(images, maps, ...)``.
     """
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk <= 0:
         raise ValueError(f"`chunk` must be a positive int, got {chunk!r}")
@@ -293,7 +296,11 @@ def remap_in_chunks(
     image_batch, map_batch, batch, has_channels = _layout(images, maps, channels)
     if not batch:
         raise ValueError("`images` and `maps` have no batch axis to cut into chunks: use remap")
-    frames = batch[0]
+    return _pieces(images, maps, image_batch, map_batch, batch, chunk, fill, has_channels)
+
+
+def _pieces(images, maps, image_batch, map_batch, batch, chunk, fill, has_channels):
+    """The generator of `remap_chunks` (its arguments are checked before the first piece)."""
 
     def piece(x: Any, own_batch: tuple[int, ...], start: int, stop: int) -> Any:
         if len(own_batch) < len(batch) or own_batch[0] == 1:
@@ -303,13 +310,28 @@ def remap_in_chunks(
             part = np.concatenate([part, np.repeat(part[-1:], chunk - (stop - start), axis=0)])
         return part
 
-    out_parts, valid_parts = [], []
-    for start in range(0, frames, chunk):
-        stop = min(start + chunk, frames)
+    for start in range(0, batch[0], chunk):
+        stop = min(start + chunk, batch[0])
         im = piece(images, image_batch, start, stop)
         mp = piece(maps, map_batch, start, stop)
         out, valid = remap(im, mp, fill=fill, channels=has_channels)
-        n = stop - start
-        out_parts.append(np.asarray(out)[:n])
-        valid_parts.append(np.asarray(valid)[:n])
-    return np.concatenate(out_parts), np.concatenate(valid_parts)
+        yield start, np.asarray(out)[: stop - start], np.asarray(valid)[: stop - start]
+
+
+def remap_in_chunks(
+    images: Any, maps: Any, *, chunk: int, fill: Any = 0, channels: bool | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """`remap` of a long video `chunk` frames at a time, with bounded device memory:
+    `remap_chunks`'s pieces joined into host arrays.
+
+    Arguments:
+        images: (F, *rest, H_in, W_in[, C]) or broadcasting to it, as for `remap`.
+        maps: (F, *rest, H_out, W_out, 2) or broadcasting to it.
+        chunk: frames per piece (a positive int).
+        fill, channels: as for `remap`.
+
+    Returns:
+        (out, valid) as numpy arrays, equal to ``remap(images, maps, ...)``.
+    """
+    pieces = list(remap_chunks(images, maps, chunk=chunk, fill=fill, channels=channels))
+    return np.concatenate([p[1] for p in pieces]), np.concatenate([p[2] for p in pieces])

@@ -159,6 +159,9 @@ def test_batches_channels_and_chunks():
         assert isinstance(parts, np.ndarray)
         assert np.array_equal(parts, np.asarray(whole))
         assert np.array_equal(parts_valid, np.asarray(whole_valid))
+    pieces = list(lie.image.remap_chunks(frames, maps, chunk=2))
+    assert [p[0] for p in pieces] == [0, 2, 4] and [len(p[1]) for p in pieces] == [2, 2, 1]
+    assert np.array_equal(pieces[2][1], np.asarray(out)[4:])
     # grayscale, one channel, five channels (the unpacked uint8 path), under vmap and jit
     gray = frames[..., 0]
     g, _ = remap(gray, maps)
@@ -219,3 +222,5 @@ def test_refusals():
         remap(np.zeros((3, H, W, 3), np.uint8), np.zeros((2, H, W, 2), np.float32))
     with pytest.raises(ValueError, match="`chunk`"):
         remap_in_chunks(image[None], maps[None], chunk=0)
+    with pytest.raises(ValueError, match="`chunk`"):
+        lie.image.remap_chunks(image[None], maps[None], chunk=2.5)  # at the call, not later
