@@ -11,6 +11,7 @@ and optional leading batch axes; the last axis of the evaluation times is time
 
 from ._base import AbstractSpline
 from .bspline import CumulativeBSpline
+from .calibration import Calibration, calibrate_gyro_camera
 from .chunked import evaluate_in_chunks
 from .fit import fit_bspline
 from .gyro import integrate_gyro, read_gyro
@@ -19,21 +20,27 @@ from .park_ravani import ParkRavani
 from .piecewise import Slerp
 from .se3_spline import SE3Spline
 from .shoemake import BezierSpline, Squad
+from .tracks import signed_permutations, track_rotations, transfer_errors
 
 __all__ = [
     "AbstractSpline",
     "BezierSpline",
+    "Calibration",
     "CumulativeBSpline",
     "ParkRavani",
     "SE3Spline",
     "Slerp",
     "Squad",
     "bezier",
+    "calibrate_gyro_camera",
     "evaluate_in_chunks",
     "fit_bspline",
     "integrate_gyro",
     "read_gyro",
     "se3_decoupled",
     "se3_geodesic",
+    "signed_permutations",
     "slerp",
+    "track_rotations",
+    "transfer_errors",
 ]
