@@ -143,7 +143,7 @@ def _frame(image: Array, maps: Array, fill: Array) -> tuple[Array, Array]:
     def gather(flat: Array, i: Array) -> Array:
         return flat.at[i].get(mode="promise_in_bounds", unique_indices=False)
 
-    if integer and n_channels <= 4:
+    if integer and 1 < n_channels <= 4:
         words = _pack(image, n_channels).reshape(-1)
         if maps.size:
             # words // 1 with a divisor XLA cannot fold: XLA does not copy a division into
@@ -164,8 +164,13 @@ def _frame(image: Array, maps: Array, fill: Array) -> tuple[Array, Array]:
         out = jax.lax.bitcast_convert_type(word, jnp.uint8)[..., :n_channels]
     else:
         flat = image.reshape(-1)
-        lane = jnp.arange(n_channels, dtype=jnp.int32).reshape(1, 1, n_channels)
-        samples = [gather(flat, i[..., None] * n_channels + lane).astype(blend) for i in corners]
+        if n_channels == 1:  # one scalar gather per neighbour, no packing
+            samples = [gather(flat, i)[..., None].astype(blend) for i in corners]
+        else:
+            lane = jnp.arange(n_channels, dtype=jnp.int32).reshape(1, 1, n_channels)
+            samples = [
+                gather(flat, i[..., None] * n_channels + lane).astype(blend) for i in corners
+            ]
         out = _blend(tuple(w[..., None] for w in weights), samples)
         if integer:
             out = jnp.floor(out + 0.5)
