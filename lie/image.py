@@ -10,7 +10,7 @@ results of the same float dtype, and are differentiable with respect to the imag
 maps (the weights are; the integer neighbour indices are piecewise constant).
 
 How it is computed (one compiled program per shape): the four integer neighbour indices
-and the four weights are computed once per output pixel; uint8 pixels of up to four
+and the four weights are computed once per output pixel; uint8 pixels of two to four
 channels are packed into one 32-bit word, so each neighbour is one scalar gather from a
 flat array of words (XLA's CPU gather of scalars is several times faster than a gather of
 rows), and the blended channels go back into one word per pixel; other images gather
