@@ -390,7 +390,9 @@ def _newton(sys: _System, tol: float, max_steps: int):
 
 
 def _optimistix(sys: _System, tol: float, max_steps: int, solver):
-    """An optimistix root finder applied to F: (ω, steps, converged, worst key)."""
+    """An optimistix root finder applied to F: (ω, steps, converged, worst key); converged
+    when the solver succeeds and every row |F_k|/4 is within √tol of the key's velocity
+    scale (`_scale`)."""
     import optimistix as optx
 
     n = sys.r.shape[0] + 1
@@ -405,9 +407,13 @@ def _optimistix(sys: _System, tol: float, max_steps: int, solver):
         throw=False,
     )
     w = sol.value
+    # The solver's own tolerances may be loose: converged also needs every row of F within
+    # 4√tol of its key's velocity scale (a Jacobi estimate of the update, |F_k|/4, within √tol).
+    bad = jnp.max(jnp.abs(_residual(w, sys)), axis=-1) / (4.0 * _scale(w, sys))
+    bad = jnp.where(jnp.isfinite(bad), bad, jnp.inf)
     ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(w))
-    bad = jnp.max(jnp.abs(_residual(w, sys)), axis=-1)
-    worst = jnp.where(ok, -1, jnp.argmax(jnp.where(jnp.isfinite(bad), bad, jnp.inf)))
+    ok = ok & (jnp.max(bad) <= float(np.sqrt(tol)))
+    worst = jnp.where(ok, -1, jnp.argmax(bad))
     return w, sol.stats["num_steps"], ok, worst
 
 

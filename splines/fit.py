@@ -298,7 +298,6 @@ def fit_bspline(
     refuse_trajectory(times, "times")
     refuse_trajectory(poses, "poses")
     t, q, p, dt, max_steps = _check_inputs(times, poses, knot_spacing, max_steps)
-    solver = check_solver(solver, "least_squares")
     for name, flag in (("throw", throw), ("verbose", verbose)):
         if not isinstance(flag, (bool, np.bool_)):
             raise ValueError(f"`{name}` must be True or False, got {flag!r}")
@@ -316,6 +315,7 @@ def fit_bspline(
                 "`verbose` and `callback` report the default solver's steps; an optimistix "
                 "solver reports through its own `verbose` option"
             )
+        check_solver(solver, "least_squares")
         return _fit_optimistix(t, poses, weights, solver, max_steps, throw)
     p_ref = None if p is None else p[0]
     m, n_blocks, q0, p0, data = problem.prepare(

@@ -211,11 +211,22 @@ def _refuse_unconverged(
     max_steps: int,
     name: str = "rotations",
     tol: float | None = None,
+    solver: Any = None,
 ) -> None:
     """Raises naming the key with the largest remaining update of a failed global solve
-    (or, for a `tol` below the dtype's default, saying that rounding may not reach it)."""
+    (or, for a `tol` below the dtype's default, saying that rounding may not reach it; for
+    an optimistix `solver`, that its result does not meet the C² equations)."""
     if ok.all():
         return
+    if solver is not None:
+        b = np.unravel_index(int(np.argmax(~ok)), ok.shape)
+        raise ValueError(
+            f"ParkRavani(solver={type(solver).__name__}): the optimistix solve did not meet "
+            f"the C² equations (each row within 4√tol of its key's velocity scale, "
+            f"tol={tol:g}) within max_steps={max_steps}; the largest remaining residual is at "
+            f"key `{name}{_where((*b, int(worst[b])))}`: tighten the solver's rtol/atol, "
+            "raise `max_steps`, or use the default solver (solver=None)"
+        )
     default = lie.tolerance(q.dtype, "newton")
     if tol is not None and tol < default:
         raise ValueError(
@@ -325,7 +336,9 @@ class ParkRavani(AbstractParkRavaniSpline):
             velocities and values are NaN and `converged` is False.
         solver: global only; None (default) for the damped Newton iteration, or any
             optimistix root finder applied to the same equations F(ω) = 0 (rows scaled
-            as in docs/design.md §4.4).
+            as in docs/design.md §4.4). Its result counts as converged when the solver
+            succeeds and every row |F_k|/4 is within √tol of the key's velocity scale, so
+            loose solver tolerances cannot report a spline that is not C².
         extrapolate: outside [times[0], times[-1]]: ``"nan"`` (default), ``"clamp"`` or
             ``"extrapolate"`` (the end cubic with τ < 0 or τ > 1).
 
@@ -413,7 +426,7 @@ class ParkRavani(AbstractParkRavaniSpline):
                 _warn_growth(np.asarray(a), np.asarray(b), np.asarray(c))
         elif lie.checks.is_concrete(worst) and lie.checks.is_concrete(self.converged):
             _refuse_unconverged(
-                np.asarray(self.converged), np.asarray(worst), q, max_steps, tol=tol
+                np.asarray(self.converged), np.asarray(worst), q, max_steps, tol=tol, solver=solver
             )
 
     @property

@@ -237,3 +237,14 @@ def test_key_times_equal_as_float64_say_how_to_keep_them_apart():
         ValueError, match=r"strictly increasing: times\[1\] = 2\.0 and times\[2\] = 2\.0$"
     ):
         splines.Slerp(np.array([1.0, 2.0, 2.0]), poses)
+
+
+def test_a_loose_optimistix_solver_does_not_report_converged():
+    """optimistix.Newton(rtol=1e3, atol=1e3) used to report converged after one step with α
+    jumping by 0.67 rad/s² at the keys; a tight one still converges."""
+    times, keys = _keys(5, seed=1)
+    with pytest.raises(ValueError, match=r"optimistix solve did not meet the C² equations"):
+        splines.ParkRavani(times, keys, solver=optx.Newton(rtol=1e3, atol=1e3))
+    s = splines.ParkRavani(times, keys, solver=optx.Newton(rtol=1e-9, atol=1e-9))
+    ref = splines.ParkRavani(times, keys)
+    np.testing.assert_allclose(s.knot_velocities, ref.knot_velocities, atol=1e-7)
