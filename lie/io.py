@@ -49,6 +49,7 @@ from .trajectory import (
     _gaps,
     _ns_to_seconds,
     _require_concrete,
+    _seconds,
 )
 
 __all__ = [
@@ -451,7 +452,7 @@ def load_kitti(
         source = f"times file {tpath}" + (" (exact ns)" if ns is not None else "")
     else:
         _require_concrete(timestamps, "timestamps", "load_kitti")
-        t = np.array(timestamps, np.float64)
+        t = _seconds(timestamps, "timestamps")
         if t.shape != (n,):
             raise ValueError(f"`timestamps` must have shape ({n},) (one per pose), got {t.shape}")
         bad = np.flatnonzero(~np.isfinite(t))
@@ -488,7 +489,7 @@ def _rows_to_write(
             raise ValueError(f"{what}: give a Trajectory, or timestamps and poses, not both")
         return timestamps.timestamps, timestamps.stamps_ns, timestamps.poses
     _require_concrete(timestamps, "timestamps", what)
-    t = np.asarray(timestamps, np.float64)
+    t = _seconds(timestamps, "timestamps")
     if not isinstance(poses, SE3) or poses.batch_shape != t.shape or t.ndim != 1:
         shape = poses.batch_shape if isinstance(poses, SE3) else type(poses).__name__
         raise ValueError(

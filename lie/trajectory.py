@@ -163,7 +163,7 @@ class Trajectory:
             t = _ns_to_seconds(ns)
         else:
             _require_concrete(self.timestamps, "timestamps", "Trajectory")
-            t = np.array(self.timestamps, np.float64)
+            t = _seconds(self.timestamps, "timestamps")
             if t.shape != (n,):
                 raise ValueError(
                     f"`timestamps` must have shape ({n},) to match `poses`, got {t.shape}"
@@ -326,7 +326,7 @@ class Trajectory:
             times, ns = t.timestamps, t.stamps_ns
         else:
             _require_concrete(t, "t", "Trajectory.interpolate")
-            times, ns = np.asarray(t, np.float64), None
+            times, ns = _seconds(t, "t"), None
             if times.ndim != 1:
                 raise ValueError(f"`t` must have shape (M,), got {times.shape}")
             _check_times(times, "t")
@@ -411,6 +411,21 @@ def _ns_to_seconds(stamps_ns: Any) -> np.ndarray:
         return ns.astype(np.float64) / 1e9  # exact operands: one correctly rounded division
     # Python's int / int rounds correctly at any size.
     return np.array([int(v) / NS for v in ns.tolist()], np.float64)
+
+
+def _seconds(x: Any, name: str) -> np.ndarray:
+    """Times given as numbers → a float64 array (a copy); text or other non-numbers raise
+    a `ValueError` naming `name` (numpy would read the strings "1_000" or "١٢" as 1000
+    and 12, as Python's `float` does)."""
+    raw = np.asarray(x)
+    numeric = raw.dtype.kind in "iuf" or (
+        raw.dtype.kind == "O"
+        and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in raw.flat)
+    )
+    if not numeric:
+        hint = " (text: read it with lie.io's loaders)" if raw.dtype.kind in "USO" else ""
+        raise ValueError(f"`{name}` must be numbers (seconds), got dtype {raw.dtype}{hint}")
+    return np.array(raw, np.float64)
 
 
 def _format_seconds(t: float) -> str:

@@ -157,3 +157,22 @@ def test_repeated_float_times_advice_fits_the_trajectory(tmp_path):
     with pytest.raises(ValueError, match=r"index 2 repeats") as err:
         built.interpolate(np.array([0.5]))
     assert "duplicates=" not in str(err.value)
+
+
+def test_times_given_as_text_are_refused(tmp_path):
+    """numpy reads the strings "1_000" and "١٢" as numbers (Python's float rules): times
+    given as arrays must be numbers."""
+    poses = SE3(SO3.identity((2,)), np.zeros((2, 3)))
+    for bad in (np.array(["0", "1_000"]), ["0", "\u0661\u0662"], np.array([0.0, "1"], object)):
+        with pytest.raises(ValueError, match=r"^`timestamps` must be numbers \(seconds\)"):
+            Trajectory(bad, poses)
+    kitti = tmp_path / "p.txt"
+    kitti.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 2)
+    with pytest.raises(ValueError, match=r"^`timestamps` must be numbers"):
+        load_kitti(kitti, np.array(["0", "1_0"]))
+    traj = Trajectory(np.array([0.0, 1.0]), poses)
+    with pytest.raises(ValueError, match=r"^`t` must be numbers"):
+        traj.interpolate(np.array(["0.5"]))
+    np.testing.assert_array_equal(Trajectory([0, 1], poses).timestamps, [0.0, 1.0])
+    objects = np.array([0.0, 1], object)
+    np.testing.assert_array_equal(Trajectory(objects, poses).timestamps, [0.0, 1.0])
