@@ -374,8 +374,17 @@ def geodesic_mean(
                 "differentiates implicitly; pass e.g. solver=optimistix.GaussNewton(rtol, atol)"
             )
         adjoint = None
-    elif adjoint is None:
-        adjoint = optx.ImplicitAdjoint()
+    else:
+        kinds = (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)
+        if not isinstance(solver, kinds):
+            raise ValueError(
+                "`solver` must be None (Newton's method) or an optimistix least-squares "
+                f"solver or minimiser, e.g. optimistix.GaussNewton(rtol, atol); got {solver!r}"
+            )
+        if adjoint is None:
+            adjoint = optx.ImplicitAdjoint()
+        elif not isinstance(adjoint, optx.AbstractAdjoint):
+            raise ValueError(f"`adjoint` must be an optimistix adjoint, got {adjoint!r}")
     flags = (bool(throw), bool(structured), bool(return_info))
     cfg = (p.init_mode, solver, p.max_steps, p.rtol, p.atol, adjoint, *flags)
     mean, t_mean, info = _geodesic_kernel(p.q, p.w, p.t, p.q_init, cfg)

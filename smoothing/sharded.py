@@ -100,12 +100,14 @@ def smooth_sharded(
         An `SO3` (or `SE3`) of batch shape (*b, T), time-sharded over `axis_name`.
 
     Raises:
-        ValueError: for an unsupported mode, a bad kernel, T not a multiple of n, or
-            blocks shorter than h.
+        ValueError: for an unsupported mode, a bad kernel, `mesh` not a mesh, an
+            `axis_name` not of the mesh, T not a multiple of n, or blocks shorter than h.
     """
     q, t, cls, h = _check(trajectory, kernel, mode)
     if kwargs.get("return_info") or "block_size" in kwargs:
         raise ValueError("smooth_sharded takes neither `return_info` nor `block_size`")
+    if not isinstance(mesh, (jax.sharding.Mesh, jax.sharding.AbstractMesh)):
+        raise ValueError(f"`mesh` must be a jax.sharding.Mesh, got {type(mesh).__name__}")
     if axis_name not in mesh.axis_names:
         raise ValueError(
             f"`axis_name` {axis_name!r} is not an axis of the mesh (its axes are "

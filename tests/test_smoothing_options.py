@@ -116,6 +116,8 @@ OTHERS = [
     ("times", lambda: smoothing.select_sigma(R, [str(x) for x in TIMES])),
     ("times", lambda: smoothing.select_sigma(R, None)),
     ("method", lambda: smoothing.select_sigma(R, TIMES, method=None)),
+    ("solver", lambda: smoothing.geodesic_mean(R, solver="gauss-newton")),
+    ("mesh", lambda: smoothing.smooth_sharded(R, K, "mesh", "d")),
 ]
 
 
