@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import arrays
+from .compilation import kernel
 from .so3 import SO3
 
 Array = jax.Array
@@ -167,23 +168,12 @@ class PinholeCamera(eqx.Module):
     # ---- matrices -----------------------------------------------------------------------
     def matrix(self) -> Array:
         """K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]], shape (*batch, 3, 3)."""
-        fx, fy, cx, cy, s = self._k()
-        zero, one = jnp.zeros_like(fx), jnp.ones_like(fx)
-        rows = [jnp.stack(r, axis=-1) for r in ((fx, s, cx), (zero, fy, cy), (zero, zero, one))]
-        return jnp.stack(rows, axis=-2)
+        return _matrix(self)
 
     def inverse_matrix(self) -> Array:
         """K⁻¹ in closed form, shape (*batch, 3, 3):
         [[1/fx, −s/(fx fy), (s cy − cx fy)/(fx fy)], [0, 1/fy, −cy/fy], [0, 0, 1]]."""
-        fx, fy, cx, cy, s = self._k()
-        zero, one = jnp.zeros_like(fx), jnp.ones_like(fx)
-        fxfy = fx * fy
-        rows = (
-            (1 / fx, -s / fxfy, (s * cy - cx * fy) / fxfy),
-            (zero, 1 / fy, -cy / fy),
-            (zero, zero, one),
-        )
-        return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+        return _inverse_matrix(self)
 
     # ---- projection ---------------------------------------------------------------------
     def project(self, points: Any) -> Array:
@@ -198,16 +188,8 @@ class PinholeCamera(eqx.Module):
             z ≤ 0 (behind the camera) or non-finite. Gradients are finite wherever z > 0.
         """
         p = arrays.as_float_array(points, "points", (3,))
-        shape = arrays.broadcast_batch("camera", self.batch_shape, "points", p.shape[:-1])
-        p = jnp.broadcast_to(p, (*shape, 3))
-        fx, fy, cx, cy, s = (jnp.broadcast_to(k, shape) for k in self._k())
-        z = p[..., 2]
-        front = z > 0
-        z_safe = jnp.where(front, z, jnp.ones_like(z))
-        x, y = p[..., 0] / z_safe, p[..., 1] / z_safe
-        u = fx * x + s * y + cx
-        v = fy * y + cy
-        return jnp.where(front[..., None], jnp.stack([u, v], axis=-1), jnp.nan)
+        arrays.broadcast_batch("camera", self.batch_shape, "points", p.shape[:-1])
+        return _project(self, p)
 
     def backproject(self, uv: Any) -> Array:
         """Rays through pixels.
@@ -219,12 +201,8 @@ class PinholeCamera(eqx.Module):
             (*broadcast(batch, pbatch), 3) rays K⁻¹ (u, v, 1) in the camera's axes, z = 1.
         """
         uv = arrays.as_float_array(uv, "uv", (2,))
-        shape = arrays.broadcast_batch("camera", self.batch_shape, "uv", uv.shape[:-1])
-        uv = jnp.broadcast_to(uv, (*shape, 2))
-        fx, fy, cx, cy, s = (jnp.broadcast_to(k, shape) for k in self._k())
-        y = (uv[..., 1] - cy) / fy
-        x = (uv[..., 0] - cx - s * y) / fx
-        return jnp.stack([x, y, jnp.ones_like(x)], axis=-1)
+        arrays.broadcast_batch("camera", self.batch_shape, "uv", uv.shape[:-1])
+        return _backproject(self, uv)
 
     def pixel_grid(self, dtype: Any = None) -> Array:
         """Every pixel centre: shape (height, width, 2) with grid[v, u] = (u, v).
@@ -233,10 +211,7 @@ class PinholeCamera(eqx.Module):
             dtype: the float dtype (default: the camera's).
         """
         dt = self.dtype if dtype is None else jnp.dtype(dtype)
-        u = jnp.arange(self.width, dtype=dt)
-        v = jnp.arange(self.height, dtype=dt)
-        uu, vv = jnp.broadcast_arrays(u[None, :], v[:, None])
-        return jnp.stack([uu, vv], axis=-1)
+        return _pixel_grid(width=self.width, height=self.height, dtype=np.dtype(dt).name)
 
     def zoomed(self, zoom: Any) -> PinholeCamera:
         """The camera with fx, fy and skew × `zoom` about the same principal point and of
@@ -286,6 +261,63 @@ class PinholeCamera(eqx.Module):
         return images
 
 
+# ---- the compiled bodies (one program per call; inside a caller's jit they inline) -----
+
+
+@kernel
+def _matrix(camera: PinholeCamera) -> Array:
+    fx, fy, cx, cy, s = camera._k()
+    zero, one = jnp.zeros_like(fx), jnp.ones_like(fx)
+    rows = [jnp.stack(r, axis=-1) for r in ((fx, s, cx), (zero, fy, cy), (zero, zero, one))]
+    return jnp.stack(rows, axis=-2)
+
+
+@kernel
+def _inverse_matrix(camera: PinholeCamera) -> Array:
+    fx, fy, cx, cy, s = camera._k()
+    zero, one = jnp.zeros_like(fx), jnp.ones_like(fx)
+    fxfy = fx * fy
+    rows = (
+        (1 / fx, -s / fxfy, (s * cy - cx * fy) / fxfy),
+        (zero, 1 / fy, -cy / fy),
+        (zero, zero, one),
+    )
+    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+@kernel(static_argnames=("width", "height", "dtype"))
+def _pixel_grid(*, width: int, height: int, dtype: str) -> Array:
+    u = jax.lax.broadcasted_iota(dtype, (height, width, 1), 1)
+    v = jax.lax.broadcasted_iota(dtype, (height, width, 1), 0)
+    return jnp.concatenate([u, v], axis=-1)
+
+
+def _broadcast_intrinsics(camera: PinholeCamera, points: Array) -> tuple[Array, tuple[Array, ...]]:
+    shape = tuple(np.broadcast_shapes(camera.batch_shape, points.shape[:-1]))
+    points = jnp.broadcast_to(points, (*shape, points.shape[-1]))
+    return points, tuple(jnp.broadcast_to(k, shape) for k in camera._k())
+
+
+@kernel
+def _project(camera: PinholeCamera, p: Array) -> Array:
+    p, (fx, fy, cx, cy, s) = _broadcast_intrinsics(camera, p)
+    z = p[..., 2]
+    front = z > 0
+    z_safe = jnp.where(front, z, jnp.ones_like(z))
+    x, y = p[..., 0] / z_safe, p[..., 1] / z_safe
+    u = fx * x + s * y + cx
+    v = fy * y + cy
+    return jnp.where(front[..., None], jnp.stack([u, v], axis=-1), jnp.nan)
+
+
+@kernel
+def _backproject(camera: PinholeCamera, uv: Array) -> Array:
+    uv, (fx, fy, cx, cy, s) = _broadcast_intrinsics(camera, uv)
+    y = (uv[..., 1] - cy) / fy
+    x = (uv[..., 0] - cx - s * y) / fx
+    return jnp.stack([x, y, jnp.ones_like(x)], axis=-1)
+
+
 def _rotation_matrix(R: Any, name: str) -> Array:
     if not isinstance(R, SO3):
         raise TypeError(f"`{name}` must be a lie.SO3, got {type(R).__name__}")
@@ -314,16 +346,25 @@ def rotation_homography(
         raise TypeError(f"`camera_to` must be a PinholeCamera, got {type(camera_to).__name__}")
     _rotation_matrix(R_from, "R_from")
     _rotation_matrix(R_to, "R_to")
+    shape = arrays.broadcast_batch("R_from", R_from.batch_shape, "R_to", R_to.batch_shape)
+    shape = arrays.broadcast_batch("rotations", shape, "camera", camera.batch_shape)
+    arrays.broadcast_batch("rotations and camera", shape, "camera_to", camera_to.batch_shape)
+    return _rotation_homography(R_from, R_to, camera, camera_to)
+
+
+@kernel
+def _rotation_homography(
+    R_from: SO3, R_to: SO3, camera: PinholeCamera, camera_to: PinholeCamera
+) -> Array:
     relative = (R_to.inverse() @ R_from).as_matrix()
-    shape = arrays.broadcast_batch("rotations", relative.shape[:-2], "camera", camera.batch_shape)
-    shape = arrays.broadcast_batch(
-        "rotations and camera", shape, "camera_to", camera_to.batch_shape
+    shape = tuple(
+        np.broadcast_shapes(relative.shape[:-2], camera.batch_shape, camera_to.batch_shape)
     )
 
     def full(m: Array) -> Array:
         return jnp.broadcast_to(m, (*shape, 3, 3))
 
-    k_inv, k_to = full(camera.inverse_matrix()), full(camera_to.matrix())
+    k_inv, k_to = full(_inverse_matrix(camera)), full(_matrix(camera_to))
     return arrays.matmul(k_to, arrays.matmul(full(relative), k_inv))
 
 
@@ -342,7 +383,13 @@ def apply_homography(H: Any, uv: Any) -> Array:
     """
     H = arrays.as_float_array(H, "H", (3, 3))
     uv = arrays.as_float_array(uv, "uv", (2,))
-    shape = arrays.broadcast_batch("H", H.shape[:-2], "uv", uv.shape[:-1])
+    arrays.broadcast_batch("H", H.shape[:-2], "uv", uv.shape[:-1])
+    return _apply_homography(H, uv)
+
+
+@kernel
+def _apply_homography(H: Array, uv: Array) -> Array:
+    shape = tuple(np.broadcast_shapes(H.shape[:-2], uv.shape[:-1]))
     H, uv = jnp.broadcast_to(H, (*shape, 3, 3)), jnp.broadcast_to(uv, (*shape, 2))
     u, v = uv[..., 0], uv[..., 1]
     x = H[..., 0, 0] * u + H[..., 0, 1] * v + H[..., 0, 2]
