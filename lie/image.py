@@ -36,7 +36,7 @@ Array = jax.Array
 
 __all__ = ["remap", "remap_chunks", "remap_in_chunks"]
 
-#: The largest flat index of the gathered array (int32 indices).
+#: The largest flat index into one image (int32 indices; frames are resampled one by one).
 _MAX_INDEX = 2**31 - 1
 
 
@@ -238,8 +238,8 @@ def remap(
 
     Raises:
         ValueError: at trace time for a dtype or shape of `images`, `maps` or `fill` that
-            does not fit (naming it), batches that do not broadcast, and inputs too large
-            for 32-bit indices (use `remap_in_chunks`).
+            does not fit (naming it), batches that do not broadcast, and images of more
+            than 2**31 - 1 elements each.
     """
     if not (hasattr(images, "shape") and hasattr(images, "dtype")):
         images = np.asarray(images)
@@ -248,10 +248,10 @@ def remap(
     image_batch, _, batch, has_channels = _layout(images, maps, channels)
     spatial = images.shape[len(image_batch) :]
     n_images = int(np.prod(image_batch, dtype=np.int64))
-    if n_images * int(np.prod(spatial, dtype=np.int64)) > _MAX_INDEX:
+    if int(np.prod(spatial, dtype=np.int64)) > _MAX_INDEX:
         raise ValueError(
-            f"`images` of shape {tuple(images.shape)} has too many elements for one call "
-            f"(more than 2**31 - 1): use lie.image.remap_in_chunks"
+            f"`images` of shape {tuple(images.shape)}: one image has more than 2**31 - 1 "
+            f"elements (32-bit indices)"
         )
     n_channels = spatial[2] if has_channels else 1
     fill_value = _fill_value(fill, images.dtype, n_channels)
