@@ -224,3 +224,21 @@ def test_refusals():
         remap_in_chunks(image[None], maps[None], chunk=0)
     with pytest.raises(ValueError, match="`chunk`"):
         lie.image.remap_chunks(image[None], maps[None], chunk=2.5)  # at the call, not later
+
+
+def test_maps_made_in_the_same_program():
+    """A map computed inside the caller's compiled program (a rotation homography per
+    pixel) gives what the precomputed map gives."""
+    cam = lie.PinholeCamera(30.0, 31.0, 15.5, 11.5, width=W, height=H)
+    rotation = lie.SO3.exp(jnp.asarray([0.01, -0.02, 0.03]))
+    frame = np.random.default_rng(4).integers(0, 256, (H, W, 3), dtype=np.uint8)
+
+    def maps_of(r):
+        h = lie.camera.rotation_homography(lie.SO3.identity(), r, cam)
+        return lie.camera.apply_homography(h, cam.pixel_grid())
+
+    fused = lie.compilation.kernel(lambda img, r: remap(img, maps_of(r)))(frame, rotation)
+    apart = remap(frame, maps_of(rotation))
+    assert np.array_equal(np.asarray(fused[0]), np.asarray(apart[0]))
+    assert np.array_equal(np.asarray(fused[1]), np.asarray(apart[1]))
+    assert 0.5 < float(np.mean(np.asarray(fused[1]))) < 1.0
