@@ -10,9 +10,12 @@ loaders normalise the rotations, sort the rows by time, apply a policy for repea
 timestamps, and report what they found (`Trajectory.report`): rows, repeated timestamps,
 out-of-order rows, gaps, and how far the stored rotations were from exact. Ordering and
 repeats are decided on the exact stamps when there are any (two EuRoC rows 100 ns apart
-are two rows). Anything that cannot be read — a malformed line, a non-finite value, a zero
-quaternion, a binary or non-UTF-8 file, a stamp that does not fit in int64 nanoseconds —
-raises `TrajectoryFileError` naming the file and the line.
+are two rows). Anything that cannot be read — a malformed line, a field outside the formats'
+number syntax (ASCII digits, sign, decimal point, exponent: not ``1_000``, other scripts'
+digits or Unicode blanks, which Python's `float` reads; the file, line and column are
+named), a non-finite value, a zero quaternion, a binary or non-UTF-8 file, a stamp that
+does not fit in int64 nanoseconds — raises `TrajectoryFileError` naming the file and the
+line.
 
 The writers round-trip exactly: times are written from ``stamps_ns`` digit for digit when
 present, otherwise as the shortest decimal that reads back as the same float64.
@@ -318,7 +321,7 @@ def load_tum(
     Raises:
         FileNotFoundError: the file does not exist.
         TrajectoryFileError: an empty file, a line without 8 columns, a field that is not a
-            number, a non-finite value, a zero quaternion, a value that overflows `dtype`,
+            number in the format's syntax (naming its column), a non-finite value, a zero quaternion, a value that overflows `dtype`,
             or a binary / non-UTF-8 file; the message names the file and line.
         ValueError: a bad `duplicates`, `gap_factor` or `dtype`.
     """
