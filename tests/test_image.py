@@ -228,7 +228,7 @@ def test_refusals():
 
 def test_maps_made_in_the_same_program():
     """A map computed inside the caller's compiled program (a rotation homography per
-    pixel) gives what the precomputed map gives."""
+    pixel) gives what the precomputed map gives (to rounding)."""
     cam = lie.PinholeCamera(30.0, 31.0, 15.5, 11.5, width=W, height=H)
     rotation = lie.SO3.exp(jnp.asarray([0.01, -0.02, 0.03]))
     frame = np.random.default_rng(4).integers(0, 256, (H, W, 3), dtype=np.uint8)
@@ -239,6 +239,7 @@ def test_maps_made_in_the_same_program():
 
     fused = lie.compilation.kernel(lambda img, r: remap(img, maps_of(r)))(frame, rotation)
     apart = remap(frame, maps_of(rotation))
-    assert np.array_equal(np.asarray(fused[0]), np.asarray(apart[0]))
-    assert np.array_equal(np.asarray(fused[1]), np.asarray(apart[1]))
+    # the two programs may round the maps' last bit differently (fused multiply-adds)
+    assert np.abs(np.asarray(fused[0], int) - np.asarray(apart[0], int)).max() <= 1
+    assert np.mean(np.asarray(fused[1]) != np.asarray(apart[1])) < 0.01
     assert 0.5 < float(np.mean(np.asarray(fused[1]))) < 1.0
