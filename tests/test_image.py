@@ -56,6 +56,15 @@ def _cv2(image, maps):
     return cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
 
+def _agree(a, b):
+    """uint8 results of two compiled programs (a batch and its frames, chunks, vmap):
+    equal up to the rounding of a blend that lands within an ulp of a half level
+    (XLA may contract a product and a sum differently in two programs): ≤ 1 level on at
+    most 0.1 % of the values (identical on the machines tested)."""
+    d = np.abs(np.asarray(a, int) - np.asarray(b, int))
+    return np.shape(a) == np.shape(b) and d.max() <= 1 and np.mean(d > 0) <= 1e-3
+
+
 def _inside(maps, margin=0.0):
     """Pixels whose source lies in the image with its four neighbours (OpenCV blends the
     border value in for sources within one pixel outside)."""
@@ -146,35 +155,35 @@ def test_batches_channels_and_chunks():
     out, valid = remap(frames, maps)
     assert out.shape == (5, H, W, 3) and valid.shape == (5, H, W)
     single = [np.asarray(remap(frames[i], maps[i])[0]) for i in range(5)]
-    assert np.array_equal(np.asarray(out), np.stack(single))
+    assert _agree(np.asarray(out), np.stack(single))
     # one map for every frame, and many maps for one frame
     shared, _ = remap(frames, maps[0])
-    assert np.array_equal(np.asarray(shared)[3], np.asarray(remap(frames[3], maps[0])[0]))
+    assert _agree(np.asarray(shared)[3], np.asarray(remap(frames[3], maps[0])[0]))
     many, _ = remap(frames[2], maps)
-    assert np.array_equal(np.asarray(many)[4], np.asarray(remap(frames[2], maps[4])[0]))
+    assert _agree(np.asarray(many)[4], np.asarray(remap(frames[2], maps[4])[0]))
     # chunks of 2 (the last one padded) equal one call
     for im, mp in [(frames, maps), (frames, maps[0]), (frames[1], maps)]:
         whole, whole_valid = remap(im, mp)
         parts, parts_valid = remap_in_chunks(im, mp, chunk=2)
         assert isinstance(parts, np.ndarray)
-        assert np.array_equal(parts, np.asarray(whole))
+        assert _agree(parts, np.asarray(whole))
         assert np.array_equal(parts_valid, np.asarray(whole_valid))
     pieces = list(lie.image.remap_chunks(frames, maps, chunk=2))
     assert [p[0] for p in pieces] == [0, 2, 4] and [len(p[1]) for p in pieces] == [2, 2, 1]
-    assert np.array_equal(pieces[2][1], np.asarray(out)[4:])
+    assert _agree(pieces[2][1], np.asarray(out)[4:])
     # grayscale, one channel, five channels (the unpacked uint8 path), under vmap and jit
     gray = frames[..., 0]
     g, _ = remap(gray, maps)
-    assert g.shape == (5, H, W) and np.array_equal(np.asarray(g), np.asarray(out)[..., 0])
+    assert g.shape == (5, H, W) and _agree(np.asarray(g), np.asarray(out)[..., 0])
     one, _ = remap(frames[..., :1], maps)
-    assert one.shape == (5, H, W, 1) and np.array_equal(np.asarray(one)[..., 0], np.asarray(g))
+    assert one.shape == (5, H, W, 1) and _agree(np.asarray(one)[..., 0], np.asarray(g))
     five = np.concatenate([frames, frames[..., :2]], axis=-1)
     f5, _ = remap(five, maps, channels=True)
-    assert np.array_equal(np.asarray(f5)[..., :3], np.asarray(out))
+    assert _agree(np.asarray(f5)[..., :3], np.asarray(out))
     mapped, _ = jax.vmap(remap)(jnp.asarray(frames), jnp.asarray(maps))
     compiled, _ = lie.compilation.kernel(remap)(frames, maps)
-    assert np.array_equal(np.asarray(mapped), np.asarray(out))
-    assert np.array_equal(np.asarray(compiled), np.asarray(out))
+    assert _agree(np.asarray(mapped), np.asarray(out))
+    assert _agree(np.asarray(compiled), np.asarray(out))
 
 
 def test_one_pixel_wide_and_gradients():
