@@ -18,6 +18,7 @@ from .gyro import integrate_gyro, read_gyro
 from .interpolate import bezier, se3_decoupled, se3_geodesic, slerp
 from .park_ravani import ParkRavani
 from .piecewise import Slerp
+from .rolling_shutter import RollingShutterCamera, inverse_map
 from .se3_spline import SE3Spline
 from .shoemake import BezierSpline, Squad
 from .tracks import signed_permutations, track_rotations, transfer_errors
@@ -28,6 +29,7 @@ __all__ = [
     "Calibration",
     "CumulativeBSpline",
     "ParkRavani",
+    "RollingShutterCamera",
     "SE3Spline",
     "Slerp",
     "Squad",
@@ -36,6 +38,7 @@ __all__ = [
     "evaluate_in_chunks",
     "fit_bspline",
     "integrate_gyro",
+    "inverse_map",
     "read_gyro",
     "se3_decoupled",
     "se3_geodesic",
