@@ -38,7 +38,9 @@ x̂_a − x_a for every tracked point. A pure rotation explains these exactly; t
 
 The robust loss acts on each point's 2-vector error e (in pixels) through the residual
 r · √(2ρ(‖e‖)) / ‖e‖, so ½Σ‖residual‖² = Σρ: Cauchy ρ(e) = (c²/2) log(1 + e²/c²) (default,
-c = ``loss_scale`` = 2 px: parallax on a drive is not Gaussian) or Huber.
+c = ``loss_scale`` = 0.5 px, about twice a good tracker's noise: flow that a rotation does
+not explain — parallax, a dashboard that moves with the camera, mistracks — then weighs
+little; on the shared drive a scale of 2 px lets it pull R_cg by 1–2°) or Huber.
 
 Uncertainties are the Gauss–Newton covariance σ² (JᵀJ)⁻¹ of the robust residuals at the
 solution (σ² = their mean square per degree of freedom), carried to the physical
@@ -89,6 +91,8 @@ MIN_PAIRS = 3
 _OFFSET_SCALE = 1e-3  # the offset's unknown is in ms
 _BIAS_SCALE = 1e-2  # the bias's unknown is in 0.01 rad/s
 _LOSSES = ("cauchy", "huber", "linear")
+_TRACK_BUCKET = 32  # tracks per pair and gyro rows are padded to multiples of these
+_GYRO_BUCKET = 128
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,7 +164,7 @@ class Calibration:
         }
 
 
-def _robust(err: Array, loss: str, scale: float) -> Array:
+def _robust(err: Array, loss: str, scale: Array) -> Array:
     """Residual vectors whose ½‖·‖² is ρ(‖err‖) (err (..., 2))."""
     if loss == "linear":
         return err
@@ -185,14 +189,14 @@ def _unpack(y: Array, data: dict[str, Any]) -> tuple[Array, Array, lie.SO3, Arra
     return offset, readout, r_cg, bias
 
 
-def _residuals(y: Array, data: dict[str, Any], loss: str, scale: float) -> Array:
+def _residuals(y: Array, data: dict[str, Any], loss: str) -> Array:
     offset, readout, r_cg, bias = _unpack(y, data)
     spline = integrate_gyro(data["gyro_times"], data["gyro_rates"], gyro_to_camera=r_cg, bias=bias)
     err = transfer_errors(
         spline, data["points_a"], data["points_b"], data["times_a"], data["times_b"],
         data["camera"], readout, offset,
     )  # fmt: skip
-    res = _robust(err, loss, scale)
+    res = _robust(err, loss, data["loss_scale"])
     res = jnp.where(data["mask"][..., None, None], res, 0.0)
     return res.reshape(-1)
 
@@ -200,9 +204,9 @@ def _residuals(y: Array, data: dict[str, Any], loss: str, scale: float) -> Array
 _residuals_compiled = lie.compilation.jit(_residuals)
 
 
-def _solve(y0, data, loss: str, scale: float, rtol: float, atol: float, max_steps: int):
+def _solve(y0, data, loss: str, rtol: float, atol: float, max_steps: int):
     def fn(y, args):
-        return _residuals(y, args, loss, scale)
+        return _residuals(y, args, loss)
 
     solver: Any = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     sol: Any = optx.least_squares(
@@ -216,7 +220,7 @@ def _solve(y0, data, loss: str, scale: float, rtol: float, atol: float, max_step
 _solve_compiled = lie.compilation.jit(_solve, solver=True)
 
 
-def _jacobian(y: np.ndarray, data: dict[str, Any], loss: str, scale: float) -> np.ndarray:
+def _jacobian(y: np.ndarray, data: dict[str, Any], loss: str) -> np.ndarray:
     """Central differences of the compiled residuals (n, 8), step 1e-4 in the scaled
     unknowns (one program for the candidates, the solution and the covariance)."""
     h = 1e-4 if np.dtype(y.dtype) == np.float64 else 1e-2
@@ -224,8 +228,8 @@ def _jacobian(y: np.ndarray, data: dict[str, Any], loss: str, scale: float) -> n
     for i in range(y.shape[0]):
         e = np.zeros_like(y)
         e[i] = h
-        plus = _residuals_compiled(jnp.asarray(y + e), data, loss, scale)
-        minus = _residuals_compiled(jnp.asarray(y - e), data, loss, scale)
+        plus = _residuals_compiled(jnp.asarray(y + e), data, loss)
+        minus = _residuals_compiled(jnp.asarray(y - e), data, loss)
         cols.append((np.asarray(plus, np.float64) - np.asarray(minus, np.float64)) / (2 * h))
     return np.stack(cols, axis=-1)
 
@@ -244,6 +248,14 @@ def _procrustes(r_vis: np.ndarray, r_gyro: np.ndarray) -> np.ndarray:
     u, _, vt = np.linalg.svd(r_vis.T @ r_gyro)
     d = np.sign(np.linalg.det(u @ vt))
     return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def _padded_gyro(t: np.ndarray, r: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The rows extended to a multiple of `_GYRO_BUCKET` by still rows after the last
+    (never reached: the frame times were checked against the real rows)."""
+    extra = (-t.shape[0]) % _GYRO_BUCKET
+    t_pad = t[-1] + step * np.arange(1, extra + 1)
+    return np.concatenate([t, t_pad]), np.concatenate([r, np.zeros((extra, 3), r.dtype)])
 
 
 def _check_tracks(points_a: Any, points_b: Any, mask: Any, camera: PinholeCamera):
@@ -326,7 +338,8 @@ def calibrate_gyro_camera(
     offset_step: float = 5e-4,
     readout_max: float | None = None,
     loss: str = "cauchy",
-    loss_scale: float = 2.0,
+    loss_scale: float = 0.5,
+    refine: bool = True,
     rtol: float = 1e-7,
     atol: float = 1e-7,
     max_steps: int = 100,
@@ -354,7 +367,10 @@ def calibrate_gyro_camera(
         offset_step: the coarse search's grid step (seconds, default 0.5 ms).
         readout_max: the readout's upper bound (default: the median frame period).
         loss: ``"cauchy"`` (default), ``"huber"`` or ``"linear"`` (plain least squares).
-        loss_scale: the robust loss's scale in pixels (default 2).
+        loss_scale: the robust loss's scale in pixels (default 0.5).
+        refine: run step 3; False returns the initial estimate (coarse offset, the chosen
+            start of R_cg, zero bias, readout_max / 2) with NaN σ's, ``iterations`` 0 and
+            ``converged`` False.
         rtol, atol, max_steps: the Levenberg–Marquardt solver's tolerances and step limit.
         dtype: the working float dtype (default: jax's default float; times are taken
             relative to the first frame in float64 first, so float32 keeps about 0.1 µs).
@@ -407,12 +423,15 @@ def calibrate_gyro_camera(
         max(int(np.argmax(keep)) - 1, 0),
         min(len(gt) - int(np.argmax(keep[::-1])), len(gt)),
     )
-    g_t = jnp.asarray(gt[first:last] - ft[0], dt)
-    g_r = jnp.asarray(gr[first:last], dt)
+    g_t, g_r = _padded_gyro(gt[first:last] - ft[0], gr[first:last], step)
+    g_t, g_r = jnp.asarray(g_t, dt), jnp.asarray(g_r, dt)
     rel = ft - ft[0]
     times_a, times_b = jnp.asarray(rel[:-1], dt), jnp.asarray(rel[1:], dt)
     cam = jax.tree.map(lambda x: jnp.asarray(x, dt) if isinstance(x, jax.Array) else x, camera)
-    pa_j, pb_j, m_j = jnp.asarray(pa, dt), jnp.asarray(pb, dt), jnp.asarray(m)
+    pad = (-pa.shape[1]) % _TRACK_BUCKET  # padded tracks: one compiled program for more sizes
+    pa_j = jnp.asarray(np.pad(pa, ((0, 0), (0, pad), (0, 0)), mode="edge"), dt)
+    pb_j = jnp.asarray(np.pad(pb, ((0, 0), (0, pad), (0, 0)), mode="edge"), dt)
+    m_j = jnp.asarray(np.pad(m, ((0, 0), (0, pad))))
 
     # 1. Coarse offset: gyro angles against the tracks' angles.
     r_vis = track_rotations(pa, pb, m, camera)
@@ -449,20 +468,25 @@ def calibrate_gyro_camera(
         "times_b": times_b,
         "mask": m_j,
         "camera": cam,
+        "loss_scale": jnp.asarray(scale, dt),
     }
     y0 = jnp.zeros((8,), dt)
     costs = [
-        0.5 * float(jnp.sum(_residuals_compiled(y0, {**data, "r_cg0": q}, loss, scale) ** 2))
+        0.5 * float(jnp.sum(_residuals_compiled(y0, {**data, "r_cg0": q}, loss) ** 2))
         for q in quats
     ]
     best = int(np.nanargmin(costs))
     data["r_cg0"] = quats[best]
 
     # 3. Refinement and covariance.
-    y, steps, ok = _solve_compiled(y0, data, loss, scale, float(rtol), float(atol), int(max_steps))
+    if not refine:
+        res = np.asarray(_residuals_compiled(y0, data, loss), np.float64)
+        nan = np.full((res.shape[0], 8), np.nan)
+        return _result(y0, 0, False, nan, res, data, m, candidates[best], coarse, grid, curve)
+    y, steps, ok = _solve_compiled(y0, data, loss, float(rtol), float(atol), int(max_steps))
     y_host = np.asarray(y)
-    res = np.asarray(_residuals_compiled(y, data, loss, scale), np.float64)
-    jac = _jacobian(y_host, data, loss, scale)
+    res = np.asarray(_residuals_compiled(y, data, loss), np.float64)
+    jac = _jacobian(y_host, data, loss)
     return _result(y, steps, ok, jac, res, data, m, candidates[best], coarse, grid, curve)
 
 
