@@ -84,7 +84,7 @@ __all__ = ["Stabilisation", "crop_fits", "crop_margin", "path_jitter", "stabilis
 
 _METHODS = ("plain", "gaussian", "adaptive")
 _ROW_STEPS = 4  # fixed-point steps for the source row of each border point
-_BISECT_STEPS = 16  # bisection steps for the pull λ and the zoom
+_BISECT_STEPS = 12  # bisection steps for the pull λ and the zoom
 
 
 class Stabilisation(NamedTuple):
@@ -240,24 +240,27 @@ def _smoother(cfg: _Config, offsets, dt, strength, speed):
 
 def _bisect(margin_of, lo, hi, pad, steps: int = _BISECT_STEPS):
     """(x, margin_of(x)): the smallest x in [lo, hi] whose margin is ≥ pad, elementwise,
-    by bisection (arrays of one shape). The first step evaluates hi, the second lo, then
-    midpoints; x only ever moves to points that fit, so it fits wherever any tried point
-    does (x = hi, with its negative margin, where none does). One traced `margin_of`."""
+    by bisection (arrays of one shape). The first step evaluates lo — when every element
+    fits there the loop stops — the second hi, then midpoints; x only ever moves to points
+    that fit, so it fits wherever any tried point does (x = hi, with its negative margin,
+    where none does). One traced `margin_of`, no derivatives (the choice is held fixed)."""
 
-    def step(i, carry):
-        a, b, mb = carry
-        x = jnp.where(i == 0, b, jnp.where(i == 1, a, 0.5 * (a + b)))
+    def body(carry):
+        i, a, b, mb, _ = carry
+        x = jnp.where(i == 0, a, jnp.where(i == 1, b, 0.5 * (a + b)))
         m = margin_of(x)
         ok = m >= pad
-        first = i == 0
-        return (
-            jnp.where(first | ok, a, x),
-            jnp.where(~first & ok, x, b),
-            jnp.where(first | ok, m, mb),
-        )
+        second = i == 1
+        a = jnp.where((i >= 2) & ~ok, x, a)
+        b = jnp.where(~second & ok, x, b)
+        mb = jnp.where(second | ok, m, mb)
+        return i + 1, a, b, mb, (i == 0) & jnp.all(ok)
 
-    init = (lo, hi, jnp.zeros_like(lo))
-    _, x, m = jax.lax.fori_loop(0, steps + 2, step, init)
+    def more(carry):
+        return (carry[0] < steps + 2) & ~carry[4]
+
+    init = (jnp.asarray(0), lo, hi, jnp.zeros_like(lo), jnp.asarray(False))
+    _, _, x, m, _ = jax.lax.while_loop(more, body, init)
     return x, m
 
 
@@ -287,9 +290,12 @@ def _stabilise_kernel(
         choose = (i == 0) & cfg.auto_zoom  # this round's bisection is over the zoom
         zb = jnp.broadcast_to(z[..., None], frames)
 
+        fixed = jax.lax.stop_gradient((seg, v, r, zb, camera))  # the choice is held fixed
+
         def margin_of(t):
+            sg, vv, rr, zz, cam = fixed
             lam = jnp.where(choose, zeros, t)
-            return _margin(seg, slerp(v, r, lam), camera, jnp.where(choose, t, zb), cfg.border)
+            return _margin(sg, slerp(vv, rr, lam), cam, jnp.where(choose, t, zz), cfg.border)
 
         t, m = _bisect(margin_of, jnp.where(choose, ones, zeros), jnp.where(choose, top, ones), pad)
         z = jnp.where(choose, jnp.max(t, axis=-1), z)

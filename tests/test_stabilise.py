@@ -82,6 +82,11 @@ def adaptive_np(q, times, tau, speed):
     return forward_backward_np(list(to_scipy(q)), 1 - np.exp(-dt / tau_i))
 
 
+def arrays(values):
+    """A tuple of float64 arrays (strongly typed: one compiled program for all calls)."""
+    return tuple(jnp.asarray(np.asarray(v, np.float64)) for v in values)
+
+
 def as_wxyz(rotations):
     x = np.stack([r.as_quat() for r in rotations])
     return np.concatenate([x[:, 3:], x[:, :3]], axis=-1)
@@ -109,23 +114,29 @@ def rolling_rows(t, rotvecs, n_rows=9, readout=0.03):
 
 def margins_np(q_rows, rows, virtual, zoom, points, steps=30):
     """The crop margin of each frame in float64: every output point's source in the real
-    frame with the row rotation of the row it lands on (fixed point, `steps` steps)."""
+    frame with the row rotation of the row it lands on (fixed point, `steps` steps; a row
+    between two sample rows has their slerp, scipy's rotations)."""
+    frames, n_rows = q_rows.shape[:2]
     K, Kz_inv = matrix(), np.linalg.inv(matrix(zoom))
     ph = np.concatenate([points, np.ones((len(points), 1))], axis=1)
-    out = []
-    for k in range(len(virtual)):
-        d = to_scipy(virtual[k]).as_matrix()[0] @ Kz_inv @ ph.T  # (3, P) world directions
-        row_rot = Slerp(rows, to_scipy(q_rows[k]))
-        v = np.full(len(points), (H - 1) / 2)
-        for _ in range(steps):
-            m = row_rot(np.clip(v, 0, H - 1)).as_matrix()  # (P, 3, 3)
-            x = np.einsum("pji,jp->pi", m, d)
-            uv = (K @ x.T).T
-            uv = uv[:, :2] / uv[:, 2:]
-            v = uv[:, 1]
-        u, v = uv[:, 0], uv[:, 1]
-        out.append(np.min(np.minimum(np.minimum(u, W - 1 - u), np.minimum(v, H - 1 - v))))
-    return np.array(out)
+    d = np.einsum("fij,jk,pk->fpi", to_scipy(virtual).as_matrix(), Kz_inv, ph)
+    r = to_scipy(q_rows).as_matrix().reshape(frames, n_rows, 3, 3)
+    seg = (to_scipy(q_rows[:, :-1]).inv() * to_scipy(q_rows[:, 1:])).as_rotvec()
+    seg = seg.reshape(frames, n_rows - 1, 3)
+    v = np.full(d.shape[:2], (H - 1) / 2)
+    f = np.arange(frames)[:, None]
+    for _ in range(steps):
+        vc = np.clip(v, 0, H - 1)
+        j = np.clip(np.searchsorted(rows, vc, side="right") - 1, 0, n_rows - 2)
+        w = (vc - rows[j]) / (rows[j + 1] - rows[j])
+        step = Rotation.from_rotvec((w[..., None] * seg[f, j]).reshape(-1, 3)).as_matrix()
+        m = np.einsum("fpij,fpjk->fpik", r[f, j], step.reshape(*j.shape, 3, 3))
+        x = np.einsum("fpji,fpj->fpi", m, d)  # R(v)ᵀ d
+        uv = np.einsum("ij,fpj->fpi", K, x)
+        uv = uv[..., :2] / uv[..., 2:]
+        v = uv[..., 1]
+    u, v = uv[..., 0], uv[..., 1]
+    return np.min(np.minimum(np.minimum(u, W - 1 - u), np.minimum(v, H - 1 - v)), axis=1)
 
 
 def jitter_np(q, zoom=1.0):
@@ -258,20 +269,18 @@ def test_filter_derivatives_match_finite_differences():
         return jnp.sum(weights * smoothing.adaptive_filter(q, times, x[1], speed=x[2]).wxyz)
 
     jvp = jax.jit(lambda x, d: jax.jvp(loss, (x,), (d,)))
-    x = (jnp.asarray(rv), jnp.asarray(0.2), jnp.asarray(0.4))
+    x = (rv, 0.2, 0.4)
     e = np.zeros(rv.shape)
     e[7, 1] = 1.0
     zero = np.zeros(rv.shape)
     h = 1e-6
     for d in [(e, 0.0, 0.0), (zero, 1.0, 0.0), (zero, 0.0, 1.0)]:
-        d = tuple(jnp.asarray(a, jnp.float64) for a in d)
-        _, want = jvp(x, d)
-        up = jvp(tuple(a + h * b for a, b in zip(x, d)), d)[0]
-        dn = jvp(tuple(a - h * b for a, b in zip(x, d)), d)[0]
+        _, want = jvp(arrays(x), arrays(d))  # one compiled program for every call
+        up = jvp(arrays(a + h * b for a, b in zip(x, d)), arrays(d))[0]
+        dn = jvp(arrays(a - h * b for a, b in zip(x, d)), arrays(d))[0]
         fd = float(up - dn) / (2 * h)
         assert abs(float(want) - fd) < 1e-6 * max(1, abs(fd))
-    d = (jnp.asarray(e), jnp.asarray(1.0), jnp.asarray(1.0))
-    assert np.isfinite(float(jvp((x[0], jnp.asarray(0.0), x[2]), d)[1]))
+    assert np.isfinite(float(jvp(arrays((rv, 0.0, 0.4)), arrays((e, 1.0, 1.0)))[1]))
 
 
 # ---------------------------------------------------------------------------------------
@@ -327,12 +336,11 @@ def test_crop_margin_derivatives(scene):
         return smoothing.crop_margin(lie.SO3(q_rows), rows, virtual, cam, zoom)[10]
 
     jvp = jax.jit(lambda x, d: jax.jvp(margin, (x,), (d,)))
-    x = (jnp.asarray(1.1), jnp.asarray(573.8534))
+    x = (1.1, 573.8534)
     for d, h in [((1.0, 0.0), 1e-6), ((0.0, 1.0), 1e-4)]:
-        d = tuple(jnp.asarray(a, jnp.float64) for a in d)
-        _, want = jvp(x, d)
-        up = jvp(tuple(a + h * b for a, b in zip(x, d)), d)[0]
-        dn = jvp(tuple(a - h * b for a, b in zip(x, d)), d)[0]
+        _, want = jvp(arrays(x), arrays(d))
+        up = jvp(arrays(a + h * b for a, b in zip(x, d)), arrays(d))[0]
+        dn = jvp(arrays(a - h * b for a, b in zip(x, d)), arrays(d))[0]
         fd = float(up - dn) / (2 * h)
         assert np.isfinite(float(want)) and abs(float(want) - fd) < 1e-5 * max(1.0, abs(fd))
 
