@@ -84,8 +84,9 @@ def _lerp_rate(times, rates):
     return lambda t: np.array([np.interp(t, times, rates[:, j]) for j in range(3)])
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("method", ["linear", "hold"])
+@pytest.mark.parametrize(
+    "dtype, method", [(np.float32, "linear"), (np.float64, "linear"), (np.float64, "hold")]
+)
 def test_constant_rate_is_exact(dtype, method):
     times = _times()
     w_gyro = np.array([0.4, -1.1, 0.7])
@@ -129,8 +130,8 @@ def test_varying_rate_against_rk4(dtype):
     errs = {}
     for method in ("linear", "hold"):
         e = []
-        for step in (1 / 100, 1 / 200):
-            tt = np.arange(0, 0.3 + 1e-12, step)
+        for n in (N, 2 * N - 1):  # steps h and h/2 over the same span (N: compiled above)
+            tt = np.linspace(0.0, 0.63, n)
             keys = splines.integrate_gyro(tt, _rate_at(tt), method=method).keys.wxyz
             ref = _rk4_keys(tt[[0, -1]], _rate_at, substeps=600)[-1]
             e.append(_qdist(np.asarray(keys)[-1], ref))

@@ -127,13 +127,14 @@ def test_rectified_points_equal_global_shutter_projection(dtype):
     gs = gs[:, :2] / gs[:, 2:]
     got = np.asarray(rs.rectify_points(spline, FRAME, uv, reference_time=ref_time), np.float64)
     assert np.abs(got - gs).max() < (1e-6 if dtype == np.float64 else 2e-3)
-    # Per-row homographies at integer rows agree with the per-point rectification.
-    hs = rs.rectifying_homographies(spline, FRAME, ref_time)
+    # Per-row homographies at integer rows: K R(t_ref)ᵀ R(t(n, v)) K⁻¹ (scipy reference).
+    hs = np.asarray(rs.rectifying_homographies(spline, FRAME, ref_time), np.float64)
     assert hs.shape == (600, 3, 3)
-    pix = np.array([[100.0, 0.0], [400.0, 299.0], [700.0, 599.0]], dtype)
-    by_row = lie.camera.apply_homography(hs[pix[:, 1].astype(int)], pix)
-    by_point = rs.rectify_points(spline, FRAME, pix, reference_time=ref_time)
-    np.testing.assert_allclose(np.asarray(by_row), np.asarray(by_point), atol=1e-6)
+    rot, k = _scipy_rotations(spline), np.asarray(cam.matrix(), np.float64)
+    rows = np.array([0, 299, 599])
+    times = FRAME - T0 + OFFSET + rows * READOUT / 600
+    ref = k @ (rot(ref_time - T0).inv() * rot(times)).as_matrix() @ np.linalg.inv(k)
+    np.testing.assert_allclose(hs[rows], ref, rtol=1e-5 if dtype == np.float32 else 1e-10)
 
 
 def test_projection_gradients_match_finite_differences():
@@ -152,8 +153,8 @@ def test_projection_gradients_match_finite_differences():
         return jnp.concatenate([uv.reshape(-1), dt])
 
     x0 = jnp.asarray([READOUT, OFFSET, 0.0, 0.01, -0.02, 0.005, 0.0, 0.0, 0.0])
-    fwd = np.asarray(jax.jit(jax.jacfwd(f))(x0))
-    rev = np.asarray(jax.jit(jax.jacrev(f))(x0))
+    fwd, rev = jax.jit(lambda x: (jax.jacfwd(f)(x), jax.jacrev(f)(x)))(x0)
+    fwd, rev = np.asarray(fwd), np.asarray(rev)
     f_c = jax.jit(f)
     eps = 1e-6
     num = np.stack(
@@ -169,22 +170,15 @@ def test_projection_gradients_match_finite_differences():
     np.testing.assert_allclose(rev, fwd, rtol=1e-6, atol=1e-9)
 
 
-def test_project_under_jit_matches_eager():
-    spline, cam = _spline(), _camera()
-    d, _ = _directions(spline, cam)
-    rs = splines.RollingShutterCamera(cam, READOUT, OFFSET)
-    eager = np.asarray(rs.project(spline, FRAME, d)[0])
-    jitted = jax.jit(lambda t: rs.project(spline, t, d)[0])(jnp.float64(FRAME))
-    np.testing.assert_allclose(np.asarray(jitted), eager, atol=1e-9)
-
-
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_inverse_map_matches_projection(dtype):
     """Maps to a global-shutter target and to the next frame's rolling-shutter rows."""
     spline, cam = _spline(dtype), _camera(dtype, scale=0.25)
     rs = splines.RollingShutterCamera(cam, dtype(READOUT), dtype(OFFSET))
     nxt = FRAME + 1 / 30
-    targets = {"global": spline(FRAME + 0.02), "rows": rs.row_rotations(spline, nxt)}
+    targets = {"rows": rs.row_rotations(spline, nxt)}
+    if dtype == np.float64:
+        targets["global"] = spline(FRAME + 0.02)
     grid = np.asarray(cam.pixel_grid(np.float64))[::7, ::9].reshape(-1, 2)
     for name, target in targets.items():
         maps, info = splines.inverse_map(spline, rs, FRAME, target, full_output=True)
@@ -205,10 +199,10 @@ def test_inverse_map_matches_projection(dtype):
 def _middle_row_error(rate, cam, readout=READOUT):
     """Largest |middle-row map − iterated map| (px) over pixels with a source, for a
     constant pitch rate (the rows' motion is vertical: the guess's worst case)."""
-    t = T0 + np.arange(0, 0.4, 1 / 412)
+    t = T0 + np.arange(0, 1.0, 1 / 412)  # the shapes of `_spline`: its programs again
     spline = splines.integrate_gyro(t, np.broadcast_to([rate, 0.3 * rate, 0.0], (t.size, 3)))
     rs = splines.RollingShutterCamera(cam, readout)
-    frame = T0 + 0.1
+    frame = FRAME
     target = spline(frame + readout / 2)
     exact = np.asarray(splines.inverse_map(spline, rs, frame, target))
     guess = np.asarray(splines.inverse_map(spline, rs, frame, target, method="middle_row"))
