@@ -177,73 +177,78 @@ def _ratio(terms: dict[str, Callable[[], Array]], weights: dict[str, float]) -> 
 
 
 # ---------------------------------------------------------------------------------------
-# Large angles. For θ beyond a few thousand radians the closed forms' denominators θ³ … θ⁵
-# overflow long before ω does (θ⁵ at 5e7 in float32), and the products of ω that the
-# coefficients multiply (ωωᵀ in [ω]×²) overflow where the coefficients underflow. So there
-# the maps are written with ω = m e, m a power of two and e of size 1 (|e| = r ∈ [1, 2√3)),
-# and each coefficient c that multiplies a product of k factors of ω is returned as c·mᵏ:
-# c·mᵏ = B·m^(k−p+a)/rᵖ for c = N/θᵖ with the numerator N = mᵃ B, B of size 1 (below). Below
-# the threshold m = 1 exactly, so e = ω and c·mᵏ = c bit for bit.
+# The unit-axis forms. For large θ the closed forms' denominators θ³ … θ⁵ overflow long
+# before ω does (θ⁵ at 5e7 in float32), and the products of ω that the coefficients
+# multiply (ωωᵀ in [ω]×²) overflow where the coefficients underflow. The maps that take
+# a ``scale`` (the SO(3)/SE(3) Jacobians, J_r v, J_r⁻¹ v) therefore write everything
+# outside the series region (θ ≥ 1) with the unit axis, ω = θ n̂, and each coefficient c
+# that multiplies a product of k factors of ω as c·θᵏ, of size ≤ 1 or θ (J_l⁻¹'s
+# 1 − (θ/2)cot(θ/2)); e.g. J_l = I + ((1 − cos θ)/θ)[n̂]× + (1 − sin θ/θ)[n̂]×². θ and n̂
+# come from ω, times a power of two c where |ω|² would overflow (exact); θ itself may
+# exceed the largest float (|ω| ≤ √3 · max), so only θ/2 and 1/θ are formed, and nothing
+# is divided by a huge number (XLA's CPU backend divides through a reciprocal, which is
+# flushed to zero there). In the series region n̂ is replaced by ω and θᵏ by 1.
 
-# θ² from which the scaled forms are used (θ ≥ 1024 in float32, 2²⁰ ≈ 1e6 in float64).
-_LARGE_THETA2 = {4: 2.0**20, 8: 2.0**40}
+# θ² beyond which ω is scaled by c before its norm is formed; (c·2⁵⁰)² is normal and
+# 3(c·2¹²⁸)² ≤ 3·2¹¹⁸ (float32), likewise for float64.
+_HUGE_THETA2 = {4: 2.0**100, 8: 2.0**1000}
+_HUGE_SCALE = {4: 2.0**-69, 8: 2.0**-520}
 
 
-def large_angle_scale(omega: Array, theta2: Array) -> tuple[Array, Array, Array]:
-    """(e, m, r²) with ω = m e: m = 1 (and e = ω) unless θ² ≥ the large-angle threshold
-    (or overflows), else m = 2^(k−1) for the largest |ω_i| = f·2^k, f ∈ [½, 1), so that
-    e has components of size ≤ 2 and r² = |e|² ∈ [1, 12].
+def large_angle_scale(
+    omega: Array, theta2: Array, store: bool = True
+) -> tuple[Array, Array, Array, Array]:
+    """(e, h, ρ, axis) for the unit-axis forms of `coefficients`.
+
+    Where θ² ≥ 1 (``axis``, also where θ² overflows): e = n̂ = ω/θ, h = θ/2 and ρ = 1/θ
+    (which may underflow to 0). Elsewhere e = ω, h = ½ and ρ = 1 exactly, so that
+    ``2h · [e]×`` and ``ρ · x`` are ``[ω]×`` and ``x`` bit for bit.
 
     Arguments:
         omega: rotation vectors, shape (*batch, 3).
         theta2: their squared norms (may be inf), shape (*batch,).
+        store: `materialize` e, h and ρ (for kernels that read them in many outputs).
 
     Returns:
-        e (*batch, 3), m (*batch,) and r² (*batch,) (r² = 1 where m = 1).
+        e (*batch, 3), h (*batch,), ρ (*batch,) and the boolean mask ``axis`` (*batch,).
     """
-    x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
-    large = ~(theta2 < _LARGE_THETA2[_size(theta2)])  # also inf and NaN
-    biggest = jnp.maximum(jnp.maximum(jnp.abs(x), jnp.abs(y)), jnp.abs(z))
-    _, k = jnp.frexp(jnp.where(large, biggest, jnp.ones_like(biggest)))
-    one = jnp.ones_like(biggest)
-    k = jnp.where(large, k - 1, 0)
-    m = jnp.ldexp(one, k)
-    # e = ω/m as two exact scalings by normal numbers (1/m is subnormal for the largest m,
-    # and the CPU flushes it to zero).
-    half = k // 2
-    e = omega * jnp.ldexp(one, -half)[..., None] * jnp.ldexp(one, half - k)[..., None]
-    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
-    r2 = jnp.where(large, ex * ex + ey * ey + ez * ez, jnp.ones_like(theta2))
-    return e, m, r2
+    size = _size(theta2)
+    axis = ~(theta2 < _LONG_SERIES_THRESHOLD)  # also inf (and NaN)
+    # (The factor is data, not a constant: XLA reassociates products with constants, and
+    # c · rsqrt(·) alone is subnormal, flushed to zero on the CPU.)
+    huge = ~(theta2 < _HUGE_THETA2[size])
+    factor = jnp.where(huge, jnp.asarray(_HUGE_SCALE[size], theta2.dtype), jnp.ones_like(theta2))
+    w = omega * factor[..., None]
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    # Double where: rsqrt never sees the (possibly 0) small angles.
+    t2 = jnp.where(axis, x * x + y * y + z * z, jnp.ones_like(theta2))
+    inv = jax.lax.rsqrt(t2)
+    e = jnp.where(axis[..., None], w * inv[..., None], omega)
+    half = jnp.where(axis, jnp.sqrt(t2) * (0.5 / factor), jnp.full_like(theta2, 0.5))
+    rho = jnp.where(axis, inv * factor, jnp.ones_like(theta2))
+    if store:  # stored once: the matrix kernels read e, h and ρ in every entry
+        e, half, rho = materialize((e, half, rho))
+    return e, half, rho, axis
 
 
-def _power(x: Array, m: Array, j: int) -> Array:
-    """x·mʲ by repeated multiplication or division (underflows gradually, never 0 · inf)."""
-    for _ in range(abs(j)):
-        x = x * m if j > 0 else x / m
-    return x
-
-
-def _large_form(name: str, k: int, m: Array, r: Array, sh: Array, ch: Array) -> Array:
-    """c·mᵏ of the coefficient `name` at θ = m r (θ/2 has the sincos (sh, ch))."""
+def _axis_form(name: str, k: int, half: Array, rho: Array, sh: Array, ch: Array) -> Array:
+    """c·θᵏ of the coefficient `name` (θ/2 = half with sincos (sh, ch), ρ = 1/θ)."""
     s = 2.0 * sh * ch  # sin θ
     omc = 2.0 * sh * sh  # 1 − cos θ
-    # name: (B, a, p) with c = N/θᵖ, N = mᵃ B.
-    if name == "one_minus_cos":
-        b, a, p = omc, 0, 2
-    elif name == "t_minus_sin":
-        b, a, p = r - s / m, 1, 3
-    elif name == "left_jacobian_inverse":  # den θ² sin(θ/2)
-        b, a, p = (sh / m - 0.5 * r * ch) / sh, 1, 2
-    elif name == "pr_alpha1":
-        b, a, p = r * s - 2.0 * omc / m, 1, 4
-    elif name == "pr_alpha2":
-        b, a, p = r * omc - 3.0 * (r - s / m), 1, 5
-    elif name == "se3_q2":
-        b, a, p = 0.5 * (r * r - 2.0 * omc / m / m), 2, 4
-    else:  # se3_q3
-        b, a, p = 0.5 * (3.0 * (r - s / m) - r * omc), 1, 5
-    return _power(b, m, k - p + a) / r**p
+    # name: (B, p) with c·θᵏ = B·θ^(k−p)
+    forms = {
+        "one_minus_cos": (omc, 2),
+        "t_minus_sin": (1.0 - s * rho, 2),
+        "left_jacobian_inverse": (1.0 - half * ch / sh, 2),
+        "pr_alpha1": (s - 2.0 * omc * rho, 3),
+        "pr_alpha2": (omc - 3.0 * (1.0 - s * rho), 4),
+        "se3_q2": (0.5 * (1.0 - 2.0 * omc * rho * rho), 2),
+        "se3_q3": (0.5 * (3.0 * (1.0 - s * rho) - omc), 4),
+    }
+    b, p = forms[name]
+    for _ in range(abs(k - p)):  # θ^(k−p): products only (no division by θ)
+        b = b * rho if k < p else b * (2.0 * half)
+    return b
 
 
 def coefficients(
@@ -279,9 +284,10 @@ def coefficients(
             ``"pr_alpha2"`` ((3 sin θ − θ cos θ − 2θ)/θ⁵) and ``"left_jacobian_inverse"``
             ((1 − (θ/2) cot(θ/2))/θ², singular at θ = 2πk, k ≥ 1).
         stacked: one stacked division (default) or one per coefficient.
-        scale: for large angles, (m, r², powers) from `large_angle_scale` (θ = m r) and
-            for each name the number k of factors of ω in the product it multiplies: the
-            result is then c·mᵏ (c itself where m = 1), finite for every finite ω.
+        scale: (h, ρ, powers) with h, ρ from `large_angle_scale` and for each name the
+            number k of factors of ω in the product it multiplies: for θ ≥ 1 the result
+            is then c·θᵏ (to multiply products of the unit axis n̂), finite for every
+            finite ω; below, c (the series).
 
     Returns:
         shape (len(names), *batch) (a tuple of len(names) arrays (*batch,) when not
@@ -313,55 +319,45 @@ def coefficients(
         return out
 
     small = theta2 < _LONG_SERIES_THRESHOLD
-    if scale is None:
+    theta2_series = spread(jnp.where(small, theta2, jnp.zeros_like(theta2)))
+    n_terms = max(len(_SERIES[n]) for n in names)
+    if scale is not None:
+        # The unit-axis forms (above) for θ ≥ 1, the series below: one sincos of θ/2.
+        half, rho, powers = scale
+        sh, ch = sincos(half)
+        forms = [_axis_form(n, k, half, rho, sh, ch) for n, k in zip(names, powers, strict=True)]
+        if not stacked:
+            return tuple(
+                jnp.where(small, horner(theta2_series[0], _SERIES[n]), f)
+                for n, f in zip(names, forms, strict=True)
+            )
+        exact = jnp.stack(forms)
+    else:
         theta2_exact = jnp.where(small, jnp.ones_like(theta2), theta2)
         theta = jnp.sqrt(theta2_exact)
-        half = 0.5 * theta
-    else:
-        m, r2, powers = scale
-        large = m > 1
-        # Double where: the closed forms never see the large angles (θ³ … overflow there).
-        theta2_exact = jnp.where(small | large, jnp.ones_like(theta2), theta2)
-        theta = jnp.sqrt(theta2_exact)
-        r = jnp.sqrt(r2)
-        half = jnp.where(large, m * (0.5 * r), 0.5 * theta)  # θ/2 = m r/2 is finite
-    theta2_series = spread(jnp.where(small, theta2, jnp.zeros_like(theta2)))
-    sh, ch = sincos(half)
-    terms = _terms(theta, theta2_exact, sh, ch)
-
-    def with_large(values: list[Array]) -> list[Array]:
-        if scale is None:
-            return values
-        return [
-            jnp.where(large, _large_form(n, k, m, r, sh, ch), c)
-            for n, k, c in zip(names, powers, values, strict=True)
-        ]
-
-    if not stacked:
-        return tuple(
-            with_large(
-                [
-                    jnp.where(
-                        small,
-                        horner(theta2_series[0], _SERIES[n]),
-                        _ratio(terms, _CLOSED_FORMS[n][0]) / _ratio(terms, _CLOSED_FORMS[n][1]),
-                    )
-                    for n in names
-                ]
+        sh, ch = sincos(0.5 * theta)
+        terms = _terms(theta, theta2_exact, sh, ch)
+        if not stacked:
+            return tuple(
+                jnp.where(
+                    small,
+                    horner(theta2_series[0], _SERIES[n]),
+                    _ratio(terms, _CLOSED_FORMS[n][0]) / _ratio(terms, _CLOSED_FORMS[n][1]),
+                )
+                for n in names
             )
-        )
-    num, den = combination(terms, 0), combination(terms, 1)
     # Horner across the leading axis; shorter series padded with zeros (adds 0 exactly).
-    n_terms = max(len(_SERIES[n]) for n in names)
     table = [_SERIES[n] + [0.0] * (n_terms - len(_SERIES[n])) for n in names]
     series = weights([c[-1] for c in table])
     for k in range(n_terms - 2, -1, -1):
         series = series * theta2_series + weights([c[k] for c in table])
     small = spread(small)
-    out = jnp.where(small, series, num) / jnp.where(small, jnp.ones_like(den), den)
-    if scale is None:
-        return out
-    return jnp.stack(with_large(list(out)), axis=0)
+    if scale is not None:
+        # Stored once (a division XLA does not copy into each consumer), as `num / den`
+        # below is: otherwise the sincos and the forms are recomputed per matrix entry.
+        return materialize(jnp.where(small, series, exact))
+    num, den = combination(terms, 0), combination(terms, 1)
+    return jnp.where(small, series, num) / jnp.where(small, jnp.ones_like(den), den)
 
 
 # ---------------------------------------------------------------------------------------

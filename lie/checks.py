@@ -242,20 +242,17 @@ def check_nonzero_quaternion(q, name: str = "wxyz"):
 
 
 def scale_to_unit(m: Array) -> Array:
-    """Matrices (*batch, 3, 3) divided by a power of two 2^e with their largest entry
-    |m_ij| = f·2^e, f ∈ [½, 1): exact, and the result has entries of size ≤ 1 (a zero
-    matrix stays zero; a non-finite one gives NaN). The factor is applied as two normal
-    numbers, since 2^-e alone is subnormal (flushed to zero on the CPU) for the largest
-    floats."""
+    """Matrices (*batch, 3, 3) divided by their largest |m_ij| (as two factors
+    1/√max, each a normal number where 1/max would be subnormal and flushed to zero on the
+    CPU), so that the largest entry of the result is 1 to rounding, at any scale (a zero
+    matrix stays zero; a non-finite one gives NaN)."""
     a = jnp.abs(m)
     big = a[..., 0, 0]
     for i, j in [(i, j) for i in range(3) for j in range(3)][1:]:
         big = jnp.maximum(big, a[..., i, j])  # written out: see `non_rotation_mask`
-    _, e = jnp.frexp(jnp.where(big > 0, big, jnp.ones_like(big)))
-    half = e // 2
-    one = jnp.ones_like(big)
-    scaled = m * jnp.ldexp(one, -half)[..., None, None] * jnp.ldexp(one, half - e)[..., None, None]
-    return jnp.where(jnp.isfinite(big)[..., None, None], scaled, jnp.nan)
+    ok = (big >= jnp.finfo(m.dtype).tiny) & jnp.isfinite(big)
+    r = jax.lax.rsqrt(jnp.where(ok, big, jnp.ones_like(big)))[..., None, None]
+    return jnp.where(jnp.isfinite(big)[..., None, None], m * r * r, jnp.nan)
 
 
 def non_rotation_mask(m: Array, tol: float, project: bool) -> Array:
@@ -267,10 +264,11 @@ def non_rotation_mask(m: Array, tol: float, project: bool) -> Array:
     # The determinant relative to the matrix's scale (s³, with s² the mean squared column
     # norm; 1 for a rotation): a singular matrix rounds to a tiny determinant of either
     # sign, so "det > 0" alone would accept a rank-one matrix half of the time. Both are
-    # formed from the matrix scaled by a power of two to entries of size 1 (the ratio is
+    # formed, with `project`, from the matrix scaled to entries of size 1 (the ratio is
     # scale invariant; det of s·R overflows in float32 for s ≥ 1e13 and underflows for
     # s ≤ 1e-13). A non-finite entry makes the scaled matrix NaN, so it is flagged too.
-    unit = scale_to_unit(m)
+    # (Without `project` a matrix passes only with entries of size 1: no scaling needed.)
+    unit = scale_to_unit(m) if project else m
     det = det3(unit)
     s2 = jnp.sum(unit * unit, axis=(-2, -1)) / 3.0
     ok = (det > tol * s2 * jnp.sqrt(s2)) & jnp.isfinite(det)

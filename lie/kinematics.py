@@ -78,18 +78,18 @@ def _jr_derivative_apply(p: Vector, pd: Vector, g1: Array, g2: Array, f2: Array)
     return -dp * g1 * pxd + dp * g2 * jnp.cross(p, pxd) + f2 * jnp.cross(pd, pxd)
 
 
-# The four maps below hold for every finite rotation vector: beyond θ ≈ 1e3 (float32) /
-# 1e6 (float64) they work with ω = m e (`lie._numerics.large_angle_scale`), so neither θ³
-# nor ωωᵀ overflows: J_l(ω) → the projection n̂n̂ᵀ as θ → ∞, and J_l⁻¹ stays finite (its
-# entries grow like θ). Below that m = 1 and the values are the plain formulas' bit for bit.
+# The four maps below hold for every finite rotation vector: for θ ≥ 1 they work with the
+# unit axis and coefficients c·θᵏ (`lie._numerics.large_angle_scale`), so neither θ³ nor
+# ωωᵀ overflows: J_l(ω) → the projection n̂n̂ᵀ as θ → ∞, and J_l⁻¹ stays finite (its
+# entries grow like θ). Below θ = 1 they are the series in ω, as everywhere else.
 
 
 @kernel
 def left_jacobian(omega: Vector) -> Matrix:
     """J_l(ω), shape (*, 3, 3); J_r(ω) = J_l(−ω). Finite for every finite ω."""
     t2 = _theta2(omega)
-    e, m, r2 = nm.large_angle_scale(omega, t2)
-    c = nm.coefficients(t2, "one_minus_cos", "t_minus_sin", scale=(m, r2, (1, 2)))
+    e, half, rho, _ = nm.large_angle_scale(omega, t2)
+    c = nm.coefficients(t2, "one_minus_cos", "t_minus_sin", scale=(half, rho, (1, 2)))
     return _matrix(e, c[0], c[1])
 
 
@@ -98,18 +98,18 @@ def left_jacobian_inverse(omega: Vector) -> Matrix:
     """J_l⁻¹(ω), shape (*, 3, 3); J_r⁻¹(ω) = J_l⁻¹(−ω). Finite for every finite ω
     except θ = 2πk (k ≥ 1)."""
     t2 = _theta2(omega)
-    e, m, r2 = nm.large_angle_scale(omega, t2)
-    h = nm.coefficients(t2, "left_jacobian_inverse", scale=(m, r2, (2,)))[0]
-    return _matrix(e, -0.5 * m, h)
+    e, half, rho, _ = nm.large_angle_scale(omega, t2)
+    h = nm.coefficients(t2, "left_jacobian_inverse", scale=(half, rho, (2,)))[0]
+    return _matrix(e, -half, h)
 
 
 @kernel
 def jr_apply(p: Vector, v: Vector) -> Vector:
     """J_r(p) v = v − (1 − cos θ)/θ² p × v + (θ − sin θ)/θ³ p × (p × v); every finite p."""
     t2 = _theta2(p)
-    e, m, r2 = nm.large_angle_scale(p, t2)
+    e, half, rho, _ = nm.large_angle_scale(p, t2)
     f1, f2 = nm.coefficients(
-        t2, "one_minus_cos", "t_minus_sin", stacked=False, scale=(m, r2, (1, 2))
+        t2, "one_minus_cos", "t_minus_sin", stacked=False, scale=(half, rho, (1, 2))
     )
     return _jr_apply(e, v, f1[..., None], f2[..., None])
 
@@ -118,10 +118,10 @@ def jr_apply(p: Vector, v: Vector) -> Vector:
 def jr_inv_apply(p: Vector, v: Vector) -> Vector:
     """J_r⁻¹(p) v = v + ½ p × v + (1 − (θ/2) cot(θ/2))/θ² p × (p × v); every finite p."""
     t2 = _theta2(p)
-    e, m, r2 = nm.large_angle_scale(p, t2)
-    h = nm.coefficients(t2, "left_jacobian_inverse", stacked=False, scale=(m, r2, (2,)))[0]
+    e, half, rho, _ = nm.large_angle_scale(p, t2)
+    h = nm.coefficients(t2, "left_jacobian_inverse", stacked=False, scale=(half, rho, (2,)))[0]
     pxv = jnp.cross(e, v)
-    return v + (0.5 * m)[..., None] * pxv + h[..., None] * jnp.cross(e, pxv)
+    return v + half[..., None] * pxv + h[..., None] * jnp.cross(e, pxv)
 
 
 @kernel

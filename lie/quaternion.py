@@ -137,17 +137,17 @@ def exp(omega: Vector) -> Quaternion:
     small = theta2 < nm.tolerance(omega.dtype, "small_angle")
     # Double where: the closed form never sees θ = 0, so its gradient cannot be NaN there.
     theta = jnp.sqrt(jnp.where(small, jnp.ones_like(theta2), theta2))
-    # θ² overflows for finite ω beyond ~1e154 (f64) / 1e19 (f32): there ω = m e with m a
-    # power of two and e of size 1 (`_numerics.large_angle_scale`), θ/2 = m |e|/2 (finite)
-    # and the vector part is sin(θ/2) e/|e| (sin(θ/2)/θ itself underflows near the largest
-    # floats), so every finite ω still gives a unit quaternion. Elsewhere m = 1, e = ω.
+    # θ² overflows for finite ω beyond ~1e154 (f64) / 1e19 (f32): there θ/2 and the unit
+    # axis n̂ come from ω scaled by a power of two (`_numerics.large_angle_scale`)
+    # and the vector part is sin(θ/2) n̂ (sin(θ/2)/θ itself underflows near the largest
+    # floats), so every finite ω still gives a unit quaternion. Elsewhere e = ω.
     huge = jnp.isinf(theta2)
-    e, m, r2 = nm.large_angle_scale(omega, jnp.where(huge, theta2, jnp.zeros_like(theta2)))
-    r = jnp.sqrt(r2)
-    half = jnp.where(huge, m * (0.5 * r), 0.5 * theta)
-    sin_half, cos_half = nm.sincos(half)
+    e, half, _, _ = nm.large_angle_scale(
+        omega, jnp.where(huge, theta2, jnp.zeros_like(theta2)), store=False
+    )
+    sin_half, cos_half = nm.sincos(jnp.where(huge, half, 0.5 * theta))
     # Series: sin(θ/2)/θ ≈ ½ − θ²/48 + θ⁴/3840, cos(θ/2) ≈ 1 − θ²/8 + θ⁴/384.
-    den = jnp.where(huge, r, theta)
+    den = jnp.where(huge, jnp.ones_like(theta), theta)
     s = jnp.where(small, 0.5 - theta2 / 48.0 + theta2 * theta2 / 3840.0, sin_half / den)
     c = jnp.where(small, 1.0 - theta2 / 8.0 + theta2 * theta2 / 384.0, cos_half)
     # Canonical sign (w ≥ 0): for 2π < θ < 4π (mod 4π) the half angle has cos < 0.
@@ -181,9 +181,12 @@ def log_factor(w: Float[Array, "*batch"], n2: Float[Array, "*batch"]) -> Float[A
 
 @kernel
 def log(q: Quaternion) -> Vector:
-    """log: quaternion (*, 4), any sign and non-zero norm → rotation vector (*, 3), angle ≤ π.
+    """log: quaternion (*, 4), any sign → rotation vector (*, 3), angle ≤ π.
 
-    At exactly π the axis sign is the one of the stored quaternion's vector part.
+    Scale invariant for norms whose square is a normal float (‖q‖ from ~1e-19 to 1e19 in
+    float32, 1e-154 to 1e154 in float64: the kernel forms ‖v‖², unscaled, to stay cheap);
+    normalise other quaternions first (`normalize` works at any finite non-zero norm). At
+    exactly π the axis sign is the one of the stored quaternion's vector part.
     """
     # Components, not a reduction over the last axis (see `_norm`).
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -206,7 +209,8 @@ def log_relative(p: Quaternion, q: Quaternion) -> Vector:
 
 @kernel
 def angle(q: Quaternion) -> Float[Array, "*batch"]:
-    """The rotation angle θ = 2 atan2(‖v‖, |w|) ∈ [0, π] of q (*, 4), any positive scale.
+    """The rotation angle θ = 2 atan2(‖v‖, |w|) ∈ [0, π] of q (*, 4), at any scale whose
+    square is a normal float (as `log`).
 
     Its gradient at θ = 0 is 0 (not NaN); a non-finite q gives NaN.
     """

@@ -266,6 +266,9 @@ class SE3(Group):
     def exp(cls, xi: Any) -> SE3:
         """The exponential map: twist ξ = (v, ω) → motion; R = exp(ω), t = J_l(ω) v.
 
+        Any finite ξ gives a finite motion with a unit quaternion, also where θ³ or
+        ‖ω‖² overflow (t → n̂(n̂·v) as θ → ∞; docs/design.md §2.5).
+
         Arguments:
             xi: twists, shape (*batch, 6), translation part first.
 
@@ -384,8 +387,8 @@ def _blocks(top_left: Array, top_right: Array, bottom_right: Array) -> Array:
 
 
 _Q_COEFFICIENTS = ("one_minus_cos", "t_minus_sin", "pr_alpha1", "se3_q3")
-# The number of factors of ω in the product each coefficient multiplies (for large angles,
-# `lie._numerics.large_angle_scale`): (1 − cos θ)/θ² [ω]×, (θ − sin θ)/θ³ [ω]×²,
+# The number of factors of ω in the product each coefficient multiplies (for the unit-axis
+# forms of θ ≥ 1, `lie._numerics.large_angle_scale`): (1 − cos θ)/θ² [ω]×, (θ − sin θ)/θ³ [ω]×²,
 # α₁ (ωᵀv) [ω]×, c₃ (ωᵀv) [ω]×², (1 − (θ/2)cot(θ/2))/θ² [ω]×².
 _POWERS = {
     "one_minus_cos": 1,
@@ -398,41 +401,45 @@ _POWERS = {
 
 def _rotation_parts(
     xi: Array, *names: str
-) -> tuple[Array, Array, _Block, _Block, tuple[Array, ...]]:
-    """(ξ', m, [e]×, [e]×², coefficients): ω = m e with m = 1 (e = ω) except for large
-    angles, ξ' = (v, e), and the coefficients `names` as c·mᵏ (one sincos for all)."""
+) -> tuple[Array, Array, Array, _Block, _Block, tuple[Array, ...]]:
+    """(ξ', h, ρ, [e]×, [e]×², coefficients): e = ω, h = ½, ρ = 1 below θ = 1; above,
+    e = n̂, h = θ/2, ρ = 1/θ and the coefficients `names` are c·θᵏ
+    (`lie._numerics.large_angle_scale`); ξ' = (v, e); one sincos for all coefficients."""
     omega = xi[..., 3:]
     x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
     t2 = x * x + y * y + z * z
-    e, m, r2 = nm.large_angle_scale(omega, t2)
-    c = nm.coefficients(t2, *names, scale=(m, r2, tuple(_POWERS[n] for n in names)))
+    e, half, rho, _ = nm.large_angle_scale(omega, t2)
+    powers = tuple(_POWERS[n] for n in names)
+    c = nm.coefficients(t2, *names, scale=(half, rho, powers))
     ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
     scaled = jnp.concatenate([xi[..., :3], e], axis=-1)
-    return scaled, m, _skew(ex, ey, ez), _skew_squared(ex, ey, ez), tuple(c)
+    return scaled, half, rho, _skew(ex, ey, ez), _skew_squared(ex, ey, ez), tuple(c)
 
 
-def _q_block(xi: Array, m: Array, skew: _Block, skew2: _Block, c: tuple[Array, ...]) -> Array:
+def _q_block(xi: Array, rho: Array, skew: _Block, skew2: _Block, c: tuple[Array, ...]) -> Array:
     """Q(v, ω) from ξ' = (v, e) and the scaled coefficients: (1 − cos θ)/θ² multiplies
     [v]× (no factor of ω) and (θ − sin θ)/θ³ the products vωᵀ + ωvᵀ (one), hence the
-    divisions by m (by 1 exactly below the large angles)."""
+    factors ρ (1 exactly below θ = 1)."""
     c_cos, c_sin, alpha1, q3 = c
-    return _matrix(_se3_q(xi, skew, skew2, c_cos / m, c_sin / m, alpha1, q3), xi)
+    return _matrix(_se3_q(xi, skew, skew2, c_cos * rho, c_sin * rho, alpha1, q3), xi)
 
 
 @kernel
 def _left(xi: Array) -> Array:
     """[[J_l(ω), Q(v, ω)], [0, J_l(ω)]]; finite for every finite ξ."""
-    scaled, m, skew, skew2, c = _rotation_parts(xi, *_Q_COEFFICIENTS)
+    scaled, _, rho, skew, skew2, c = _rotation_parts(xi, *_Q_COEFFICIENTS)
     j = _matrix(_so3_block(c[0], skew, c[1], skew2), xi)
-    return _blocks(j, _q_block(scaled, m, skew, skew2, c), j)
+    return _blocks(j, _q_block(scaled, rho, skew, skew2, c), j)
 
 
 @kernel
 def _left_inverse(xi: Array) -> Array:
     """[[J_l⁻¹, −J_l⁻¹ Q J_l⁻¹], [0, J_l⁻¹]]; finite for every finite ξ but θ = 2πk."""
-    scaled, m, skew, skew2, c = _rotation_parts(xi, *_Q_COEFFICIENTS, "left_jacobian_inverse")
-    jinv = _matrix(_so3_block(-0.5 * m, skew, c[4], skew2), xi)
-    q = _q_block(scaled, m, skew, skew2, c[:4])
+    scaled, half, rho, skew, skew2, c = _rotation_parts(
+        xi, *_Q_COEFFICIENTS, "left_jacobian_inverse"
+    )
+    jinv = _matrix(_so3_block(-half, skew, c[4], skew2), xi)
+    q = _q_block(scaled, rho, skew, skew2, c[:4])
     return _blocks(jinv, -arrays.matmul(arrays.matmul(jinv, q), jinv), jinv)
 
 

@@ -364,10 +364,8 @@ def _from_matrix(m: Array, tol: float, project: bool) -> Array:
     bad = checks.non_rotation_mask(m, tol, project)
     # Refused elements become NaN matrices, so every later value of theirs is NaN.
     m = jnp.where(bad[..., None, None], jnp.nan, m)
-    if project:
-        # The projection is invariant under positive scaling: scaled by a power of two
-        # first, so the SVD of s·R sees entries of size 1 for any finite s.
-        m = nearest_rotation_matrix(checks.scale_to_unit(m))
+    if project:  # (the SVD is accurate at any scale; only the mask's det needed scaling)
+        m = nearest_rotation_matrix(m)
     return quat.from_matrix(m)
 
 
@@ -476,6 +474,10 @@ def so3_left_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
 
     J_l(ω) = I + (1 − cos θ)/θ² [ω]× + (θ − sin θ)/θ³ [ω]×².
 
+    Finite for every finite ω: for θ ≥ 1 it is evaluated with the unit axis n̂ = ω/θ,
+    I + ((1 − cos θ)/θ)[n̂]× + (1 − sin θ/θ)[n̂]×², so neither θ³ nor ωωᵀ overflows; it
+    tends to n̂n̂ᵀ as θ → ∞ (docs/design.md §2.5).
+
     Arguments:
         omega: shape (*batch, 3).
 
@@ -500,7 +502,8 @@ def so3_right_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
 def so3_left_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
     """Inverse of the left Jacobian: I − ½[ω]× + (1 − (θ/2)cot(θ/2))/θ² [ω]×².
 
-    Singular at θ = 2π k (k ≥ 1), where J_l is not invertible.
+    Singular at θ = 2π k (k ≥ 1), where J_l is not invertible; finite for every other
+    finite ω (its entries grow like θ; evaluated with the unit axis for θ ≥ 1).
 
     Arguments:
         omega: shape (*batch, 3).
