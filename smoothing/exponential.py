@@ -201,7 +201,7 @@ def per_trajectory(x: Any, name: str, batch: tuple[int, ...], dtype: Any, rule: 
         }[rule]
         if not np.all(ok):
             what = {
-                "nonneg": "finite and ≥ 0 (seconds)",
+                "nonneg": "finite and ≥ 0",
                 "positive": "> 0 (inf allowed)",
                 "zoom": "finite and ≥ 1",
             }[rule]
