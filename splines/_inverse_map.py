@@ -137,8 +137,9 @@ def _maps(
         nan = jnp.full_like(z, jnp.nan)
         return jnp.where(front, r[0] / z, nan), jnp.where(front, r[1] / z, nan)
 
-    def seen(e, v):
+    def seen(e, v, tables=(n_cols, d_cols)):
         """(U(v), Y(v)): where the rotation of (fractional) source row v sees e."""
+        n_cols, d_cols = tables
         jf = jnp.clip(jnp.floor(v), 0, h_in - 2)
         jf = jnp.where(jnp.isfinite(jf), jf, jnp.zeros_like(jf))
         j = jf.astype(jnp.int32)
@@ -174,8 +175,11 @@ def _maps(
     frac = jnp.asarray(ys_c - lo_c, dtype)[:, None, None]
     b_c = b[lo_c] + frac * (b[hi_c] - b[lo_c])
     e_c = directions(b_c, jnp.arange(n_x, dtype=dtype) * GRID, jnp.asarray(ys_c, dtype))
-    v0 = middle_guess(e_c)
-    _, y1 = seen(e_c, v0)
+    # The solve runs on values without gradients (a `while_loop`): derivatives of the
+    # maps hold the interpolated row fixed.
+    e_c, tables = jax.lax.stop_gradient((e_c, (n_cols, d_cols)))
+    v0 = jax.lax.stop_gradient(middle_guess(e_c))
+    _, y1 = seen(e_c, v0, tables)
 
     def cond(state):
         k, _, _, _, _, step = state
@@ -186,13 +190,14 @@ def _maps(
         den = g - g_prev
         ok = den != 0
         v_new = jnp.where(ok, v - g * (v - v_prev) / jnp.where(ok, den, 1), v)
-        _, y = seen(e_c, v_new)
+        _, y = seen(e_c, v_new, tables)
         return k + 1, v, g, v_new, v_new - y, _largest(v_new - v)
 
     m = jnp.full_like(v0, mid)
     inf = jnp.asarray(jnp.inf, dtype)
     init = (jnp.zeros((), jnp.int32), m, m - v0, v0, v0 - y1, inf)
     k, _, _, v_c, _, _ = jax.lax.while_loop(cond, body, init)
+    v_c = jax.lax.stop_gradient(v_c)
     # The root linearly interpolated to every pixel (reshapes and broadcasts, no
     # gathers), then one fixed-point lookup there: the map's row error is the slope
     # dY/dv (≈ 0.03 per rad/s) times the interpolation error (below 1e-3 rows).

@@ -453,7 +453,12 @@ def inverse_map(
 
     Returns:
         maps (H_out, W_out, 2) in the spline's dtype (or (maps, info)). NaN where the
-        direction lies behind the source camera.
+        direction lies behind the source camera. Works under `jit` and `vmap` (e.g. over
+        frames); derivatives of the maps (forward or reverse mode) hold each pixel's
+        solved source row fixed, so they miss the row's own dependence on the
+        parameters, a relative error of about the row's slope dY/dv (≈ 0.03 per rad/s
+        for a 33 ms readout). For exact derivatives of where a direction is seen, use
+        `RollingShutterCamera.project`.
 
     Raises:
         ValueError: concrete source rows outside the spline's range (naming
