@@ -11,8 +11,10 @@ video's camera, so almost every pixel has a source). Rows:
 - ``maps (global shutter)``: the sampling map of a rotated global-shutter camera
   (`lie.camera.rotation_homography` applied to every pixel), alone and with the warp
   in one compiled program.
-- ``maps (rolling shutter)``: `splines.rolling_shutter.inverse_map` for one frame (the
-  source row solved by iteration), alone and with the warp, when that function exists.
+- ``maps (rolling shutter)``: frame k into frame k+1's rolling-shutter rows: the row
+  rotations from the gyro spline and `splines.rolling_shutter.inverse_map` (the source
+  row solved by iteration), alone, then with the warp as two calls and as one compiled
+  program (`lie.compilation.jit`), when `splines.rolling_shutter` is there.
 
 Each time is the median of ≥ 20 calls after a compiling call, every call blocked on; the
 two sides of a comparison are timed alternately, call by call, so that a change of the
@@ -83,42 +85,47 @@ def _setup():
     return cam, R_from, R_to, maps_of
 
 
-def _rolling_shutter_maps(cam):
-    """A function (rotation) → maps from `splines.rolling_shutter.inverse_map`, or None
-    when that function is not there (or its call does not fit what is tried here)."""
+def _rolling_shutter(cam, image):
+    """Timed calls for frame k warped into frame k+1's rolling-shutter geometry (output
+    row v at frame k+1's row-v time), as the aligned output of the video example: the
+    row rotations of frame k+1 from the gyro spline, then
+    `splines.rolling_shutter.inverse_map` (the source row solved by iteration), then
+    the warp. The gyro path turns at a constant 0.35 rad/s, 30 frames/s, a readout of
+    30 ms. Returns [(operation, call)], empty when `splines.rolling_shutter` is missing
+    or its API does not fit (said on stdout)."""
     try:
+        import splines
         from splines import rolling_shutter
-    except ImportError:
-        return None
-    inverse_map = getattr(rolling_shutter, "inverse_map", None)
-    if inverse_map is None:
-        return None
-    try:
-        return _inverse_map_call(rolling_shutter, inverse_map, cam)
+
+        rate = np.asarray([0.2, -0.25, 0.1], np.float32)
+        t = np.arange(0.0, 1.0, 1 / 400)
+        path = splines.integrate_gyro(t, np.broadcast_to(rate, (t.size, 3)).copy())
+        rs = rolling_shutter.RollingShutterCamera(cam, 0.03)
+
+        def maps_of(path, rs, t0, t1):
+            target = rs.row_rotations(path, t1)
+            return rolling_shutter.inverse_map(path, rs, t0, target, cam)
+
+        def maps_and_warp(image, path, rs, t0, t1):
+            return lie.image.remap(image, maps_of(path, rs, t0, t1))
+
+        fused = lie.compilation.jit(maps_and_warp)
+        t0, t1 = jnp.float32(0.5), jnp.float32(0.5 + 1 / 30)
+        jax.block_until_ready(fused(image, path, rs, t0, t1))
     except Exception as e:  # an API that moved: say so instead of failing the table
-        print(f"(splines.rolling_shutter.inverse_map not measured: {type(e).__name__}: {e})")
-        return None
-
-
-def _inverse_map_call(rolling_shutter, inverse_map, cam):
-    """A function () → maps warping frame k into frame k+1's rolling-shutter geometry
-    (output row v at frame k+1's row-v time), as the aligned output of the video
-    example: the row rotations of frame k+1 from the spline, then `inverse_map` (the
-    source row solved by iteration). The gyro path turns at a constant 0.35 rad/s, 30
-    frames/s, a readout of 30 ms."""
-    import splines
-
-    rate = np.asarray([0.2, -0.25, 0.1], np.float32)
-    t = np.arange(0.0, 1.0, 1 / 400)
-    path = splines.integrate_gyro(t, np.broadcast_to(rate, (t.size, 3)).copy())
-    rs = rolling_shutter.RollingShutterCamera(cam, 0.03)
-    frame_time, next_time = 0.5, 0.5 + 1 / 30
-
-    def maps_of():
-        target = rs.row_rotations(path, next_time)
-        return inverse_map(path, rs, frame_time, target, cam)
-
-    return maps_of
+        print(f"(rolling-shutter rows not measured: {type(e).__name__}: {e})")
+        return []
+    return [
+        ("maps (rolling shutter, inverse_map)", lambda: maps_of(path, rs, 0.5, 0.5 + 1 / 30)),
+        (
+            "maps + warp (rolling shutter), two calls",
+            lambda: lie.image.remap(image, maps_of(path, rs, 0.5, 0.5 + 1 / 30)),
+        ),
+        (
+            "maps + warp (rolling shutter), one program",
+            lambda: fused(image, path, rs, t0, t1),
+        ),
+    ]
 
 
 def measure(quick: bool) -> list[dict]:
@@ -171,12 +178,7 @@ def measure(quick: bool) -> list[dict]:
         ("maps (global shutter, rotation homography)", lambda: maps_kernel(R_from, R_to)),
         ("maps + warp (global shutter), one program", lambda: fused(image, R_from, R_to)),
     ]
-    rs_maps = _rolling_shutter_maps(cam)
-    if rs_maps is not None:
-        timed += [
-            ("maps (rolling shutter, inverse_map)", rs_maps),
-            ("maps + warp (rolling shutter)", lambda: lie.image.remap(image, rs_maps())),
-        ]
+    timed += _rolling_shutter(cam, image)
     results = _calls([lambda f=f: jax.block_until_ready(f()) for _, f in timed], n)
     for (op, _), (wall, cpu) in zip(timed, results, strict=True):
         extra = {"CPU time": f"{cpu * 1e3:.3g} ms", "frames/s": f"{1 / wall:.0f}"}
