@@ -423,8 +423,8 @@ def calibrate_gyro_camera(
         max(int(np.argmax(keep)) - 1, 0),
         min(len(gt) - int(np.argmax(keep[::-1])), len(gt)),
     )
-    g_t, g_r = _padded_gyro(gt[first:last] - ft[0], gr[first:last], step)
-    g_t, g_r = jnp.asarray(g_t, dt), jnp.asarray(g_r, dt)
+    t_pad, r_pad = _padded_gyro(gt[first:last] - ft[0], gr[first:last], step)
+    g_t, g_r = jnp.asarray(t_pad, dt), jnp.asarray(r_pad, dt)
     rel = ft - ft[0]
     times_a, times_b = jnp.asarray(rel[:-1], dt), jnp.asarray(rel[1:], dt)
     cam = jax.tree.map(lambda x: jnp.asarray(x, dt) if isinstance(x, jax.Array) else x, camera)
