@@ -142,7 +142,7 @@ def test_all_times_equal_gives_each_methods_mean(method):
     assert float(np.max(err)) < 1e-9
 
 
-@pytest.mark.parametrize("mode", ["nearest", "shrink", "truncate", "wrap"])
+@pytest.mark.parametrize("mode", ["nearest", "wrap"])  # the modes that add samples
 def test_sigma_zero_averages_equal_time_groups_at_the_ends(mode):
     times = np.array([0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.3])
     tr = jnp.asarray(np.random.default_rng(2).normal(size=(7, 3)))
