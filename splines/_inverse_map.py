@@ -137,7 +137,7 @@ def _maps(
         nan = jnp.full_like(z, jnp.nan)
         return jnp.where(front, r[0] / z, nan), jnp.where(front, r[1] / z, nan)
 
-    def seen(e, v, tables=(n_cols, d_cols)):
+    def seen(e, v, tables=(n_cols, d_cols), store=True):
         """(U(v), Y(v)): where the rotation of (fractional) source row v sees e."""
         n_cols, d_cols = tables
         jf = jnp.clip(jnp.floor(v), 0, h_in - 2)
@@ -150,6 +150,8 @@ def _maps(
             slope = sum(_gather(d_cols[3 * i + k], j) * e[k] for k in range(3))
             r.append(at + f * slope)
         u, y = pixel(r)
+        if not store:  # used once (the map): let XLA fuse them into the output
+            return u, y
         return _stored(u), _stored(y)  # each used twice: computed once
 
     def middle_guess(e):
@@ -161,7 +163,7 @@ def _maps(
     e = directions(b, xs, ys)
     if middle_only:
         v0 = middle_guess(e)
-        u, y = seen(e, v0)
+        u, y = seen(e, v0, store=with_residual)
         residual = _largest(y - v0) if with_residual else jnp.asarray(jnp.nan, dtype)
         return jnp.stack([u, y], axis=-1), MapInfo(jnp.zeros((), jnp.int32), residual)
 
@@ -202,7 +204,7 @@ def _maps(
     # gathers), then one fixed-point lookup there: the map's row error is the slope
     # dY/dv (≈ 0.03 per rad/s) times the interpolation error (below 1e-3 rows).
     v_full = _upsample(_upsample(v_c, w_out, 1), h_out, 0)
-    u, y = seen(e, v_full)
+    u, y = seen(e, v_full, store=with_residual)
     residual = _largest(y - v_full) if with_residual else jnp.asarray(jnp.nan, dtype)
     return jnp.stack([u, y], axis=-1), MapInfo(k, residual)
 
