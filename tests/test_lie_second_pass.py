@@ -225,7 +225,19 @@ T3 = SE3.identity((3,))
             r"`b\['x'\]\[0\]` has shape \(2,\) but `a\['x'\]\[0\]` has shape \(3,\)",
         ),
     ],
-    ids=lambda x: "" if callable(x) else None,
+    ids=[
+        "rplus-dict-keys",
+        "rplus-tuple-vs-list",
+        "rplus-step-size",
+        "rplus-group-step",
+        "rplus-batch",
+        "rplus-array-leaf",
+        "rminus-group-types",
+        "rminus-batch",
+        "rminus-dict-keys",
+        "rminus-array-vs-group",
+        "rminus-nested-array",
+    ],
 )
 def test_manifold_mismatches_name_the_argument(call, pattern):
     with pytest.raises(ValueError, match=pattern):
