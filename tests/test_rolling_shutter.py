@@ -138,21 +138,21 @@ def test_rectified_points_equal_global_shutter_projection(dtype):
 
 
 def test_projection_gradients_match_finite_differences():
-    """Implicit-function derivatives of uv with respect to readout, offset, frame time,
-    gyro bias and the point, forward and reverse mode, against central differences."""
-    t = T0 + np.arange(0, 1.0, 1 / 412) - T0  # relative gyro clock: traced times under jac
+    """Implicit-function derivatives of uv and dt with respect to readout, offset, frame
+    time and the points, forward and reverse mode, against central differences (the
+    spline's own derivatives in the bias and axes: tests/test_gyro.py)."""
+    t = np.arange(0, 1.0, 1 / 412)  # relative gyro clock: traced frame times
     rates = 0.8 * np.sin(2 * np.pi * np.array([3.1, 5.3, 2.2]) * t[:, None] + 0.4)
     cam = _camera()
-    base = splines.integrate_gyro(t, rates)
-    d, _ = _directions(base, cam, n=4)
+    spline = splines.integrate_gyro(t, rates)
+    d, _ = _directions(spline, cam, n=4)
 
     def f(x):
-        spline = splines.integrate_gyro(t, rates, bias=x[3:6])
         rs = splines.RollingShutterCamera(cam, x[0], x[1])
-        uv, dt = rs.project(spline, 0.5 + x[2], d + x[None, 6:9])
+        uv, dt = rs.project(spline, 0.5 + x[2], d + x[None, 3:6])
         return jnp.concatenate([uv.reshape(-1), dt])
 
-    x0 = jnp.asarray([READOUT, OFFSET, 0.0, 0.01, -0.02, 0.005, 0.0, 0.0, 0.0])
+    x0 = jnp.asarray([READOUT, OFFSET, 0.0, 0.0, 0.0, 0.0])
     fwd, rev = jax.jit(lambda x: (jax.jacfwd(f)(x), jax.jacrev(f)(x)))(x0)
     fwd, rev = np.asarray(fwd), np.asarray(rev)
     f_c = jax.jit(f)
