@@ -129,8 +129,9 @@ def transfer_errors(
     line = jnp.asarray(readout, pa.dtype) / camera.height
     t_a = jnp.asarray(times_a, pa.dtype)[:, None] + time_offset + pa[..., 1] * line
     t_b = jnp.asarray(times_b, pa.dtype)[:, None] + time_offset + pb[..., 1] * line
-    r_a = rotations(t_a.reshape(-1)).as_matrix().reshape(n_pairs, n_tracks, 3, 3)
-    r_b = rotations(t_b.reshape(-1)).as_matrix().reshape(n_pairs, n_tracks, 3, 3)
+    # One evaluation of the spline for both frames' times (one traced evaluation).
+    both = rotations(jnp.concatenate([t_a.reshape(-1), t_b.reshape(-1)])).as_matrix()
+    r_a, r_b = (m.reshape(n_pairs, n_tracks, 3, 3) for m in jnp.split(both, 2))
     rel = jnp.einsum("...ji,...jk->...ik", r_b, r_a)  # R_bᵀ R_a
     ray_a, ray_b = camera.backproject(pa), camera.backproject(pb)
     to_b = camera.project(jnp.einsum("...ij,...j->...i", rel, ray_a))

@@ -38,7 +38,7 @@ def _see(spline, k, t_frame, readout, d):
     """Pixels where directions d (n, 3) are seen by the rolling-shutter frame starting
     at t_frame: the fixed point v = row(π(K R(t_frame + v·readout/H)ᵀ d))."""
     v = np.full(d.shape[0], 300.0)
-    for _ in range(40):
+    for _ in range(12):  # contracts by ~0.03 per step
         r = np.asarray(spline(jnp.asarray(t_frame + v * readout / 600.0)).as_matrix())
         x = np.einsum("nji,nj->ni", r, d) @ k.T
         uv = x[:, :2] / x[:, 2:]
