@@ -32,8 +32,8 @@ The increment φ_i over the interval [t_i, t_{i+1}] (h_i = t_{i+1} − t_i):
 The product is a sequential scan of quaternion products on the CPU (the fastest there)
 and a parallel prefix product (``jax.lax.associative_scan``) on accelerators,
 renormalised at the end: `integrate_gyro` on the whole 29,466-row log of the shared
-recording (float64, checks and the slerp table included) takes 10–30 ms once compiled
-on a loaded 2-core machine (docs/video.md).
+recording (float64, checks and the slerp table included) takes about 11 ms once
+compiled on a 2-core machine (docs/video.md).
 
 Input rules (the library's two-sided convention, docs/bad_input.md). Concrete input is
 checked on the host, with errors that name the row (0-based: row i is line i + 1 of a
