@@ -10,22 +10,26 @@ saw d in its row v where v = Y(v), Y(v) the row of π(K R(t(n, v))ᵀ d) (row ti
 How it is computed, for all pixels at once (one compiled program; no loop over rows or
 pixels):
 
-- The source rotations are evaluated once, at every source row's time, as quaternions
-  relative to the middle row's rotation R_m: Q_j = R_mᵀ R(t(n, j)), j = 0 … H − 1; between
-  rows Q(v) is the linear blend of its two rows' quaternions (normalised implicitly: the
-  projection does not see a quaternion's scale). Over one row (a line delay, ~55 µs) the
-  blend differs from the spline by less than 1e-12 rad, apart from where a gyro sample's
-  rate step falls inside the row (up to about ‖Δω‖ δt / 4, 1e-7 rad at hand-shake rates).
-- Per pixel, e = R_mᵀ d = B_y (x, y, 1) with B_y = R_mᵀ R_t(y) K_t⁻¹ per output row.
-- The row: the middle-row guess v₀ = Y(m) (the row where the middle row's rotation sees
-  d; needs no lookup), then the secant method on g(v) = v − Y(v) from (m, v₀), until every
-  pixel's update is below 1e-3 px (float32) or 1e-9 px (float64): Y's slope is the
-  rolling-shutter's small coupling (about 0.03 per rad/s for a 33 ms readout), so two or
-  three secant steps suffice. Each step is eight scalar gathers (two rows' quaternions)
-  and a rotation per pixel.
+- The source rotations are evaluated once, at every source row's time, and kept as the
+  matrices N_j = K Q_jᵀ with Q_j = R_mᵀ R(t(n, j)) relative to the middle row's rotation
+  R_m (j = 0 … H − 1); between rows N(v) is the linear blend of its two rows' matrices
+  (the projection does not see the blend's scale). The blend differs from the spline by
+  about 1e-12 rad, apart from where a gyro sample's rate step Δω falls inside a row: up to
+  ‖Δω‖ δt / 4 there (δt the line delay; 2e-5 px on hand shake at 800 × 600).
+- Per pixel, e = R_mᵀ d = B_y (x, y, 1) with B_y = R_mᵀ R_t(y) K_t⁻¹ per output row, and
+  N(v) e = K R(t(n, v))ᵀ d: a lookup is 18 scalar gathers (two rows' matrices) per pixel.
+- The row (``method="iterate"``): on a coarse grid (every `GRID`-th pixel, the grid
+  continued past the last row and column), the middle-row guess v₀ = Y(m) (no lookup:
+  N = K there), then the secant method on g(v) = v − Y(v) from (m, v₀) until every grid
+  point's update is below 1e-3 px (float32) or 1e-9 px (float64); Y's slope is the
+  rolling shutter's small coupling (about 0.03 per rad/s for a 33 ms readout), so three
+  or four steps suffice. The grid's roots are interpolated linearly to every pixel
+  (reshapes and broadcasts, no gathers) and one lookup there gives the map: its row
+  misses the root by the slope times the interpolation error (below 1e-3 rows).
 - ``method="middle_row"``: what gyroflow's shader does (the middle row's matrix picks the
-  row, that row's matrix maps the pixel): the map is (U(v₀), Y(v₀)), one lookup, with
-  an error of about λ |v₀ − v*| px (λ the slope above): see docs/video.md for figures.
+  row, that row's matrix maps the pixel): the map is (U(v₀), Y(v₀)), one lookup per
+  pixel, with an error of about λ |v₀ − v*| px (λ the slope above): docs/video.md has
+  figures.
 """
 
 from __future__ import annotations

@@ -13,10 +13,10 @@ for any real v (the same formula continues beyond the image). A world direction 
 seen in frame n at the pixel x = π(K R(t(n, v))ᵀ d) whose row is v itself: the row is the
 root of g(v) = v − row(π(K R(t(n, v))ᵀ d)).
 
-- `RollingShutterCamera.project` finds that root by Newton's method (g′ from a
-  forward-mode derivative through the spline), starting at the row where the middle row's
-  rotation sees d, until the update is below 1e-9 px (float64) or 1e-3 px (float32):
-  2–4 iterations at hand-shake rates. The derivatives of the result are the implicit
+- `RollingShutterCamera.project` finds that root by Newton's method from the middle row
+  (g′ by a forward difference over 1e-3 rows (float64) or half a row (float32), from the
+  same spline evaluation as g), until the update is below 1e-9 px (float64) or 1e-3 px
+  (float32): 3–4 iterations at hand-shake rates. The derivatives of the result are the implicit
   function theorem's, dv = −∂g/∂θ / g′: the loop runs on values without gradients, and
   one Newton step at the root, differentiated, carries them (at the root it changes the
   value by the last residual only).
