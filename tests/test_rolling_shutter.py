@@ -116,6 +116,41 @@ def test_projection_matches_bisection(dtype, direction):
     np.testing.assert_allclose(np.asarray(out.dt), OFFSET + r * READOUT / 600, atol=1e-7)
 
 
+def test_projection_of_points_by_a_moving_camera():
+    """An SE3-valued spline (rotation slerp, centre on straight lines): world points,
+    x_cam = R(t)ᵀ (p − c(t)), against bisection in numpy/scipy."""
+    rng = np.random.default_rng(3)
+    times = np.linspace(0.0, 1.0, 11)
+    rot = Rotation.from_rotvec(np.cumsum(rng.normal(scale=0.05, size=(11, 3)), axis=0))
+    centres = np.cumsum(rng.normal(scale=0.3, size=(11, 3)), axis=0)
+    poses = lie.SE3(lie.SO3(jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1))), centres)
+    spline = splines.Slerp(times, poses, decoupled=True)
+    cam = _camera()
+    frame = 0.4
+    c0 = np.array([np.interp(frame, times, centres[:, j]) for j in range(3)])
+    uv0 = rng.uniform([50, 50], [750, 550], (16, 2))
+    depth = rng.uniform(3.0, 30.0, (16, 1))
+    r_frame = ScipySlerp(times, rot)(frame)
+    points = c0 + r_frame.apply(np.asarray(cam.backproject(uv0)) * depth)
+    rs = splines.RollingShutterCamera(cam, READOUT, OFFSET)
+    uv, _ = rs.project(spline, frame, points)
+
+    def seen(v):
+        t = frame + OFFSET + v * READOUT / 600
+        c = np.stack([np.interp(t, times, centres[:, j]) for j in range(3)], axis=-1)
+        x = ScipySlerp(times, rot)(t).inv().apply(points - c) @ np.asarray(cam.matrix()).T
+        return x[:, 0] / x[:, 2], x[:, 1] / x[:, 2]
+
+    lo, hi = np.full(16, -300.0), np.full(16, 900.0)
+    for _ in range(200):
+        m = 0.5 * (lo + hi)
+        g = m - seen(m)[1]
+        lo, hi = np.where(g < 0, m, lo), np.where(g < 0, hi, m)
+    v = 0.5 * (lo + hi)
+    ref = np.stack([seen(v)[0], v], axis=-1)
+    assert np.abs(np.asarray(uv) - ref).max() < 1e-9
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_rectified_points_equal_global_shutter_projection(dtype):
     spline, cam = _spline(dtype), _camera(dtype)
