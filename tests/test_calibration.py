@@ -112,6 +112,20 @@ def test_synthetic_recovers_offset_readout_axes(scene, calibrated):
     assert 0.4 < c.rms < 0.8  # the noise: 0.5 px per coordinate, a bit less after Cauchy
 
 
+def test_levenberg_marquardt_agrees(scene, calibrated):
+    """The default's Gauss–Newton and optimistix's Levenberg–Marquardt end at one point."""
+    s = scene
+    lm = splines.calibrate_gyro_camera(
+        s["pa"], s["pb"], s["mask"], s["frame_t"], s["gyro_t"], s["gyro_r"], s["cam"],
+        solver="levenberg-marquardt",
+    )  # fmt: skip
+    assert lm.converged
+    assert abs(lm.time_offset - calibrated.time_offset) < 1e-7
+    assert abs(lm.readout - calibrated.readout) < 1e-7
+    assert float(lie.geodesic_distance(lm.gyro_to_camera, calibrated.gyro_to_camera)) < 1e-6
+    np.testing.assert_allclose(lm.bias, calibrated.bias, atol=1e-6)
+
+
 def test_exact_tracks_have_zero_transfer_error(scene):
     s = synthetic(seed=1, noise=0.0, n_frames=4)
     err = splines.transfer_errors(
@@ -241,6 +255,8 @@ def test_refusals(scene):
     small = PinholeCamera(*INTRINSICS[:4], INTRINSICS[4], width=640, height=480)
     with pytest.raises(ValueError, match=r"`points_.` must lie in the camera's 640 × 480 image"):
         splines.calibrate_gyro_camera(**_args(s, camera=small))
+    with pytest.raises(ValueError, match=r"`solver` must be one of"):
+        splines.calibrate_gyro_camera(**_args(s), solver="newton")
     with pytest.raises(ValueError, match=r"`readout_max`"):
         splines.calibrate_gyro_camera(**_args(s), readout_max=0.05)
     times = s["gyro_t"].copy()
