@@ -199,8 +199,8 @@ def test_clamp_and_extrapolate(kernel_kind):
     assert np.all(np.isfinite(qe)) and qdist(qe[0], qe[2]) > 1e-3
     assert np.abs(we[1] - we[3]).max() < 1e-5 and np.abs(we[4] - we[6]).max() < 1e-5
     np.testing.assert_allclose(np.linalg.norm(qe, axis=-1), 1.0, atol=1e-12)
-    # Inside the range all policies agree.
-    np.testing.assert_array_equal(qc[2:6], qe[2:6])
+    # Inside the range all policies agree (two compiled programs: to rounding).
+    np.testing.assert_allclose(qc[2:6], qe[2:6], rtol=0, atol=8 * np.finfo(np.float64).eps)
     with pytest.raises(ValueError, match="extrapolate"):
         kind.build(times, keys, extrapolate="linear")
 
