@@ -231,6 +231,8 @@ class Trajectory:
             return self._take(rows, index, f"{note}: {rows.size} of {n} rows")
         _require_concrete(index, "index", "Trajectory.__getitem__")
         idx = np.asarray(index)
+        if idx.size == 0 and idx.dtype.kind == "f" and isinstance(index, list | tuple):
+            idx = idx.astype(np.intp)  # numpy reads an empty list as integer indices
         if idx.dtype == np.bool_:
             if idx.shape != (n,):
                 raise IndexError(f"a boolean mask must have shape ({n},), got {idx.shape}")

@@ -169,6 +169,16 @@ def test_ragged_index_list_raises_index_error():
         SO3.identity((3,))[[[0, 1], [2]]]
 
 
+def test_trajectory_empty_index_list_gives_no_rows():
+    from lie.trajectory import Trajectory
+
+    traj = Trajectory(np.arange(4.0), SE3.identity((4,)))
+    assert len(traj[[]]) == 0 and len(traj[np.array([], dtype=int)]) == 0
+    assert len(traj[[False] * 4]) == 0 and len(traj[[0, 2]]) == 2
+    with pytest.raises(TypeError, match="1-D integer array"):
+        traj[[[]]]
+
+
 def test_empty_batch_from_empty_index_list_is_usable():
     r = SO3.identity((3,))[[]]
     assert r.batch_shape == (0,)
