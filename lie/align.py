@@ -123,6 +123,12 @@ def associate(
     # offsets (epoch seconds themselves resolve only ~0.24 µs).
     t0 = tr[0]
     q, r = (tq - t0) + off, tr - t0
+    ns_q, ns_r = (getattr(x, "stamps_ns", None) for x in (t_query, t_reference))
+    if ns_q is not None and ns_r is not None:
+        # Exact stamps on both sides: the offsets from the reference's first stamp in
+        # integer ns, so rows closer than float64 epoch seconds resolve stay apart.
+        q = (ns_q - ns_r[0]) * 1e-9 + off
+        r = (ns_r - ns_r[0]) * 1e-9
     j, dist = _nearest(r, q)
     ok = dist <= max_dt
     iq, ir, dist = np.flatnonzero(ok), j[ok], dist[ok]

@@ -138,3 +138,17 @@ def test_under_jit_a_degenerate_fit_is_nan(dtype):
     yaw = jax.jit(lambda a, b: align(a, b, "4dof").rotation.wxyz)
     assert np.isnan(np.asarray(yaw(_poses(good_y, dtype), _poses(on_axis, dtype)))).all()
     assert np.isfinite(np.asarray(yaw(_poses(good_y, dtype), _poses(good_x, dtype)))).all()
+
+
+def test_association_uses_exact_stamps_of_rows_closer_than_float64_seconds():
+    from lie.align import associate
+    from lie.trajectory import Trajectory
+
+    ns = np.int64(1_700_000_000_000_000_000) + np.arange(5, dtype=np.int64) * 100
+    poses = SE3.exp(jnp.asarray(np.random.default_rng(3).normal(size=(5, 6)), jnp.float64))
+    ref = Trajectory(None, poses, stamps_ns=ns)
+    est = Trajectory(None, poses, stamps_ns=ns)
+    assert np.unique(ref.timestamps).size < 5  # float64 seconds merge some rows
+    iq, ir = associate(est, ref, 1e-8)
+    np.testing.assert_array_equal(iq, np.arange(5))
+    np.testing.assert_array_equal(ir, np.arange(5))
