@@ -124,9 +124,11 @@ def associate(
     t0 = tr[0]
     q, r = (tq - t0) + off, tr - t0
     ns_q, ns_r = (getattr(x, "stamps_ns", None) for x in (t_query, t_reference))
-    if ns_q is not None and ns_r is not None:
-        # Exact stamps on both sides: the offsets from the reference's first stamp in
-        # integer ns, so rows closer than float64 epoch seconds resolve stay apart.
+    shared = tq.size > 1 and np.any(np.diff(tq) == 0) or np.any(np.diff(tr) == 0)
+    if ns_q is not None and ns_r is not None and shared:
+        # Rows closer than float64 epoch seconds resolve (they share a second) and exact
+        # stamps on both sides: offsets from the reference's first stamp in integer ns
+        # keep them apart. Otherwise the float64 seconds, as evo matches them.
         q = (ns_q - ns_r[0]) * 1e-9 + off
         r = (ns_r - ns_r[0]) * 1e-9
     j, dist = _nearest(r, q)
