@@ -124,7 +124,7 @@ def associate(
     t0 = tr[0]
     q, r = (tq - t0) + off, tr - t0
     ns_q, ns_r = (getattr(x, "stamps_ns", None) for x in (t_query, t_reference))
-    shared = tq.size > 1 and np.any(np.diff(tq) == 0) or np.any(np.diff(tr) == 0)
+    shared = bool(np.any(np.diff(tq) == 0) or np.any(np.diff(tr) == 0))
     if ns_q is not None and ns_r is not None and shared:
         # Rows closer than float64 epoch seconds resolve (they share a second) and exact
         # stamps on both sides: offsets from the reference's first stamp in integer ns

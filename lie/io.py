@@ -321,8 +321,9 @@ def load_tum(
     Raises:
         FileNotFoundError: the file does not exist.
         TrajectoryFileError: an empty file, a line without 8 columns, a field that is not a
-            number in the format's syntax (naming its column), a non-finite value, a zero quaternion, a value that overflows `dtype`,
-            or a binary / non-UTF-8 file; the message names the file and line.
+            number in the format's syntax (naming its column), a non-finite value, a zero
+            quaternion, a value that overflows `dtype`, or a binary / non-UTF-8 file; the
+            message names the file and line.
         ValueError: a bad `duplicates`, `gap_factor` or `dtype`.
     """
     options = (duplicates, gap_factor, _check_dtype(dtype))
