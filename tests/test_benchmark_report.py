@@ -51,7 +51,7 @@ def test_every_table_of_the_areas_has_a_heading():
         "smoothing",
         "fit",
     }
-    names |= {"latency", "memory", "scale", "validation", "accuracy"}
+    names |= {"latency", "memory", "scale", "validation", "accuracy", "video", "video_example"}
     assert names == set(report.TABLES)
     assert all(
         Path(ROOT / "examples" / "benchmarks" / f"{m}.py").exists()

@@ -41,6 +41,7 @@ AREAS = {
     "memory": [("mem_scale", "rows")],
     "scale": [("bench_scale", "rows")],
     "accuracy": [("sigma_selection", "rows")],
+    "video": [("video_speed", "measure"), ("video_example", "rows")],
 }
 
 B = "python examples/benchmarks/"
@@ -139,6 +140,26 @@ TABLES = {
         B + "sigma_selection.py",
         "RMSE against the reference; `select_sigma` sees only the noisy poses and their "
         "times, the best fixed σ needs the reference.",
+    ),
+    "video": (
+        "Video warping",
+        B + "video_speed.py",
+        "One 800 × 600 RGB uint8 frame and float32 maps. `lie.image.remap` against "
+        "`cv2.remap` (INTER_LINEAR, BORDER_CONSTANT) on the same maps, timed alternately "
+        "call by call (median of 50; --quick: 20), the CPU time of all threads beside the "
+        "wall time; the maps of a global-shutter rotation homography and of "
+        "`splines.inverse_map` (frame k into frame k+1's rolling-shutter rows), alone and "
+        "with the warp; frames/s.",
+    ),
+    "video_example": (
+        "Video example: calibration, alignment, stabilisation",
+        B + "video_example.py",
+        "`examples/stabilise_video.py` on the shared phone frames 99–150 "
+        "(`../shared/data/phone_gyro`), every parameter estimated from those frames; the "
+        "figures are the example's `metrics.json` (PSNR and jitter by the data README's "
+        "functions on the written PNGs); uncertainties are 1σ from the Gauss–Newton "
+        "covariance. The wall time is the whole process, cold (no compilation cache).",
+        "wall time",
     ),
 }
 
