@@ -23,9 +23,9 @@ recording; nothing else is taken from outside the frames.
    per output frame), on the smoothed path of `smoothing.stabilise` (the
    forward–backward exponential filter under the crop constraint, zoom chosen so that
    every output pixel has a source, ≤ 1.2).
-5. ``OUT/metrics.json`` (calibration ± σ, PSNR per pair before/after with the data
-   README's function on the written PNGs against the input JPEGs, the zoom, the jitter of
-   input and output with the data README's function, the black-pixel maximum, timings),
+5. ``OUT/metrics.json`` (calibration ± σ, PSNR per pair before/after with the source
+   repository's definition (`psnr`) on the written PNGs against the input JPEGs, the zoom,
+   the jitter of input and output (`jitter`), the black-pixel maximum, timings),
    ``OUT/side_by_side.gif`` and ``OUT/stabilise_video.png`` (camera angles before/after
    smoothing, PSNR per pair, the calibrated values).
 
@@ -54,7 +54,7 @@ KNOWN_GYRO_TO_CAMERA = [[0, -1, 0], [-1, 0, 0], [0, 0, -1]]
 
 
 def psnr(warped: np.ndarray, target: np.ndarray) -> float:
-    """The data README's PSNR (uint8 BGR, 15-px border cut, channels summed), exactly."""
+    """The source repository's PSNR (uint8 BGR, 15-px border cut, channels summed)."""
     import cv2
 
     a = np.float32(warped[15:-15, 15:-15])
@@ -64,7 +64,8 @@ def psnr(warped: np.ndarray, target: np.ndarray) -> float:
 
 
 def jitter(frames: list[np.ndarray]) -> float:
-    """The data README's jitter of a frame sequence (px/frame²), exactly."""
+    """The jitter of a frame sequence (px/frame²): the RMS second difference of the
+    image centre's path, from KLT + RANSAC homographies between consecutive frames."""
     import cv2
 
     c = np.array([frames[0].shape[1] / 2, frames[0].shape[0] / 2, 1.0])
@@ -397,7 +398,7 @@ def write_figure(path, times, real_rows, stab, pairs, cal):
     k = [q["k"] for q in pairs]
     ax[1].plot(k, [q["psnr_before_db"] for q in pairs], "o-", label="no warp")
     ax[1].plot(k, [q["psnr_after_db"] for q in pairs], "o-", label="gyro, calibrated")
-    ax[1].set(xlabel="pair k → k+1", ylabel="PSNR (dB, data README's metric)")
+    ax[1].set(xlabel="pair k → k+1", ylabel="PSNR (dB, the source's definition)")
     ax[1].legend(fontsize=8)
     c = cal.as_dict()
     text = "\n".join([
