@@ -156,8 +156,8 @@ TABLES = {
         B + "video_example.py",
         "`examples/stabilise_video.py` on the shared phone frames 99–150 "
         "(`../shared/data/phone_gyro`), every parameter estimated from those frames; the "
-        "figures are the example's `metrics.json` (PSNR and jitter by the data README's "
-        "functions on the written PNGs); uncertainties are 1σ from the Gauss–Newton "
+        "figures are the example's `metrics.json` (its `psnr` and `jitter`, the source "
+        "repository's definitions, on the written PNGs); uncertainties are 1σ from the Gauss–Newton "
         "covariance. The wall time is the whole process, cold (no compilation cache).",
         "wall time",
     ),
