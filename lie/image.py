@@ -157,10 +157,11 @@ def _frame(image: Array, maps: Array, fill: Array) -> tuple[Array, Array]:
             level = jnp.floor(_blend(weights, parts) + 0.5).astype(jnp.uint32)
             word = word | (level << (8 * c))
         word = jnp.where(valid, word, _pack(fill, n_channels))
-        # One word per pixel, split into its bytes by a bitcast: 1.4× less CPU time than
-        # blending each channel into a byte of its own (measured; XLA's CPU code for the
-        # per-channel form recomputes the weights per byte). Byte c is bits 8c … 8c + 7 on
-        # the little-endian machines XLA runs on; the tests check the channel order.
+        # One word per pixel, split into its bytes by a bitcast, rather than each channel
+        # blended into a byte of its own: XLA's CPU code for the per-channel form
+        # recomputes the weights per byte (BENCHMARKS.md, "Video warping"). Byte c is
+        # bits 8c … 8c + 7 on the little-endian machines XLA runs on; the tests check the
+        # channel order.
         out = jax.lax.bitcast_convert_type(word, jnp.uint8)[..., :n_channels]
     else:
         flat = image.reshape(-1)

@@ -84,8 +84,7 @@ def _stored(x: Array) -> Array:
     """x, computed once and stored: divided by a one that XLA cannot fold (x / 1 is x
     bit for bit), so that XLA's CPU backend does not fuse the small tables' computation
     into every pixel's gather (it copies cheap producers into each consumer, not
-    divisions). Without it the per-row quaternions were recomputed per pixel (50 ms
-    instead of a few)."""
+    divisions). Without it the per-row quaternions were recomputed per pixel."""
     return x / jnp.where(x != x, 2.0, 1.0).astype(x.dtype)
 
 

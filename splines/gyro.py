@@ -31,9 +31,7 @@ The increment φ_i over the interval [t_i, t_{i+1}] (h_i = t_{i+1} − t_i):
 
 The product is a sequential scan of quaternion products on the CPU (the fastest there)
 and a parallel prefix product (``jax.lax.associative_scan``) on accelerators,
-renormalised at the end: `integrate_gyro` on the whole 29,466-row log of the shared
-recording (float64, checks and the slerp table included) takes about 11 ms once
-compiled on a 2-core machine (docs/video.md).
+renormalised at the end (its speed on a whole recording's log: docs/video.md).
 
 Input rules (the library's two-sided convention, docs/bad_input.md). Concrete input is
 checked on the host, with errors that name the row (0-based: row i is line i + 1 of a
@@ -160,10 +158,10 @@ def _integrate(
 def _cumulative_product(steps: Array) -> Array:
     """q_0 ⊗ q_1 ⊗ … ⊗ q_i for every i of quaternions (N, 4).
 
-    On the CPU a sequential ``lax.scan`` (29,466 products: 0.2 s to compile, 0.5 ms to
-    run; the parallel prefix product took 3.6 s and 2 ms); on accelerators the parallel
-    prefix product (``lax.associative_scan``, log₂ N deep), where a sequential loop pays a
-    launch per step. Chosen by the default backend, fixed per process.
+    On the CPU a sequential ``lax.scan`` (it compiles and runs faster there than the
+    parallel prefix product, docs/video.md); on accelerators the parallel prefix product
+    (``lax.associative_scan``, log₂ N deep), where a sequential loop pays a launch per
+    step. Chosen by the default backend, fixed per process.
     """
     if jax.default_backend() != "cpu":
         return jax.lax.associative_scan(quat.multiply, steps)
