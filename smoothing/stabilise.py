@@ -69,6 +69,7 @@ from lie import quaternion as quat
 from lie.camera import PinholeCamera
 from lie.compilation import jit
 
+from . import _time
 from ._input import unit
 from .exponential import (
     adaptive_path,
@@ -310,20 +311,15 @@ def _stabilise_kernel(
     return w, zoom, s, pull, m
 
 
-def _gaussian_window(offsets: np.ndarray, radius: float) -> tuple[int, float]:
+def _gaussian_window(times: Any, offsets: np.ndarray, radius: float) -> tuple[int, float]:
     """(half width h, max_gap) of `smooth`'s Gaussian windows of `radius` seconds on
-    `offsets` (F,) ("nearest" ends: beyond them the times continue at the mean step), as
-    `smooth` derives them from concrete times: h the most samples within the radius on
-    one side of any sample, max_gap five median steps."""
-    n = offsets.shape[0]
-    if n < 2:
-        return 0, float("inf")
-    right = np.searchsorted(offsets, offsets + radius, side="right") - 1 - np.arange(n)
-    left = np.arange(n) - np.searchsorted(offsets, offsets - radius, side="left")
-    step = (offsets[-1] - offsets[0]) / (n - 1)
-    h = max(int(right.max()), int(left.max()), int(np.floor(radius / step)) if step > 0 else 0)
-    median = float(np.median(np.diff(offsets)))
-    return h, (5.0 * median if median > 0 else float("inf"))
+    `offsets` (F,) (the given `times` less the first), derived as `smooth` derives them
+    from concrete times ("nearest" ends, the windows' slack, max_gap `GAP_STEPS` median
+    positive steps), so that the vmapped `smooth` with a per-trajectory σ gets its own."""
+    rows = offsets[None, :]
+    median = _time.median_step(rows)
+    max_gap = _time.GAP_STEPS * median if median > 0 else float("inf")
+    return _time._half_width(rows, radius, "nearest", _time.input_unit(times)), max_gap
 
 
 def _check_rows(rows: Any, n_rows: int, height: int, dtype: Any) -> Array:
@@ -511,7 +507,8 @@ def stabilise(
         if not lie.checks.is_concrete(times) or not lie.checks.is_concrete(given[needs]):
             raise ValueError("the gaussian method needs concrete `times` and `sigma`")
         off = np.asarray(times, np.float64) - float(np.asarray(times, np.float64)[0])
-        half_width, max_gap = _gaussian_window(off, 3.0 * float(np.max(np.asarray(given[needs]))))
+        radius = 3.0 * float(np.max(np.asarray(given[needs])))
+        half_width, max_gap = _gaussian_window(times, off, radius)
         offsets = jnp.asarray(off, dtype)
     cfg = _Config(method, half_width, max_gap, int(border), int(iterations), zoom is None)
     v, z_out, s, pull, m = _stabilise_kernel(
