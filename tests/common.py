@@ -141,3 +141,18 @@ def tangent_perturb(q, eps):
 
     d = wxyz_of(Rotation.from_rotvec(np.reshape(eps, (-1, 3)))).reshape(np.shape(q))
     return qmul_np(q, d)
+
+
+def load_evaluate_example():
+    """examples/evaluate.py as a module (examples/ on sys.path for its `_common`)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    if str(examples) not in sys.path:
+        sys.path.insert(0, str(examples))
+    spec = importlib.util.spec_from_file_location("evaluate", examples / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

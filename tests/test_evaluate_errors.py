@@ -2,13 +2,12 @@
 `ape`/`rpe` on no matched poses name the user's arguments, and the evaluate command reports
 bad options and refused input in one line naming the option, not a traceback or an APE."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from common import load_evaluate_example
 
 from lie import SE3, SO3
 from lie.align import Sim3
@@ -19,13 +18,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 EMBEDDED = EXAMPLES / "data" / "freiburg1_xyz-groundtruth.txt"
 
 
-def _evaluate():
-    if str(EXAMPLES) not in sys.path:
-        sys.path.insert(0, str(EXAMPLES))
-    spec = importlib.util.spec_from_file_location("evaluate", EXAMPLES / "evaluate.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+_evaluate = load_evaluate_example
 
 
 def test_no_matched_poses_names_the_arguments():

@@ -1,11 +1,10 @@
 """examples/evaluate.py in --quick mode (what CI runs): its printed numbers hold."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from common import load_evaluate_example
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SHARED = EXAMPLES.parent.parent / "shared" / "data"
@@ -14,13 +13,7 @@ needs_shared = pytest.mark.skipif(
 )
 
 
-def _evaluate():
-    if str(EXAMPLES) not in sys.path:
-        sys.path.insert(0, str(EXAMPLES))
-    spec = importlib.util.spec_from_file_location("evaluate", EXAMPLES / "evaluate.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+_evaluate = load_evaluate_example
 
 
 def test_embedded_noisy_copy(tmp_path, capsys):

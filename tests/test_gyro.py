@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from common import qmul_np
 from scipy.spatial.transform import Rotation
 
 import lie
@@ -44,20 +45,6 @@ def _qdist(p, q):
     return 4.0 * np.arcsin(np.clip(np.linalg.norm(p * sign - q, axis=-1) / 2.0, 0.0, 1.0))
 
 
-def _qmul(p, q):
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
-
-
 def _rk4_keys(times, rate_at, substeps):
     """numpy float64 RK4 of q̇ = ½ q ⊗ (0, ω(t)) from the identity, q at every time."""
     q = np.array([1.0, 0.0, 0.0, 0.0])
@@ -68,7 +55,7 @@ def _rk4_keys(times, rate_at, substeps):
             t = a + k * h
 
             def f(t, q):
-                return 0.5 * _qmul(q, np.concatenate([[0.0], rate_at(t)]))
+                return 0.5 * qmul_np(q, np.concatenate([[0.0], rate_at(t)]))
 
             k1 = f(t, q)
             k2 = f(t + h / 2, q + h / 2 * k1)
@@ -235,7 +222,7 @@ def test_gaps_and_bad_rates_give_nan_on_their_intervals_only():
     # After the gap: the same relative motion as a log that starts at the gap's end.
     after = splines.integrate_gyro(gap[9:], rates[9:])
     k = np.asarray(s.keys.wxyz)[9:]
-    rel = _qmul(k[:1] * np.array([1, -1, -1, -1]), k)
+    rel = qmul_np(k[:1] * np.array([1, -1, -1, -1]), k)
     assert _qdist(rel, np.asarray(after.keys.wxyz)).max() < 1e-12
 
     bad = rates.copy()
