@@ -56,7 +56,7 @@ def sample_sets(key, spread_rad: float, trials: int, n: int) -> lie.SO3:
 @jax.jit
 def _cost_jit(mean: lie.SO3, rotations: lie.SO3):
     n = rotations.batch_shape[-1]
-    m = lie.SO3(jnp.broadcast_to(mean.wxyz[..., None, :], (*mean.batch_shape, n, 4)))
+    m = lie.SO3(wxyz=jnp.broadcast_to(mean.wxyz[..., None, :], (*mean.batch_shape, n, 4)))
     return jnp.sum(lie.geodesic_distance(m, rotations) ** 2, axis=-1)
 
 

@@ -161,7 +161,7 @@ class Warper:
         import lie
         import splines
 
-        r32 = lie.SO3(jnp.asarray(cal.gyro_to_camera.wxyz, jnp.float32))
+        r32 = lie.SO3(wxyz=jnp.asarray(cal.gyro_to_camera.wxyz, jnp.float32))
         self.spline = splines.integrate_gyro(
             gyro_t, np.asarray(gyro_r, np.float32), gyro_to_camera=r32,
             bias=np.asarray(cal.bias, np.float32),
@@ -384,10 +384,10 @@ def write_figure(path, times, real_rows, stab, pairs, cal):
     import lie
 
     t = times - times[0]
-    centre = lie.SO3(real_rows.wxyz[:, real_rows.wxyz.shape[1] // 2])
+    centre = lie.SO3(wxyz=real_rows.wxyz[:, real_rows.wxyz.shape[1] // 2])
     angles = {}
     for name, r in (("input", centre), ("stabilised", stab.virtual)):
-        rel = lie.SO3(r.wxyz[:1]).inverse() @ r
+        rel = lie.SO3(wxyz=r.wxyz[:1]).inverse() @ r
         angles[name] = np.degrees(np.asarray(rel.log()))
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.6), width_ratios=[1.3, 1.3, 0.75])
     for i, axis in enumerate("xyz"):

@@ -103,7 +103,9 @@ def main(argv=None) -> dict:
         spline, t_build, _ = timed(lambda _, b=build: b(), None, repeats=1)
         ev = jax.jit(lambda s, t: s.evaluate(t).wxyz)
         _, _, t_eval = timed(ev, spline, th)
-        err = np.rad2deg(np.asarray(geodesic_distance(SO3(ev(spline, th)), rot[jnp.asarray(held)])))
+        err = np.rad2deg(
+            np.asarray(geodesic_distance(SO3(wxyz=ev(spline, th)), rot[jnp.asarray(held)]))
+        )
         alpha = np.asarray(spline.angular_acceleration(fine))
         integral = float(np.sum(alpha**2) * (fine[1] - fine[0]))
         speeds[name] = np.linalg.norm(np.asarray(spline.angular_velocity(fine)), axis=-1)

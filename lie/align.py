@@ -270,7 +270,7 @@ def align_umeyama(
     g: Any = np.zeros(3, np.dtype(x.dtype))
     fit = _run_fit(x, y, w, g, "sim3" if with_scale else "se3")
     q, t, scale = _checked(fit, "align_umeyama", x.dtype)
-    return SE3(SO3(q), t), scale
+    return SE3(SO3(wxyz=q), t), scale
 
 
 @functools.partial(kernel, static_argnames="method")
@@ -367,7 +367,7 @@ def align(
         q_ref, q_est = ref.rotation.wxyz[0].astype(dtype), est.rotation.wxyz[0].astype(dtype)
         q = quat.canonical(quat.multiply(q_ref, quat.conjugate(q_est)))
         t = ref.translation[0].astype(dtype) - quat.rotate(q, est.translation[0].astype(dtype))
-        return Sim3(SO3(q), t, jnp.ones((), dtype))
+        return Sim3(SO3(wxyz=q), t, jnp.ones((), dtype))
     x: Any = est.translation
     y: Any = ref.translation
     w_all: Any = None if weights is None else arrays.as_float_array(weights, "weights")
@@ -398,7 +398,7 @@ def align(
     names = ("estimate", "reference")
     _check_points(x, y, w, g if method == "4dof" else None, names, what, "positions")
     q, t, scale = _checked(_run_fit(x, y, w, g, method), what, dtype)
-    return Sim3(SO3(q), t, scale)
+    return Sim3(SO3(wxyz=q), t, scale)
 
 
 # ---------------------------------------------------------------------------------------

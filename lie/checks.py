@@ -24,7 +24,7 @@ Where the library checks (when on): at its public entry points, on the caller's
 arguments, under the caller's argument names. Every public method of `lie.SO3` / `lie.SE3`
 checks ``self`` and its group arguments (so an invalid leaf that arrived through
 ``tree_unflatten``, e.g. an optimiser's update, is caught when it is next used), and its
-array arguments (finite rotation vectors, twists and points). ``SO3(wxyz)`` and
+array arguments (finite rotation vectors, twists and points). ``SO3(wxyz=q)`` and
 ``SE3(rotation, translation)`` only wrap their arrays: the first method that uses the
 result checks it. `from_matrix` checks its matrices, `from_wxyz`/`from_xyzw` report zero
 or non-finite quaternions; they and `normalize` do not require unit norm (they exist to

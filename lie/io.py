@@ -269,7 +269,7 @@ def _finish(
     else:
         wxyz, max_error = _unit_quaternions(rotations, path, lines)
         q = _bucketed(_normalize, _cast(wxyz, dtype, path, lines, "quaternion"), _IDENTITY_Q)
-        rotation = SO3(q)
+        rotation = SO3(wxyz=q)
     translation = jnp.asarray(_cast(xyz, dtype, path, lines, "position"))
     median_dt, gaps = _gaps(t, gap_factor)
     report = TrajectoryReport(
@@ -400,7 +400,7 @@ def _kitti_rotations(m: np.ndarray, path: str, lines: np.ndarray, dtype: Any):
     # The stored matrices are only orthonormal to the printed digits: use the nearest
     # rotation (the polar factor) of each.
     q = _bucketed(_nearest_rotation_wxyz, np.asarray(m, np.dtype(dtype)), np.eye(3))
-    return SO3(q), float(np.max(err))
+    return SO3(wxyz=q), float(np.max(err))
 
 
 def load_kitti(

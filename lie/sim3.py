@@ -65,7 +65,7 @@ class Sim3(eqx.Module):
         else:
             s = jnp.where(s > 0, s, jnp.nan)  # traced: a non-positive scale becomes NaN
         dtype = jnp.result_type(rotation.dtype, t.dtype, s.dtype)
-        self.rotation = SO3(rotation.wxyz.astype(dtype))
+        self.rotation = SO3(wxyz=rotation.wxyz.astype(dtype))
         self.translation = t.astype(dtype)
         self.scale = s.astype(dtype)
 
@@ -129,14 +129,14 @@ class Sim3(eqx.Module):
             q, t = call_padded(lambda a, b: _move(*args, a, b), rows, fills)
         else:
             q, t = _move(*args, q, t)
-        return SE3(SO3(q), t)
+        return SE3(SO3(wxyz=q), t)
 
     def inverse(self) -> Sim3:
         """p ↦ (Rᵀ (p − t)) / s."""
         self._checked()
         q = quat.conjugate(self.rotation.wxyz)
         t = -quat.rotate(q, self.translation) / self.scale
-        return Sim3(SO3(q), t, 1.0 / self.scale)
+        return Sim3(SO3(wxyz=q), t, 1.0 / self.scale)
 
     def as_matrix(self) -> Float[Array, "4 4"]:
         """The 4×4 matrix [[s R, t], [0, 1]]."""

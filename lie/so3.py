@@ -54,7 +54,7 @@ class SO3(Group):
     `SO3.from_wxyz`, `SO3.from_xyzw`, `SO3.from_euler`, `SO3.identity`,
     `SO3.sample_uniform`, or from scipy and jaxlie (`SO3.from_scipy`, `SO3.from_jaxlie`;
     these and `as_scipy`/`as_jaxlie` raise `ImportError` when the package is missing).
-    ``SO3(wxyz)`` wraps the array as it is, without normalising or checking it; with
+    ``SO3(wxyz=q)`` wraps the array as it is, without normalising or checking it; with
     validation on (`lie.checks`), the first method that uses it reports a non-unit
     quaternion.
 
@@ -74,7 +74,12 @@ class SO3(Group):
 
     wxyz: Float[Array, "*batch 4"]
 
-    def __init__(self, wxyz: Any):
+    def __init__(self, *args: Any, wxyz: Any = None):
+        if args or wxyz is None:
+            raise TypeError(
+                "SO3 takes its quaternion by keyword, scalar first: SO3(wxyz=q); "
+                "SO3.from_wxyz(q) also normalises, SO3.from_xyzw(q) reads scipy's order"
+            )
         self.wxyz = arrays.as_float_array(wxyz, "wxyz", (4,))
 
     # ---- kernels ---------------------------------------------------------------------------
@@ -351,7 +356,7 @@ class SO3(Group):
 @functools.cache
 def _tree() -> Any:
     """SO3's pytree structure (one leaf), taken once from an element built by `__init__`."""
-    return jax.tree_util.tree_structure(SO3(np.array([1.0, 0.0, 0.0, 0.0])))
+    return jax.tree_util.tree_structure(SO3(wxyz=np.array([1.0, 0.0, 0.0, 0.0])))
 
 
 # ---------------------------------------------------------------------------------------

@@ -259,7 +259,7 @@ class Trajectory:
         ns = None if self.stamps_ns is None else self.stamps_ns[rows]
         # Host-side gathers: JAX would compile a gather for every new row count.
         q, p = np.asarray(self.poses.rotation.wxyz), np.asarray(self.poses.translation)
-        poses = SE3(SO3(jnp.asarray(q[index])), jnp.asarray(p[index]))
+        poses = SE3(SO3(wxyz=jnp.asarray(q[index])), jnp.asarray(p[index]))
         return Trajectory._make(t, poses, _derived_report(self.report, t, note), ns)
 
     # ---- time ----------------------------------------------------------------------------
@@ -557,7 +557,7 @@ def _interpolated(knots: np.ndarray, poses: SE3, t: np.ndarray, extrapolate: str
     one = np.array([1.0, 0.0, 0.0, 0.0])
     fills = [one, np.zeros(3), one, np.zeros(3), np.zeros(()), np.ones((), bool)]
     q_t, p_t = call_padded(_screw_motion, rows, fills)
-    return SE3(SO3(q_t), p_t)
+    return SE3(SO3(wxyz=q_t), p_t)
 
 
 @kernel

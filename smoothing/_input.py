@@ -44,7 +44,7 @@ def split_group(x: Any, name: str) -> tuple[Array, Array | None, type[lie.Group]
 
 def build_group(cls: type[lie.Group], q: Array, t: Array | None) -> Any:
     """The inverse of `split_group` (unchecked: `q` comes from the library's kernels)."""
-    return cls.from_parts(lie.SO3(q), t)
+    return cls.from_parts(lie.SO3(wxyz=q), t)
 
 
 def unit(q: Array) -> Array:

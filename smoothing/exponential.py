@@ -240,7 +240,7 @@ def exponential_filter(
     batch = tuple(q.shape[:-1])
     dt = time_steps(times, batch, q.dtype)
     tau_a = per_trajectory(tau, "tau", batch[:-1], q.dtype, "nonneg")
-    return lie.SO3(_plain_kernel(q, dt, tau_a))
+    return lie.SO3(wxyz=_plain_kernel(q, dt, tau_a))
 
 
 def adaptive_filter(
@@ -276,4 +276,4 @@ def adaptive_filter(
     dt = time_steps(times, batch, q.dtype)
     tau_a = per_trajectory(tau, "tau", batch[:-1], q.dtype, "nonneg")
     speed_a = per_trajectory(speed, "speed", batch[:-1], q.dtype, "positive")
-    return lie.SO3(_adaptive_kernel(q, dt, tau_a, speed_a))
+    return lie.SO3(wxyz=_adaptive_kernel(q, dt, tau_a, speed_a))

@@ -56,7 +56,7 @@ def _check(trajectory, kernel, mode: str):
 def _smooth_piece(parts, kernel, h: int, method: str, kwargs):
     """Smooths one piece whose arrays (*b, h + L + h, d) carry h halo samples per side."""
     q, t = parts
-    piece = lie.SO3(q) if t is None else lie.SE3(lie.SO3(q), t)
+    piece = lie.SO3(wxyz=q) if t is None else lie.SE3(lie.SO3(wxyz=q), t)
     out = smooth(piece, kernel, method=method, mode="nearest", **kwargs)
     qo, to, _ = split_group(out, "trajectory")
     length = q.shape[-2] - 2 * h

@@ -304,7 +304,7 @@ def _window_means(qe, w_of, empty, cfg: _Config, length: int):
     options = dict(cfg.items)
     # The public mean checks its options; validation of the (internal) windows is off.
     with lie.checks.validation(False):
-        res = mean(lie.SO3(windows), weights, return_info=cfg.with_info, **options)
+        res = mean(lie.SO3(wxyz=windows), weights, return_info=cfg.with_info, **options)
     if isinstance(res, tuple):  # with cfg.with_info: (mean, info)
         return res[0].wxyz, res[1]
     return res.wxyz, {}

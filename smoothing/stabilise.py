@@ -224,7 +224,7 @@ def _smoother(cfg: _Config, offsets, dt, strength, speed):
         def one(qi, si):
             with lie.checks.validation(False):
                 out = smooth(
-                    lie.SO3(qi),
+                    lie.SO3(wxyz=qi),
                     times=offsets,
                     sigma=si,
                     half_width=cfg.half_width,
@@ -514,7 +514,7 @@ def stabilise(
     v, z_out, s, pull, m = _stabilise_kernel(
         q_rows, rows_a, offsets, dt, cam, strength, speed_a, z, mz, pad, gain_a, cfg
     )
-    return Stabilisation(lie.SO3(v), z_out, lie.SO3(s), pull, m, m >= 0)
+    return Stabilisation(lie.SO3(wxyz=v), z_out, lie.SO3(wxyz=s), pull, m, m >= 0)
 
 
 def path_jitter(

@@ -329,8 +329,8 @@ class AbstractSpline(eqx.Module):
         """
         rotation, translation = self._evaluate(t, 0)
         if translation is None:
-            return lie.SO3(rotation)
-        return lie.SE3(lie.SO3(rotation), translation)
+            return lie.SO3(wxyz=rotation)
+        return lie.SE3(lie.SO3(wxyz=rotation), translation)
 
     def angular_velocity(self, t: ArrayLike) -> Float[Array, "*batch T 3"]:
         """Body angular velocity ω (Ṙ = R[ω]×) at times t.

@@ -369,7 +369,7 @@ def prepare(t: np.ndarray, q: np.ndarray, p: np.ndarray | None, weights: Weights
 def control_points(init, step):
     rot, trans = init.parts()
     d_rot, d_trans = step
-    rot = lie.SO3(quat.multiply(rot.wxyz, quat.exp(d_rot)))
+    rot = lie.SO3(wxyz=quat.multiply(rot.wxyz, quat.exp(d_rot)))
     return type(init).from_parts(rot, None if trans is None else trans + d_trans)
 
 

@@ -185,7 +185,7 @@ def _robust(err: Array, loss: str, scale: Array) -> Array:
 def _unpack(y: Array, data: dict[str, Any]) -> tuple[Array, Array, lie.SO3, Array]:
     offset = data["offset0"] + _OFFSET_SCALE * y[0]
     readout = data["readout_max"] * jax.nn.sigmoid(y[1])
-    r_cg = lie.SO3(data["r_cg0"]) @ lie.SO3.exp(y[2:5])
+    r_cg = lie.SO3(wxyz=data["r_cg0"]) @ lie.SO3.exp(y[2:5])
     bias = _BIAS_SCALE * y[5:8]
     return offset, readout, r_cg, bias
 

@@ -333,7 +333,7 @@ def fit_bspline(
     # Blocks until the loop (and its callbacks) has finished.
     q_np = np.asarray(q_fit)[:m]
     p_np = np.asarray(p_fit)[:m]
-    rotation = lie.SO3(device(q_np, dtype))
+    rotation = lie.SO3(wxyz=device(q_np, dtype))
     control = rotation if p is None else lie.SE3(rotation, device(p_np + p_ref, dtype))
     spline = CumulativeBSpline(control, float(t[0]), dt)
     if throw and not bool(info.converged):

@@ -277,7 +277,7 @@ def integrate_gyro(
         raise ValueError(f"`bias` must be finite, got {np.asarray(b).tolist()!r}")
     keys, bad = _integrate(dt, r, q_cg, b.astype(dtype), q0, gap, method == "linear")
     times_out: Any = t if lie.checks.is_concrete(times) else knots
-    spline = Slerp(times_out, lie.SO3(keys), extrapolate=extrapolate)
+    spline = Slerp(times_out, lie.SO3(wxyz=keys), extrapolate=extrapolate)
     if lie.checks.is_concrete(bad) and not np.any(np.asarray(bad)):
         return spline
     return _with_nan_intervals(spline, bad)

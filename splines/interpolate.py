@@ -177,7 +177,7 @@ def slerp(a: lie.SO3, b: lie.SO3, w: ArrayLike) -> lie.SO3:
         An `SO3` of batch shape broadcast(a, b, w).
     """
     dtype, w, pair, shape = _pair(a, b, w, ("a", "b"), lie.SO3)
-    return lie.SO3(_slerp_program(a.wxyz, b.wxyz, w, pair, shape, dtype))
+    return lie.SO3(wxyz=_slerp_program(a.wxyz, b.wxyz, w, pair, shape, dtype))
 
 
 # The public two-point maps are each one compiled program (called eagerly, their steps
@@ -221,7 +221,7 @@ def se3_geodesic(t1: lie.SE3, t2: lie.SE3, w: ArrayLike) -> lie.SE3:
     """
     parts, pair, shape, w, dtype = _se3_pair(t1, t2, w)
     q, p = _screw_program(parts, w, pair, shape, dtype)
-    return lie.SE3(lie.SO3(q), p)
+    return lie.SE3(lie.SO3(wxyz=q), p)
 
 
 @_static
@@ -258,7 +258,7 @@ def se3_decoupled(
         c = lie.checks.as_float_array(centre, "centre", (3,))
     shape = lie.checks.broadcast_batch("poses", shape, "centre", c.shape[:-1])
     q, p = _decoupled_program(parts, w, c, pair, shape, dtype)
-    return lie.SE3(lie.SO3(q), p)
+    return lie.SE3(lie.SO3(wxyz=q), p)
 
 
 @_static
@@ -298,7 +298,7 @@ def bezier(control: lie.SO3, u: ArrayLike) -> lie.SO3:
         )
     u = _weights(u, control.dtype)
     shape = lie.checks.broadcast_batch("control[..., 0]", control.batch_shape[:-1], "u", u.shape)
-    return lie.SO3(_bezier_program(control.wxyz, u, shape))
+    return lie.SO3(wxyz=_bezier_program(control.wxyz, u, shape))
 
 
 @kernel(static_argnames="shape")

@@ -198,7 +198,7 @@ class BezierSpline(AbstractKnotSpline):
     def __init__(self, times: ArrayLike, rotations: lie.SO3, *, extrapolate: str = "nan"):
         self.extrapolate, self.t_ref, self._knots = prepare_keys(times, rotations, extrapolate)
         ctrl, self._table = _bezier_tables(self._knots, rotations.wxyz)
-        self.control = lie.SO3(ctrl)
+        self.control = lie.SO3(wxyz=ctrl)
 
     @property
     def value_type(self) -> type:

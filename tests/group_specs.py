@@ -55,18 +55,18 @@ class GroupSpec:
 
     def from_parameters(self, params):
         """The element with these parameters (wxyz, or wxyz and xyz), wrapped as they are
-        (``SO3(wxyz)``, ``SE3(SO3(wxyz), t)``: no normalisation)."""
+        (``SO3(wxyz=wxyz)``, ``SE3(SO3(wxyz=wxyz), t)``: no normalisation)."""
         if not self.is_se3:
-            return lie.SO3(params)
-        return lie.SE3(lie.SO3(params[..., :4]), params[..., 4:])
+            return lie.SO3(wxyz=params)
+        return lie.SE3(lie.SO3(wxyz=params[..., :4]), params[..., 4:])
 
     def element(self, wxyz, seed=0):
         """Elements wrapping the stored quaternions `wxyz` (N, 4) as they are, with random
         normal translations for SE3."""
         if not self.is_se3:
-            return lie.SO3(wxyz)
+            return lie.SO3(wxyz=wxyz)
         t = np.random.default_rng(seed).normal(size=(*np.shape(wxyz)[:-1], 3))
-        return lie.SE3(lie.SO3(wxyz), jnp.asarray(t, jnp.asarray(wxyz).dtype))
+        return lie.SE3(lie.SO3(wxyz=wxyz), jnp.asarray(t, jnp.asarray(wxyz).dtype))
 
     def hat(self, xi):
         """The Lie algebra matrix of tangents (..., d): [ω]× (3×3) or [[[ω]×, v], [0, 0]]."""

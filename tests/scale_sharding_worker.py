@@ -133,7 +133,9 @@ def main():
         }
     # Validation mode with a bad sample on one device: a clean error with the global index
     # (a check failing inside shard_map on one device would deadlock the halo exchange).
-    bad = jax.device_put(lie.SO3(long_rot.wxyz.at[40, 0].set(jnp.nan)), NamedSharding(auto, P("d")))
+    bad = jax.device_put(
+        lie.SO3(wxyz=long_rot.wxyz.at[40, 0].set(jnp.nan)), NamedSharding(auto, P("d"))
+    )
     with lie.checks.validation():
         try:
             jax.block_until_ready(

@@ -129,7 +129,7 @@ def spline_keys(n=7, batch=(), dtype=np.float64, seed=0, uniform=False):
     rotvecs = np.cumsum(rng.normal(size=(*batch, n, 3)) * 0.6, axis=-2)
     q = np.asarray(lie.SO3.exp(jnp.asarray(rotvecs)).wxyz)
     q = q * rng.choice([-1.0, 1.0], size=(*batch, n, 1))
-    return times, lie.SO3(jnp.asarray(q, dtype))
+    return times, lie.SO3(wxyz=jnp.asarray(q, dtype))
 
 
 def qdist(p, q):

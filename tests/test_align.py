@@ -67,7 +67,7 @@ def _random_poses(n, seed, scale=1.0):
     """Uniform rotations and normal translations, built on the host."""
     q = Rotation.random(n, random_state=seed).as_quat()[:, [3, 0, 1, 2]]
     t = scale * np.random.default_rng(seed).normal(size=(n, 3))
-    return SE3(SO3(jnp.asarray(q)), jnp.asarray(t))
+    return SE3(SO3(wxyz=jnp.asarray(q)), jnp.asarray(t))
 
 
 # ---- association -----------------------------------------------------------------------
@@ -247,7 +247,7 @@ def test_align_first_n(pair):
     # The estimate follows `true` for the first 15 poses, then drifts away.
     later = Sim3(SO3.exp(jnp.array([0.0, 0.0, 0.3])), jnp.array([0.5, 0.0, 0.0]))
     drifted = SE3(
-        SO3(jnp.concatenate([est.rotation.wxyz[:15], later.apply_to(est[15:]).rotation.wxyz])),
+        SO3(wxyz=jnp.concatenate([est.rotation.wxyz[:15], later.apply_to(est[15:]).rotation.wxyz])),
         jnp.concatenate([est.translation[:15], later.apply_to(est[15:]).translation]),
     )
     first = align(ref, drifted, "sim3", n=15)
@@ -330,7 +330,7 @@ def test_sim3_apply_inverse_matrix(pair):
     with pytest.raises(ValueError, match="positive"):
         Sim3(SO3.identity(), jnp.zeros(3), -1.0)
     assert np.isnan(jax.jit(lambda s: Sim3(SO3.identity(), jnp.zeros(3), s).scale)(-1.0))
-    skewed = Sim3(SO3(jnp.array([2.0, 0.0, 0.0, 0.0])), jnp.zeros(3))
+    skewed = Sim3(SO3(wxyz=jnp.array([2.0, 0.0, 0.0, 0.0])), jnp.zeros(3))
     with lie.checks.validation(), pytest.raises(lie.checks.CheckError, match="rotation` of `Sim3"):
         skewed.apply(pts)
     with pytest.raises(ValueError, match="apply for points"):

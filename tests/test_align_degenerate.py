@@ -19,7 +19,7 @@ def _poses(positions, dtype=np.float64, seed=0):
     rng = np.random.default_rng(seed)
     q = rng.normal(size=(len(positions), 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return SE3(SO3(jnp.asarray(q, dtype)), jnp.asarray(positions, dtype))
+    return SE3(SO3(wxyz=jnp.asarray(q, dtype)), jnp.asarray(positions, dtype))
 
 
 def _spread(n, seed=1):

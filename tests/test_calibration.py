@@ -166,7 +166,7 @@ def test_transfer_errors_against_numpy(scene, dtype):
     s = scene
     sl = slice(0, 3)
     rates = np.asarray(s["gyro_r"], dtype)
-    spline = splines.integrate_gyro(s["gyro_t"], rates, gyro_to_camera=lie.SO3(
+    spline = splines.integrate_gyro(s["gyro_t"], rates, gyro_to_camera=lie.SO3(wxyz=
         jnp.asarray(s["r_cg"].wxyz, dtype)), bias=np.asarray(s["bias"], dtype))  # fmt: skip
     pa, pb = s["pa"][sl], s["pb"][sl]
     ta, tb = s["frame_t"][:-1][sl], s["frame_t"][1:][sl]

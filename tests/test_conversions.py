@@ -149,7 +149,7 @@ def test_as_euler_method_degrees_and_validation():
     np.testing.assert_allclose(r.as_euler("XYZ"), [0.1, 0.2, 0.3], atol=1e-15)
     np.testing.assert_allclose(r.as_euler("XYZ", degrees=True), np.degrees([0.1, 0.2, 0.3]))
     with lie.checks.validation(), pytest.raises(lie.checks.CheckError, match="self"):
-        SO3(jnp.asarray([2.0, 0.0, 0.0, 0.0])).as_euler("xyz")
+        SO3(wxyz=jnp.asarray([2.0, 0.0, 0.0, 0.0])).as_euler("xyz")
     for bad, match in [
         ("xyzx", "1 or 2 or 3 axes"),
         ("xY", "lower case"),

@@ -85,7 +85,7 @@ def test_constant_rate_is_exact(dtype, method):
         rates,
         gyro_to_camera=lie.SO3.from_matrix(R_CG.astype(dtype)),
         bias=bias.astype(dtype),
-        initial=lie.SO3(jnp.asarray(np.roll(r0.as_quat(), 1), dtype)),
+        initial=lie.SO3(wxyz=jnp.asarray(np.roll(r0.as_quat(), 1), dtype)),
         method=method,
     )
     assert s.dtype == dtype

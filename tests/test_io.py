@@ -35,7 +35,7 @@ def _poses(n, seed=0, dtype=np.float64):
     """Uniform rotations (w ≥ 0) and normal positions, built on the host (nothing to compile)."""
     q = Rotation.random(n, random_state=seed).as_quat(canonical=True)[:, [3, 0, 1, 2]]
     t = np.random.default_rng(seed).normal(size=(n, 3))
-    return SE3(SO3(jnp.asarray(q, dtype)), jnp.asarray(t, dtype))
+    return SE3(SO3(wxyz=jnp.asarray(q, dtype)), jnp.asarray(t, dtype))
 
 
 def _euroc_text(ns, q_wxyz, p):

@@ -142,14 +142,14 @@ class TestFromMatrixRefusesNonRotations:
         if ratio < 1:
             q = SO3.from_matrix(m.astype(dtype)).wxyz
             np.testing.assert_allclose(np.linalg.norm(q), 1.0, atol=4 * EPS[dtype])
-            assert np.max(np.abs(SO3(q).as_matrix() - r)) < 3 * ratio * tol
+            assert np.max(np.abs(SO3(wxyz=q).as_matrix() - r)) < 3 * ratio * tol
             assert not np.isnan(_from_matrix_jit(mj, False)).any()
         else:
             with pytest.raises(ValueError, match="not orthonormal"):
                 SO3.from_matrix(m.astype(dtype))
             assert np.isnan(_from_matrix_jit(mj, False)).all()
         u, _, vt = np.linalg.svd(m)
-        nearest = np.asarray(SO3(_from_matrix_jit(mj, True)[0]).as_matrix())
+        nearest = np.asarray(SO3(wxyz=_from_matrix_jit(mj, True)[0]).as_matrix())
         np.testing.assert_allclose(nearest, u @ vt, atol=100 * EPS[dtype])
 
     def test_refused_with_validation_on_under_jit(self):
@@ -183,7 +183,7 @@ def _normalize_all(q):
         "from_wxyz": SO3.from_wxyz(q).wxyz,
         "from_xyzw": SO3.from_xyzw(jnp.roll(q, -1, axis=-1)).wxyz,
         "normalize": lie.quaternion.normalize(q),
-        "method": SO3(q).normalize().wxyz,
+        "method": SO3(wxyz=q).normalize().wxyz,
     }
 
 

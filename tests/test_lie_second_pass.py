@@ -97,7 +97,7 @@ def test_product_gradient_matches_finite_differences():
     q = SO3.exp(b0)
 
     def g(qw):
-        return (p @ SO3(qw)).wxyz
+        return (p @ SO3(wxyz=qw)).wxyz
 
     jq = np.asarray(jax.jacfwd(g)(q.wxyz))
     for i in range(3):

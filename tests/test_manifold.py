@@ -117,7 +117,7 @@ def test_single_groups_reduce_to_the_group_maps():
 
 
 def test_rplus_renormalises_and_is_exempt_from_validation():
-    r = SO3(np.asarray([[2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -0.5]]))
+    r = SO3(wxyz=np.asarray([[2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -0.5]]))
     with lie.checks.validation():
         out = jax.jit(mf.rplus)(r, np.zeros(3))
         tree = jax.jit(mf.normalize_all)({"r": r, "a": np.ones(2)})

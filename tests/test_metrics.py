@@ -121,7 +121,7 @@ def data():
     frame[:3, 3] = [2.0, -1.0, 0.4]
     m_est = aligned(m_noisy, frame)
     q = Rotation.from_matrix(m_est[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
-    est = Trajectory(ref.timestamps, SE3(SO3(jnp.asarray(q)), jnp.asarray(m_est[:, :3, 3])))
+    est = Trajectory(ref.timestamps, SE3(SO3(wxyz=jnp.asarray(q)), jnp.asarray(m_est[:, :3, 3])))
     return ref, est
 
 
@@ -209,7 +209,7 @@ def test_ape_float32(data):
     f32 = lambda tr: Trajectory(  # noqa: E731
         tr.timestamps,
         SE3(
-            SO3(tr.poses.rotation.wxyz.astype(jnp.float32)),
+            SO3(wxyz=tr.poses.rotation.wxyz.astype(jnp.float32)),
             tr.poses.translation.astype(jnp.float32),
         ),
     )
@@ -321,7 +321,7 @@ def test_metrics_bad_input(data):
     )
     with pytest.raises(ValueError, match="`estimate` has a non-finite pose at row 7"):
         ape(ref, bad)
-    twice = SE3(SO3(2 * est.poses.rotation.wxyz), est.poses.translation)
+    twice = SE3(SO3(wxyz=2 * est.poses.rotation.wxyz), est.poses.translation)
     with pytest.raises(ValueError, match=r"non-unit quaternion at row 0 \(\|q\| = 2\)"):
         ape(ref.poses, twice)
     with pytest.raises(TypeError, match="traced"):

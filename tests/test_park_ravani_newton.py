@@ -66,7 +66,7 @@ def _c2_jumps(s, times):
 )
 def test_reference_family_converges(dtype, ratio, most):
     times, q = _family(6, ratio=ratio, seed=int(ratio))
-    s = splines.ParkRavani(times, lie.SO3(jnp.asarray(q, dtype)))
+    s = splines.ParkRavani(times, lie.SO3(wxyz=jnp.asarray(q, dtype)))
     steps = np.asarray(s.num_steps)
     assert np.all(np.asarray(s.converged))
     assert steps.max() <= most, steps
@@ -77,7 +77,8 @@ def test_reference_family_converges(dtype, ratio, most):
     if dtype == np.float64:
         for i in range(len(q)):
             assert (
-                _c2_jumps(splines.ParkRavani(times[i], lie.SO3(jnp.asarray(q[i]))), times[i]) < 1e-9
+                _c2_jumps(splines.ParkRavani(times[i], lie.SO3(wxyz=jnp.asarray(q[i]))), times[i])
+                < 1e-9
             )
 
 
@@ -125,7 +126,7 @@ def test_the_root_is_the_one_continued_from_small_rotations(ratio, lo, hi, seed)
     # which damped Newton alone stalled at a local minimum of its merit (it then needed a
     # continuation and 127 steps).
     times, q = _family(6, ratio=ratio, lo=lo, hi=hi, seed=seed)
-    s = splines.ParkRavani(times, lie.SO3(jnp.asarray(q)))
+    s = splines.ParkRavani(times, lie.SO3(wxyz=jnp.asarray(q)))
     assert np.all(np.asarray(s.converged)) and np.asarray(s.num_steps).max() <= 9
     ref = _continued_root(times, q)
     w = np.asarray(s.knot_velocities)
@@ -219,7 +220,7 @@ def test_keys_at_rest_converge(dtype):
     # Equal keys (a body at rest) and a run of repeated keys before a move: keys whose
     # velocity scale (‖ω‖ and the secant speeds around it) is 0. The stopping test once
     # divided 0 by 0 there and never stopped.
-    rest = lie.SO3(jnp.asarray(np.tile([1.0, 0.0, 0.0, 0.0], (5, 1)), dtype))
+    rest = lie.SO3(wxyz=jnp.asarray(np.tile([1.0, 0.0, 0.0, 0.0], (5, 1)), dtype))
     s = splines.ParkRavani(np.arange(5.0), rest)
     assert bool(s.converged) and int(s.num_steps) == 1
     np.testing.assert_array_equal(np.asarray(s.knot_velocities), 0.0)
@@ -242,7 +243,7 @@ def test_sweeps_that_do_not_help_are_turned_off():
     # escaped). Two sweeps in a row that do not halve the update turn them off.
     times, q = _family(6, n=40, lo=0.0445, hi=0.3018, ratio=33.34, seed=545550480)
     ends = (np.asarray([0.76, 8.07, -7.05]), np.asarray([2.58, 2.22, -3.18]))
-    keys = lie.SO3(jnp.asarray(q, np.float32))
+    keys = lie.SO3(wxyz=jnp.asarray(q, np.float32))
     s = splines.ParkRavani(times.astype(np.float32), keys, end_velocities=ends)
     assert np.all(np.asarray(s.converged)) and np.asarray(s.num_steps).max() <= 8
 
@@ -250,7 +251,7 @@ def test_sweeps_that_do_not_help_are_turned_off():
 @pytest.mark.parametrize("angle", [3.1, np.pi - 1e-6])
 def test_steps_close_to_pi(angle):
     times, q = _family(1, n=12, lo=angle, hi=angle, seed=5)
-    s = splines.ParkRavani(times[0], lie.SO3(jnp.asarray(q[0])))
+    s = splines.ParkRavani(times[0], lie.SO3(wxyz=jnp.asarray(q[0])))
     assert bool(s.converged) and int(s.num_steps) <= 8
     assert qdist(s.evaluate(times[0]).wxyz, q[0]).max() <= 1e-9
 
@@ -261,7 +262,7 @@ def test_scipy_rotation_spline_to_1e10(n):
     # separator system is partitioned again.
     times, q = _family(1, n=n, lo=0.1, hi=1.0, ratio=3.0, seed=8)
     times, q = times[0], q[0]
-    keys = lie.SO3(jnp.asarray(q))
+    keys = lie.SO3(wxyz=jnp.asarray(q))
     rq = quat_log = lie.quaternion.log_relative(keys.wxyz[:-1], keys.wxyz[1:])
     ends = (quat_log[0] / (times[1] - times[0]), rq[-1] / (times[-1] - times[-2]))
     s = splines.ParkRavani(times, keys, end_velocities=ends)
@@ -273,11 +274,11 @@ def test_scipy_rotation_spline_to_1e10(n):
 
 def test_not_converging_names_a_key():
     times, q = _family(1, n=12, seed=2)
-    keys = lie.SO3(jnp.asarray(q[0]))
+    keys = lie.SO3(wxyz=jnp.asarray(q[0]))
     with pytest.raises(ValueError, match=r"did not converge.*rotations\[\d+\]"):
         splines.ParkRavani(times[0], keys, max_steps=1)
     # Under jit nothing can raise: that sequence is NaN and `converged` says so.
-    s = jax.jit(lambda t, w: splines.ParkRavani(t, lie.SO3(w), max_steps=1))(times[0], q[0])
+    s = jax.jit(lambda t, w: splines.ParkRavani(t, lie.SO3(wxyz=w), max_steps=1))(times[0], q[0])
     assert not bool(s.converged)
     assert np.all(np.isnan(np.asarray(s.evaluate(times[0][:3]).wxyz)))
 
@@ -286,12 +287,12 @@ def test_non_finite_key_is_named():
     q = np.array(lie.SO3.exp(jnp.asarray(np.random.default_rng(0).normal(size=(6, 3)))).wxyz)
     q[4, 2] = np.nan
     with pytest.raises(ValueError, match=r"rotations\[4\]"):
-        splines.ParkRavani(np.arange(6.0), lie.SO3(jnp.asarray(q)))
+        splines.ParkRavani(np.arange(6.0), lie.SO3(wxyz=jnp.asarray(q)))
 
 
 def test_gradient_wrt_keys_is_finite_and_matches_differences():
     times, q = _family(1, n=10, lo=0.5, hi=2.5, ratio=10.0, seed=11)
-    times, keys = times[0], lie.SO3(jnp.asarray(q[0]))
+    times, keys = times[0], lie.SO3(wxyz=jnp.asarray(q[0]))
     t = jnp.asarray(np.linspace(times[0], times[-1], 7))
 
     def loss(x):
@@ -309,8 +310,8 @@ def test_gradient_wrt_keys_is_finite_and_matches_differences():
 
 def test_recursive_warns_past_its_bound():
     times, q = _family(1, n=30, lo=0.2, hi=0.6, seed=4)
-    keys = lie.SO3(jnp.asarray(q[0]))
+    keys = lie.SO3(wxyz=jnp.asarray(q[0]))
     with pytest.warns(RuntimeWarning, match="recursion"):
         splines.ParkRavani(times[0], keys, method="recursive")
     # A handful of keys stays within the bound: no warning (warnings are errors here).
-    splines.ParkRavani(times[0][:4], lie.SO3(keys.wxyz[:4]), method="recursive")
+    splines.ParkRavani(times[0][:4], lie.SO3(wxyz=keys.wxyz[:4]), method="recursive")

@@ -123,7 +123,7 @@ def test_projection_of_points_by_a_moving_camera():
     times = np.linspace(0.0, 1.0, 11)
     rot = Rotation.from_rotvec(np.cumsum(rng.normal(scale=0.05, size=(11, 3)), axis=0))
     centres = np.cumsum(rng.normal(scale=0.3, size=(11, 3)), axis=0)
-    poses = lie.SE3(lie.SO3(jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1))), centres)
+    poses = lie.SE3(lie.SO3(wxyz=jnp.asarray(np.roll(rot.as_quat(), 1, axis=-1))), centres)
     spline = splines.Slerp(times, poses, decoupled=True)
     cam = _camera()
     frame = 0.4

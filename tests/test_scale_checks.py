@@ -27,7 +27,7 @@ def _quats(n=5):
 def _pipeline(q, m, times):
     """Uses every hooked entry point: SO3(), from_wxyz, from_matrix, exp, SE3(), spline
     key times and smooth()."""
-    r = lie.SO3(q) @ lie.SO3.from_wxyz(2.0 * q) @ lie.SO3.from_matrix(m)
+    r = lie.SO3(wxyz=q) @ lie.SO3.from_wxyz(2.0 * q) @ lie.SO3.from_matrix(m)
     r = r @ lie.SO3.exp(r.log())
     pose = lie.SE3(r, r.log())
     s = smoothing.smooth(pose, KERNEL).rotation.wxyz[0]
@@ -36,7 +36,7 @@ def _pipeline(q, m, times):
 
 def _args():
     q = _quats()
-    return q, lie.SO3(q).as_matrix(), jnp.arange(5.0)
+    return q, lie.SO3(wxyz=q).as_matrix(), jnp.arange(5.0)
 
 
 def _jaxpr(f, *args):
@@ -71,7 +71,7 @@ def test_off_is_free_jaxpr_and_hlo_identical():
 
 
 def test_toggling_retraces_jitted_functions():
-    f = jax.jit(lambda q: lie.SO3(q).log())
+    f = jax.jit(lambda q: lie.SO3(wxyz=q).log())
     bad = _quats().at[3].multiply(1.5)
     f(bad)  # compiled with checks off: no error
     with checks.validation(), pytest.raises(Exception, match=r"index \(3,\)"):
@@ -87,14 +87,14 @@ def _raises_in_jit(f, *args, match):
 def test_non_unit_quaternion_in_jit_with_index():
     q = jnp.broadcast_to(_quats(), (2, 5, 4)).at[1, 2, 0].add(0.1)
     _raises_in_jit(
-        lambda q: lie.SO3(q).log(),
+        lambda q: lie.SO3(wxyz=q).log(),
         q,
         match=r"CheckError: `self` of `SO3.log` is not a valid SO3 .* index \(1, 2\)",
     )
 
 
 def test_non_orthogonal_matrix_in_jit_with_index():
-    m = lie.SO3(_quats()).as_matrix().at[4, 0, 1].add(1e-2)
+    m = lie.SO3(wxyz=_quats()).as_matrix().at[4, 0, 1].add(1e-2)
     _raises_in_jit(lie.SO3.from_matrix, m, match=r"`matrix` is not a rotation .* index \(4,\)")
     reflection = jnp.broadcast_to(jnp.diag(jnp.array([1.0, 1.0, -1.0])), (3, 3, 3))
     _raises_in_jit(lie.SO3.from_matrix, reflection, match=r"index \(0,\)")
@@ -109,7 +109,7 @@ def test_non_orthogonal_matrix_in_jit_with_index():
 
 
 def test_unsorted_and_non_finite_spline_times_in_jit():
-    r = lie.SO3(_quats())
+    r = lie.SO3(wxyz=_quats())
     with checks.validation():
         f = jax.jit(lambda t: splines.Squad(t, r).evaluate(0.5).wxyz)  # compiled once
         for times, index in (([0.0, 1.0, 3.0, 2.0, 4.0], 3), ([0.0, 1.0, jnp.nan, 3.0, 4.0], 2)):
@@ -137,7 +137,7 @@ def test_non_finite_inputs_in_jit():
         jnp.zeros((2, 4)),
         match=r"not a finite non-zero quaternion at index \(0,\)",
     )
-    r = lie.SO3(_quats())
+    r = lie.SO3(wxyz=_quats())
     _raises_in_jit(
         lambda t: lie.SE3(r, t).log(),
         jnp.zeros((5, 3)).at[3, 0].set(-jnp.inf),
@@ -146,8 +146,8 @@ def test_non_finite_inputs_in_jit():
 
 
 def test_eager_raises_check_error_directly():
-    # SO3(q) wraps without checking; the first method that uses it reports the element.
-    r = lie.SO3(jnp.array([[1.0, 0, 0, 0], [0.0, 0, 0, 0]]))
+    # SO3(wxyz=q) wraps without checking; the first method that uses it reports the element.
+    r = lie.SO3(wxyz=jnp.array([[1.0, 0, 0, 0], [0.0, 0, 0, 0]]))
     with checks.validation(), pytest.raises(checks.CheckError, match=r"index \(1,\)"):
         r.log()
 
@@ -156,19 +156,19 @@ def test_valid_input_passes_with_same_values_and_gradients():
     args = _args()
     f = jax.jit(
         lambda q, m, t: (
-            lie.SE3(lie.SO3.exp(lie.SO3(q).log()), t[:, None] * q[:, 1:])
+            lie.SE3(lie.SO3.exp(lie.SO3(wxyz=q).log()), t[:, None] * q[:, 1:])
             @ lie.SE3(lie.SO3.from_matrix(m), q[:, :3])
         ).log()
     )
 
     def loss(q, m):
-        return jnp.sum((lie.SO3(q) @ lie.SO3.from_matrix(m) @ lie.SO3.from_wxyz(q)).log() ** 2)
+        return jnp.sum((lie.SO3(wxyz=q) @ lie.SO3.from_matrix(m) @ lie.SO3.from_wxyz(q)).log() ** 2)
 
     g = jax.jit(jax.grad(loss, argnums=(0, 1)))
     v_off, g_off = f(*args), g(*args[:2])
     with checks.validation():
         v_on, g_on = jax.block_until_ready((f(*args), g(*args[:2])))
-        vm = jax.vmap(lambda q: lie.SO3(q).log())(jnp.stack([args[0], args[0]]))
+        vm = jax.vmap(lambda q: lie.SO3(wxyz=q).log())(jnp.stack([args[0], args[0]]))
     # Same values and gradients (to rounding: the callbacks change XLA's fusion).
     np.testing.assert_allclose(v_on, v_off, rtol=1e-13, atol=1e-15)
     for a, b in zip(g_on, g_off, strict=True):

@@ -34,7 +34,7 @@ def _unit(shape):
 
 
 def _se3(q, t):
-    return lie.SE3(lie.SO3(q), t)
+    return lie.SE3(lie.SO3(wxyz=q), t)
 
 
 def _cat(pose):
@@ -48,20 +48,23 @@ _OTHER = _se3(_unit(()), np.array([0.3, -1.0, 2.0]))
 # name: (function of raw arrays whose leading axis is the batch, example inputs)
 CASES = {
     "SO3.exp": (lambda w: lie.SO3.exp(w).wxyz, [_rng.normal(size=(B, 3))]),
-    "SO3.log": (lambda q: lie.SO3(q).log(), [_unit((B,))]),
-    "SO3.compose": (lambda p, q: (lie.SO3(p) @ lie.SO3(q)).wxyz, [_unit((B,)), _unit((B,))]),
-    "SO3.apply": (lambda q, x: lie.SO3(q).apply(x), [_unit((B,)), _rng.normal(size=(B, 3))]),
+    "SO3.log": (lambda q: lie.SO3(wxyz=q).log(), [_unit((B,))]),
+    "SO3.compose": (
+        lambda p, q: (lie.SO3(wxyz=p) @ lie.SO3(wxyz=q)).wxyz,
+        [_unit((B,)), _unit((B,))],
+    ),
+    "SO3.apply": (lambda q, x: lie.SO3(wxyz=q).apply(x), [_unit((B,)), _rng.normal(size=(B, 3))]),
     "SO3.from_matrix": (
         lambda m: lie.SO3.from_matrix(m).wxyz,
-        [np.asarray(lie.SO3(_unit((B,))).as_matrix())],
+        [np.asarray(lie.SO3(wxyz=_unit((B,))).as_matrix())],
     ),
     "SO3.from_wxyz": (lambda q: lie.SO3.from_wxyz(q).wxyz, [_rng.normal(size=(B, 4))]),
-    "SO3.as_matrix": (lambda q: lie.SO3(q).as_matrix(), [_unit((B,))]),
+    "SO3.as_matrix": (lambda q: lie.SO3(wxyz=q).as_matrix(), [_unit((B,))]),
     "so3_left_jacobian": (lie.so3_left_jacobian, [_rng.normal(size=(B, 3))]),
     "se3_left_jacobian_inverse": (lie.se3_left_jacobian_inverse, [_rng.normal(size=(B, 6))]),
     "SE3.adjoint": (lambda q, t: _se3(q, t).adjoint(), [_unit((B,)), _rng.normal(size=(B, 3))]),
     "geodesic_distance": (
-        lambda p, q: lie.geodesic_distance(lie.SO3(p), lie.SO3(q)),
+        lambda p, q: lie.geodesic_distance(lie.SO3(wxyz=p), lie.SO3(wxyz=q)),
         [_unit((B,)), _unit((B,))],
     ),
     "SE3.exp": (lambda x: _cat(lie.SE3.exp(x)), [_rng.normal(size=(B, 6))]),
@@ -71,7 +74,7 @@ CASES = {
         [_unit((B,)), _rng.normal(size=(B, 3))],
     ),
     "slerp": (
-        lambda p, q, w: splines.slerp(lie.SO3(p), lie.SO3(q), w).wxyz,
+        lambda p, q, w: splines.slerp(lie.SO3(wxyz=p), lie.SO3(wxyz=q), w).wxyz,
         [_unit((B,)), _unit((B,)), _rng.uniform(size=B)],
     ),
     "se3_geodesic": (
@@ -85,21 +88,21 @@ CASES = {
     "CumulativeBSpline.evaluate": (lambda t: _BSPLINE.evaluate(t).wxyz, [np.linspace(0.0, 2.9, B)]),
     "Squad.evaluate": (lambda t: _SQUAD.evaluate(t).wxyz, [np.linspace(0.0, 4.9, B)]),
     "ParkRavani.evaluate": (lambda t: _PARK.evaluate(t).wxyz, [np.linspace(0.0, 4.9, B)]),
-    "quaternion_mean": (lambda q: smoothing.quaternion_mean(lie.SO3(q)).wxyz, [_unit((B, 4))]),
-    "chordal_mean": (lambda q: smoothing.chordal_mean(lie.SO3(q)).wxyz, [_unit((B, 4))]),
-    "geodesic_mean": (lambda q: smoothing.geodesic_mean(lie.SO3(q)).wxyz, [_unit((B, 4))]),
-    "manton_mean": (lambda q: smoothing.manton_mean(lie.SO3(q)).wxyz, [_unit((B, 4))]),
-    "robust_mean": (lambda q: smoothing.robust_mean(lie.SO3(q)).wxyz, [_unit((B, 4))]),
+    "quaternion_mean": (lambda q: smoothing.quaternion_mean(lie.SO3(wxyz=q)).wxyz, [_unit((B, 4))]),
+    "chordal_mean": (lambda q: smoothing.chordal_mean(lie.SO3(wxyz=q)).wxyz, [_unit((B, 4))]),
+    "geodesic_mean": (lambda q: smoothing.geodesic_mean(lie.SO3(wxyz=q)).wxyz, [_unit((B, 4))]),
+    "manton_mean": (lambda q: smoothing.manton_mean(lie.SO3(wxyz=q)).wxyz, [_unit((B, 4))]),
+    "robust_mean": (lambda q: smoothing.robust_mean(lie.SO3(wxyz=q)).wxyz, [_unit((B, 4))]),
     "quaternion_mean(SE3)": (
         lambda q, t: _cat(smoothing.quaternion_mean(_se3(q, t))),
         [_unit((B, 4)), _rng.normal(size=(B, 4, 3))],
     ),
     "smooth[quaternion] over trajectories": (
-        lambda q: smoothing.smooth(lie.SO3(q), KERNEL).wxyz,
+        lambda q: smoothing.smooth(lie.SO3(wxyz=q), KERNEL).wxyz,
         [_unit((B, 7))],
     ),
     "smooth[chordal] over trajectories": (
-        lambda q: smoothing.smooth(lie.SO3(q), KERNEL, method="chordal").wxyz,
+        lambda q: smoothing.smooth(lie.SO3(wxyz=q), KERNEL, method="chordal").wxyz,
         [_unit((B, 7))],
     ),
 }
@@ -152,7 +155,7 @@ def test_geodesic_distance_of_inf_is_not_finite():
     assert not np.isfinite(d[0])
 
 
-_SMOOTH_ONE = jax.jit(lambda q: smoothing.smooth(lie.SO3(q), KERNEL).wxyz)
+_SMOOTH_ONE = jax.jit(lambda q: smoothing.smooth(lie.SO3(wxyz=q), KERNEL).wxyz)
 _TRAJ = _unit((16,))
 
 

@@ -45,7 +45,7 @@ def test_blocked_memory_is_bounded():
     t_len = 1 << 18
     q = jax.ShapeDtypeStruct((t_len, 4), jnp.float32)
     k32 = smoothing.binomial_kernel(5, dtype=jnp.float32)
-    f = jax.jit(lambda q: smoothing.smooth_blocked(lie.SO3(q), k32, 1 << 12).wxyz)
+    f = jax.jit(lambda q: smoothing.smooth_blocked(lie.SO3(wxyz=q), k32, 1 << 12).wxyz)
     stats = f.lower(q).compile().memory_analysis()
     input_bytes = t_len * 4 * 4
     assert stats.temp_size_in_bytes < 0.25 * input_bytes, stats
@@ -80,7 +80,7 @@ def test_spline_evaluation_in_chunks_is_equal_and_bounded():
     # (above the threshold) and evaluate_in_chunks holds one chunk's temporaries; the one-
     # program evaluation (the private `chunking` set beyond the size) holds several outputs.
     n = 1 << 20
-    keys32 = lie.SO3(keys.wxyz.astype(jnp.float32))
+    keys32 = lie.SO3(wxyz=keys.wxyz.astype(jnp.float32))
     ts = jax.ShapeDtypeStruct((n,), jnp.float32)
     sp32 = splines.CumulativeBSpline(keys32, 0.0, 0.1)
 

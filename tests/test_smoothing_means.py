@@ -54,7 +54,7 @@ SHAPE = (2, 12)
 
 
 def so3(q, dtype=np.float64):
-    return lie.SO3(jnp.asarray(q, dtype))
+    return lie.SO3(wxyz=jnp.asarray(q, dtype))
 
 
 def max_angle(a, b):
@@ -143,7 +143,7 @@ def test_bad_input_raises_when_concrete(name):
     f = MEANS[name].fn
     r = so3(sample_sets(15, SHAPE, 0.3))
     with pytest.raises(ValueError, match="empty"):
-        f(lie.SO3(jnp.zeros((0, 4))))
+        f(lie.SO3(wxyz=jnp.zeros((0, 4))))
     with pytest.raises(ValueError, match="batch shape"):
         f(r[0, 0])  # a single rotation: nothing to reduce over
     w = np.ones(SHAPE)
@@ -195,8 +195,8 @@ def loss_and_grad(name):
     c = jnp.asarray([[0.3, -1.0, 0.7], [1.1, 0.4, -0.2]])
 
     def loss(eps, w, q, ref_q):
-        m = f(lie.SO3(q) @ lie.SO3.exp(eps), w)
-        return jnp.sum(c * (lie.SO3(ref_q).inverse() @ m).log())
+        m = f(lie.SO3(wxyz=q) @ lie.SO3.exp(eps), w)
+        return jnp.sum(c * (lie.SO3(wxyz=ref_q).inverse() @ m).log())
 
     vg = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
     return (lambda *a: vg(*a)[0]), (lambda *a: vg(*a)[1])

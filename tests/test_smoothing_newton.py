@@ -30,7 +30,7 @@ TOL = {np.float64: 1e-12, np.float32: 3e-6}  # against a float64 reference, radi
 
 
 def so3(q, dtype=np.float64):
-    return lie.SO3(jnp.asarray(q, dtype))
+    return lie.SO3(wxyz=jnp.asarray(q, dtype))
 
 
 def stationarity_np(m, q, w=None):
@@ -145,7 +145,7 @@ def test_converged_is_honest_and_throw_raises():
     with pytest.raises(RuntimeError, match="did not converge"):
         r = so3(q)
         jax.block_until_ready(smoothing.geodesic_mean(r, atol=0.0, rtol=0.0, throw=True).wxyz)
-    f = jax.jit(lambda x: smoothing.robust_mean(lie.SO3(x), max_steps=2, throw=True).wxyz)
+    f = jax.jit(lambda x: smoothing.robust_mean(lie.SO3(wxyz=x), max_steps=2, throw=True).wxyz)
     with pytest.raises(RuntimeError, match="did not converge"):
         jax.block_until_ready(f(jnp.asarray(q)))
 
@@ -182,8 +182,8 @@ def test_forward_and_reverse_mode_agree_with_the_reference(name):
     v_eps, v_w = rng.standard_normal((2, 6, 3)), rng.standard_normal((2, 6))
 
     def loss(eps, w):
-        m = mean(lie.SO3(jnp.asarray(q)) @ lie.SO3.exp(eps), w)
-        return jnp.sum(cvec * (lie.SO3(jnp.asarray(ref)).inverse() @ m).log())
+        m = mean(lie.SO3(wxyz=jnp.asarray(q)) @ lie.SO3.exp(eps), w)
+        return jnp.sum(cvec * (lie.SO3(wxyz=jnp.asarray(ref)).inverse() @ m).log())
 
     args = (jnp.zeros((2, 6, 3)), jnp.asarray(w))
     g_eps, g_w = jax.grad(loss, argnums=(0, 1))(*args)
@@ -206,8 +206,8 @@ def test_gradients_are_finite_at_awkward_sets():
     c = jnp.asarray([[0.3, -1.0, 0.7], [1.1, 0.4, -0.2]])
 
     def loss(eps, q, ref, init):
-        m = smoothing.geodesic_mean(lie.SO3(q) @ lie.SO3.exp(eps), init=init)
-        return jnp.sum(c * (lie.SO3(ref).inverse() @ m).log())
+        m = smoothing.geodesic_mean(lie.SO3(wxyz=q) @ lie.SO3.exp(eps), init=init)
+        return jnp.sum(c * (lie.SO3(wxyz=ref).inverse() @ m).log())
 
     q1 = sample_sets(76, (2, 1), 0.5)
     g = jax.grad(loss)(jnp.zeros((2, 1, 3)), jnp.asarray(q1), jnp.asarray(q1[:, 0]), None)

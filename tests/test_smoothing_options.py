@@ -64,7 +64,7 @@ def test_smooth_in_seconds_refuses_bad_options_by_name(name, value):
 
 def test_smooth_sigma_string_under_jit_names_sigma():
     with pytest.raises(ValueError, match="`sigma`"):
-        jax.jit(lambda r: smoothing.smooth(lie.SO3(r), times=TIMES, sigma="0.1").wxyz)(R.wxyz)
+        jax.jit(lambda r: smoothing.smooth(lie.SO3(wxyz=r), times=TIMES, sigma="0.1").wxyz)(R.wxyz)
 
 
 OTHERS = [

@@ -27,7 +27,7 @@ def noisy(truth, seed, rot_sigma, trans_sigma):
     eps_t = jax.random.normal(k2, shape, truth.dtype)
     return lie.SE3(
         lie.SO3(
-            lie.quaternion.multiply(truth.rotation.wxyz, lie.quaternion.exp(rot_sigma * eps_r))
+            wxyz=lie.quaternion.multiply(truth.rotation.wxyz, lie.quaternion.exp(rot_sigma * eps_r))
         ),
         truth.translation + trans_sigma * eps_t,
     )
@@ -49,7 +49,7 @@ def embedded():
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_noisy_embedded_data_gets_the_sigma_of_the_smallest_ape(embedded, dtype):
     truth = lie.SE3(
-        lie.SO3(embedded.poses.rotation.wxyz.astype(dtype)),
+        lie.SO3(wxyz=embedded.poses.rotation.wxyz.astype(dtype)),
         embedded.poses.translation.astype(dtype),
     )
     est = noisy(truth, 0, np.deg2rad(1.0), 0.01)

@@ -33,7 +33,7 @@ def angle(a, b):
 def test_chordal_method_equals_a_scipy_loop(mode):
     q, _ = trajectory(1)
     out = np.asarray(
-        smoothing.smooth(lie.SO3(jnp.asarray(q)), K5, method="chordal", mode=mode).wxyz
+        smoothing.smooth(lie.SO3(wxyz=jnp.asarray(q)), K5, method="chordal", mode=mode).wxyz
     )
     for b in range(2):
         rots = Rotation.from_quat(np.roll(q[b], -1, -1))
@@ -45,7 +45,7 @@ def test_chordal_method_equals_a_scipy_loop(mode):
 
 def test_quaternion_and_geodesic_methods_equal_loop_references():
     q, _ = trajectory(2)
-    r = lie.SO3(jnp.asarray(q))
+    r = lie.SO3(wxyz=jnp.asarray(q))
     quat = np.asarray(smoothing.smooth(r, K5, mode="truncate").wxyz)
     geo = np.asarray(smoothing.smooth(r, K5, method="geodesic", mode="shrink").wxyz)
     for b in range(2):
@@ -57,7 +57,7 @@ def test_quaternion_and_geodesic_methods_equal_loop_references():
             np.testing.assert_allclose(quat[b, t], ref, atol=1e-12)
         for t, (idx, w) in enumerate(window_loop(T, K5, "shrink")):
             g = irls_np(q[b, idx], w)
-            assert angle(lie.SO3(jnp.asarray(geo[b, t])), lie.SO3(jnp.asarray(g))) < 1e-9
+            assert angle(lie.SO3(wxyz=jnp.asarray(geo[b, t])), lie.SO3(wxyz=jnp.asarray(g))) < 1e-9
 
 
 def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch():
@@ -72,7 +72,7 @@ def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch(
     # q·q_k = ±0.1 sin(a/2): the neighbours' signs relative to the glitch straddle 0.
     q[0, 20] = qmul_np(centre, np.array([0.0, 0.1, 0.0, np.sqrt(0.99)]))
     q[1, 7] = -q[1, 7]
-    out = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q)), K5, mode="shrink").wxyz)
+    out = np.asarray(smoothing.smooth(lie.SO3(wxyz=jnp.asarray(q)), K5, mode="shrink").wxyz)
     idx_w = [window_loop(T, K5, "shrink") for b in range(2)]
     wins = np.stack(
         [
@@ -81,7 +81,7 @@ def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch(
         ]
     )
     ws = np.stack([np.stack([np.pad(w, (0, 5 - len(w))) for _, w in idx_w[b]]) for b in range(2)])
-    ref = smoothing.quaternion_mean(lie.SO3(jnp.asarray(wins)), jnp.asarray(ws))
+    ref = smoothing.quaternion_mean(lie.SO3(wxyz=jnp.asarray(wins)), jnp.asarray(ws))
     np.testing.assert_allclose(out, np.asarray(ref.wxyz), atol=1e-10)
     # The good samples of the glitch's window all get the sign of their own hemisphere.
     win = q[0, 18:23]
@@ -93,28 +93,28 @@ def test_quaternion_method_equals_quaternion_mean_per_window_even_with_a_glitch(
 
 def test_edge_modes_and_constant_trajectories():
     q, _ = trajectory(3)
-    r = lie.SO3(jnp.asarray(q))
+    r = lie.SO3(wxyz=jnp.asarray(q))
     # shrink keeps the first and last samples (their window is a single sample).
     s = np.asarray(smoothing.smooth(r, K5, mode="shrink").wxyz)
     q_canon = q * np.sign(q[..., :1])
     np.testing.assert_allclose(s[:, [0, -1]], q_canon[:, [0, -1]], atol=1e-14)
     # wrap on a sequence repeated twice equals nearest in the middle of it.
     q2 = np.concatenate([q, q], axis=-2)
-    w2 = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q2)), K5, mode="wrap").wxyz)
-    n2 = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q2)), K5, mode="nearest").wxyz)
+    w2 = np.asarray(smoothing.smooth(lie.SO3(wxyz=jnp.asarray(q2)), K5, mode="wrap").wxyz)
+    n2 = np.asarray(smoothing.smooth(lie.SO3(wxyz=jnp.asarray(q2)), K5, mode="nearest").wxyz)
     np.testing.assert_allclose(w2[:, 2 : 2 * T - 2], n2[:, 2 : 2 * T - 2], atol=1e-14)
     np.testing.assert_allclose(w2[:, :T], w2[:, T:], atol=1e-12)  # periodic output
     # A constant trajectory is unchanged by every method and mode.
-    const = lie.SO3(jnp.asarray(np.broadcast_to(q[:, :1], q.shape)))
+    const = lie.SO3(wxyz=jnp.asarray(np.broadcast_to(q[:, :1], q.shape)))
     for method in METHODS:
         out = smoothing.smooth(const, K5, method=method, mode="shrink")
-        assert np.max(angle(out, lie.SO3(q[:, :1]))) < 1e-9, method
+        assert np.max(angle(out, lie.SO3(wxyz=q[:, :1]))) < 1e-9, method
 
 
 def test_smoothing_reduces_noise_and_methods_agree():
     q, clean = trajectory(4, step=0.01, noise=0.05)
-    r = lie.SO3(jnp.asarray(q))
-    truth = lie.SO3(jnp.asarray(clean))
+    r = lie.SO3(wxyz=jnp.asarray(q))
+    truth = lie.SO3(wxyz=jnp.asarray(clean))
     raw = np.sqrt(np.mean(angle(r, truth) ** 2))
     outs = {m: smoothing.smooth(r, K5, method=m, mode="shrink") for m in METHODS}
     for m, out in outs.items():
@@ -126,11 +126,11 @@ def test_smoothing_reduces_noise_and_methods_agree():
 @pytest.mark.parametrize("method", METHODS)
 def test_sign_flips_se3_jit_and_vmap(method):
     q, _ = trajectory(5)
-    r = lie.SO3(jnp.asarray(q))
+    r = lie.SO3(wxyz=jnp.asarray(q))
     t = jnp.asarray(np.cumsum(np.random.default_rng(6).standard_normal((2, T, 3)), axis=-2))
     base = smoothing.smooth(lie.SE3(r, t), K5, method=method, mode="shrink")
     flipped = smoothing.smooth(
-        lie.SE3(lie.SO3(jnp.asarray(flip_signs(q, 7))), t), K5, method=method, mode="shrink"
+        lie.SE3(lie.SO3(wxyz=jnp.asarray(flip_signs(q, 7))), t), K5, method=method, mode="shrink"
     )
     np.testing.assert_allclose(
         np.asarray(flipped.rotation.wxyz), np.asarray(base.rotation.wxyz), atol=1e-12
@@ -171,9 +171,11 @@ def largest_intermediate(fn, x):
 @pytest.mark.parametrize("method", ["quaternion", "chordal"])
 def test_float32_and_memory_stays_linear_in_t(method):
     q, _ = trajectory(8, batch=(1,), t_len=1000)
-    r32 = lie.SO3(jnp.asarray(q, jnp.float32))
+    r32 = lie.SO3(wxyz=jnp.asarray(q, jnp.float32))
     out32 = smoothing.smooth(r32, smoothing.binomial_kernel(9, dtype=jnp.float32), method=method)
-    out64 = smoothing.smooth(lie.SO3(jnp.asarray(q)), smoothing.binomial_kernel(9), method=method)
+    out64 = smoothing.smooth(
+        lie.SO3(wxyz=jnp.asarray(q)), smoothing.binomial_kernel(9), method=method
+    )
     assert out32.wxyz.dtype == jnp.float32
     assert np.max(angle(out32, out64)) < 1e-5
     # No intermediate near the size of the (T, K, 4) windows (1000 × 15 × 4 = 60000
@@ -181,7 +183,7 @@ def test_float32_and_memory_stays_linear_in_t(method):
     # small factor independent of K (e.g. the 4 Shepperd candidates, (T, 4, 4)).
     kernel = smoothing.binomial_kernel(15)
     largest = largest_intermediate(
-        lambda x: smoothing.smooth(x, kernel, method=method).wxyz, lie.SO3(jnp.asarray(q))
+        lambda x: smoothing.smooth(x, kernel, method=method).wxyz, lie.SO3(wxyz=jnp.asarray(q))
     )
     assert 4000 <= largest < 1000 * 15 * 4 / 3
 
@@ -192,7 +194,7 @@ def test_geodesic_windows_do_materialise():
     q, _ = trajectory(8, batch=(1,), t_len=1000)
     kernel = smoothing.binomial_kernel(15)
     largest = largest_intermediate(
-        lambda x: smoothing.smooth(x, kernel, method="geodesic").wxyz, lie.SO3(jnp.asarray(q))
+        lambda x: smoothing.smooth(x, kernel, method="geodesic").wxyz, lie.SO3(wxyz=jnp.asarray(q))
     )
     assert largest >= 1000 * 15 * 4
 
@@ -204,7 +206,7 @@ def test_gradient_through_smoothing_is_finite():
     const = jnp.asarray(np.broadcast_to(q[:, :1], q.shape))
 
     def loss(wxyz, kernel):
-        return jnp.sum(smoothing.smooth(lie.SO3(wxyz), kernel, method="chordal").log() ** 2)
+        return jnp.sum(smoothing.smooth(lie.SO3(wxyz=wxyz), kernel, method="chordal").log() ** 2)
 
     grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
     for x in (jnp.asarray(q), const):
@@ -215,7 +217,7 @@ def test_gradient_through_smoothing_is_finite():
 
 def test_bad_input():
     q, _ = trajectory(10)
-    r = lie.SO3(jnp.asarray(q))
+    r = lie.SO3(wxyz=jnp.asarray(q))
     with pytest.raises(ValueError, match="odd"):
         smoothing.smooth(r, np.ones(4))
     with pytest.raises(ValueError, match="1-D"):
@@ -231,7 +233,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="time axis"):
         smoothing.smooth(r[0, 0], K5)
     with pytest.raises(ValueError, match="empty"):
-        smoothing.smooth(lie.SO3(jnp.zeros((0, 4))), K5)
+        smoothing.smooth(lie.SO3(wxyz=jnp.zeros((0, 4))), K5)
     with pytest.raises(ValueError, match="extra"):
         smoothing.smooth(r, K5, method="quaternion", loss="l1")
     # Under jit a bad kernel gives NaN (documented), not garbage.
@@ -284,14 +286,14 @@ def test_kernels_with_zero_taps_and_any_scale_stay_finite(zeros, exponent, mode)
         taps[0] = 1.0
     kernel = taps * 10.0**exponent
     q, _ = trajectory(12, step=0.02, noise=0.02)
-    out = np.asarray(smoothing.smooth(lie.SO3(jnp.asarray(q)), kernel, mode=mode).wxyz)
+    out = np.asarray(smoothing.smooth(lie.SO3(wxyz=jnp.asarray(q)), kernel, mode=mode).wxyz)
     assert np.all(np.isfinite(out))
     np.testing.assert_allclose(out[1], window_reference(q[1], taps, mode), atol=1e-12)
 
 
 def test_return_info_of_the_iterative_methods():
     q, _ = trajectory(13)
-    r = lie.SO3(jnp.asarray(q))
+    r = lie.SO3(wxyz=jnp.asarray(q))
     out, info = smoothing.smooth(r, K5, method="geodesic", mode="shrink", return_info=True)
     assert set(info) == {"num_steps", "converged", "cost"}
     assert all(v.shape == (2, T) for v in info.values())
@@ -307,7 +309,7 @@ def test_return_info_of_the_iterative_methods():
 
 def test_clear_errors_for_block_sizes_axis_names_and_long_binomials():
     q, _ = trajectory(14)
-    r = lie.SO3(jnp.asarray(q))
+    r = lie.SO3(wxyz=jnp.asarray(q))
     ref = smoothing.smooth(r, K5)
     out = smoothing.smooth_blocked(r, K5, block_size=np.int64(7))  # numpy integers work
     np.testing.assert_allclose(np.asarray(out.wxyz), np.asarray(ref.wxyz), atol=1e-14)
@@ -327,7 +329,7 @@ def test_clear_errors_for_block_sizes_axis_names_and_long_binomials():
 
 def test_traced_bad_kernel_is_named_under_validation():
     q, _ = trajectory(15)
-    f = jax.jit(lambda k: smoothing.smooth(lie.SO3(jnp.asarray(q)), k).wxyz)
+    f = jax.jit(lambda k: smoothing.smooth(lie.SO3(wxyz=jnp.asarray(q)), k).wxyz)
     with lie.checks.validation():
         with pytest.raises(jax.errors.JaxRuntimeError, match="`kernel` must be finite"):
             jax.block_until_ready(f(jnp.asarray([1.0, -2.0, 1.0])))
@@ -353,12 +355,14 @@ def test_smooth_itself_works_in_bounded_memory(method, mode, se3):
             t = jax.ShapeDtypeStruct((t_len, 3), jnp.float32)
             f = jax.jit(
                 lambda q, t: jax.tree_util.tree_leaves(
-                    smoothing.smooth(lie.SE3(lie.SO3(q), t), k32, method=method, mode=mode)
+                    smoothing.smooth(lie.SE3(lie.SO3(wxyz=q), t), k32, method=method, mode=mode)
                 )
             )
             stats = f.lower(q, t).compile().memory_analysis()
         else:
-            f = jax.jit(lambda q: smoothing.smooth(lie.SO3(q), k32, method=method, mode=mode).wxyz)
+            f = jax.jit(
+                lambda q: smoothing.smooth(lie.SO3(wxyz=q), k32, method=method, mode=mode).wxyz
+            )
             stats = f.lower(q).compile().memory_analysis()
         return stats.temp_size_in_bytes
 

@@ -19,7 +19,7 @@ SHAPE = (2, 12)  # as in test_smoothing_means.py: shared compilations
 
 
 def so3(q, dtype=np.float64):
-    return lie.SO3(jnp.asarray(q, dtype))
+    return lie.SO3(wxyz=jnp.asarray(q, dtype))
 
 
 def test_gauss_newton_reaches_1e10_in_four_steps_at_0p3_rad():
@@ -103,8 +103,8 @@ def test_manton_is_differentiated_like_the_geodesic_mean():
 
     def loss(mean):
         def f(eps, w):
-            m = mean(lie.SO3(q) @ lie.SO3.exp(eps), w)
-            return jnp.sum(c * (lie.SO3(q[:, 0]).inverse() @ m).log())
+            m = mean(lie.SO3(wxyz=q) @ lie.SO3.exp(eps), w)
+            return jnp.sum(c * (lie.SO3(wxyz=q[:, 0]).inverse() @ m).log())
 
         return jax.grad(f, argnums=(0, 1))(jnp.zeros((2, 8, 3)), w)
 
@@ -177,7 +177,7 @@ def test_not_converged_on_non_finite_sets(name):
     }[name]
     q = sample_sets(32, SHAPE, 0.3)
     q[1, 5] = np.nan
-    m, info = jax.jit(lambda x: f(lie.SO3(x), return_info=True))(jnp.asarray(q))
+    m, info = jax.jit(lambda x: f(lie.SO3(wxyz=x), return_info=True))(jnp.asarray(q))
     ok = np.asarray(info["converged"])
     assert np.all(np.isnan(np.asarray(m.wxyz[1])))
     assert ok.shape == (2,) and bool(ok[0]) and not bool(ok[1])

@@ -31,7 +31,7 @@ def irregular_times(seed=0):
 def poses(seed=1, dtype=np.float64):
     q, _ = random_walk(seed, (), T, step=0.05, noise=0.02)
     t = np.cumsum(np.random.default_rng(seed).normal(size=(T, 3)), axis=0)
-    return lie.SE3(lie.SO3(jnp.asarray(q, dtype)), jnp.asarray(t, dtype)), q, t
+    return lie.SE3(lie.SO3(wxyz=jnp.asarray(q, dtype)), jnp.asarray(t, dtype)), q, t
 
 
 def windows_np(times, sigma, radius, max_gap, mode):

@@ -94,7 +94,7 @@ def test_smoothing_does_not_depend_on_the_time_origin(mode):
     # radius 6 steps, the default half width.
     q, _ = random_walk(3, (), 60, step=0.05, noise=0.02)
     tr = np.cumsum(np.random.default_rng(3).normal(size=(60, 3)), axis=0)
-    traj = lie.SE3(lie.SO3(jnp.asarray(q)), jnp.asarray(tr))
+    traj = lie.SE3(lie.SO3(wxyz=jnp.asarray(q)), jnp.asarray(tr))
     grid = np.arange(60) * 0.01
     a = smoothing.smooth(traj, times=grid, sigma=0.02, mode=mode)
     b = smoothing.smooth(traj, times=0.37 + grid, sigma=0.02, mode=mode)
@@ -104,7 +104,7 @@ def test_smoothing_does_not_depend_on_the_time_origin(mode):
 
 def test_selection_scores_do_not_depend_on_the_time_origin():
     q, _ = random_walk(4, (), 80, step=0.05, noise=0.02)
-    traj = lie.SO3(jnp.asarray(q))
+    traj = lie.SO3(wxyz=jnp.asarray(q))
     grid = np.arange(80) * 0.01
     a = smoothing.select_sigma(traj, grid)
     b = smoothing.select_sigma(traj, 0.37 + grid)
@@ -165,7 +165,7 @@ def test_duplicated_timestamps_still_select_smoothing():
     t = np.arange(n) * 0.01
     truth = lie.SO3.exp(jnp.asarray(np.stack([np.sin(t), np.cos(2 * t), t], -1) * 0.5))
     times = np.repeat(t, 2)
-    truth2 = lie.SO3(jnp.repeat(truth.wxyz, 2, axis=0))
+    truth2 = lie.SO3(wxyz=jnp.repeat(truth.wxyz, 2, axis=0))
     eps = np.random.default_rng(5).normal(size=(2 * n, 3)) * np.deg2rad(1.0)
     est = truth2 @ lie.SO3.exp(jnp.asarray(eps))
     sel = smoothing.select_sigma(est, times)

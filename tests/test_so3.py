@@ -103,7 +103,7 @@ def test_quaternion_edge_cases(dtype):
     assert np.all(R.wxyz[:, 0] >= 0)
     ref = Rotation.from_quat(np.roll(q, -1, axis=-1))
     np.testing.assert_allclose(R.as_matrix(), ref.as_matrix(), atol=TOL[dtype])
-    np.testing.assert_allclose(R.log(), SO3(jnp.asarray(-q, dtype)).log(), atol=1e-6)
+    np.testing.assert_allclose(R.log(), SO3(wxyz=jnp.asarray(-q, dtype)).log(), atol=1e-6)
     scaled = SO3.from_wxyz(jnp.asarray(3.0 * q, dtype))
     np.testing.assert_allclose(scaled.wxyz, R.wxyz, atol=TOL[dtype])
 
@@ -114,7 +114,7 @@ def test_quaternion_edge_cases(dtype):
 
 def test_log_gradient_against_finite_differences():
     # d log(q)/dq for non-unit q as well (the log is scale invariant), away from π.
-    log = jax.jit(lambda x: SO3(x).log())
+    log = jax.jit(lambda x: SO3(wxyz=x).log())
     jlog = jax.jit(jax.jacrev(log))
     pts = [p for p in awkward_rotvecs() if 1e-3 < np.linalg.norm(p) < 3.1]
     for p in [*pts, *random_rotvecs(5, seed=4)]:
@@ -192,16 +192,16 @@ def test_geodesic_distance_gradients():
     # At exactly equal rotations the (non-differentiable) distance has gradient 0; at
     # rotations equal up to rounding it is a finite subgradient.
     ident = SO3.identity()
-    g = jax.grad(lambda q: lie.geodesic_distance(SO3(q), ident))(ident.wxyz)
+    g = jax.grad(lambda q: lie.geodesic_distance(SO3(wxyz=q), ident))(ident.wxyz)
     np.testing.assert_array_equal(g, np.zeros(4))
     a = SO3.exp(jnp.asarray([0.3, -0.2, 0.1]))
-    g = jax.grad(lambda q: lie.geodesic_distance(SO3(q), a))(a.wxyz)
+    g = jax.grad(lambda q: lie.geodesic_distance(SO3(wxyz=q), a))(a.wxyz)
     assert np.all(np.isfinite(g)) and np.linalg.norm(g) <= 4.0
     b = SO3.exp(jnp.asarray([np.pi, 0.0, 0.0])) @ a
     np.testing.assert_allclose(lie.geodesic_distance(a, b), np.pi, atol=1e-12)
     g = jax.grad(lambda w: lie.geodesic_distance(SO3.exp(w), a))(jnp.asarray([1.0, 2.0, 0.5]))
     assert np.all(np.isfinite(g))
-    g = jax.grad(lambda q: lie.geodesic_distance(SO3(q), a))(b.wxyz)
+    g = jax.grad(lambda q: lie.geodesic_distance(SO3(wxyz=q), a))(b.wxyz)
     assert np.all(np.isfinite(g))
 
 

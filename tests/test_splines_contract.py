@@ -146,7 +146,7 @@ def test_float32_matches_float64(kind):
     """float32 keys with epoch-scale key times (1.3e9 s): values and rates to float32
     precision, evaluated under jit at float64 epoch times (reduced to offsets in float64)."""
     times, keys, _, query, out64 = _results(kind)
-    s32 = kind.build(EPOCH + times, lie.SO3(keys.wxyz.astype(jnp.float32)))
+    s32 = kind.build(EPOCH + times, lie.SO3(wxyz=keys.wxyz.astype(jnp.float32)))
     assert s32.dtype == jnp.float32
     assert s32.t_ref == EPOCH + times[0] and isinstance(s32.t_ref, float)
     # The keys, the ends (inside the range) and interior points.
@@ -257,7 +257,7 @@ def test_built_inside_vmap(kind):
     times, keys = _times_keys(kind, batch=BATCH, seed=3)
 
     def build(t, q):
-        return kind.build(t, lie.SO3(q))
+        return kind.build(t, lie.SO3(wxyz=q))
 
     built = jax.vmap(jax.vmap(build))(jnp.asarray(times), keys.wxyz)
     assert type(built) is type(_results(kind)[2]) and built.batch_shape == BATCH
@@ -311,7 +311,7 @@ def test_gradients_wrt_keys_and_times(kind):
 def test_epoch_scale_times_eagerly(kernel_kind):
     kind = kernel_kind
     times, keys, _, query, out64 = _results(kind)
-    s32 = kind.build(EPOCH + times, lie.SO3(keys.wxyz.astype(jnp.float32)))
+    s32 = kind.build(EPOCH + times, lie.SO3(wxyz=keys.wxyz.astype(jnp.float32)))
     lo, hi = s32.time_range
     # The range in float32 offsets: exact to float32 resolution, and the ends are inside.
     np.testing.assert_allclose([lo, hi], EPOCH + times[[0, -1]], rtol=0, atol=1e-6)

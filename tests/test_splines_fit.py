@@ -117,7 +117,7 @@ def _reference(control, t, poses, dt=0.5):
 def _away_from_the_data(q0, p0):
     """Control points away from the data (the initial guess is too special a point)."""
     k1, k2 = jax.random.split(jax.random.PRNGKey(7))
-    pert = SO3(q0) @ SO3.exp(0.3 * jax.random.normal(k1, (q0.shape[0], 3), q0.dtype))
+    pert = SO3(wxyz=q0) @ SO3.exp(0.3 * jax.random.normal(k1, (q0.shape[0], 3), q0.dtype))
     return pert.wxyz, p0 + 0.1 * jax.random.normal(k2, p0.shape, p0.dtype)
 
 
@@ -131,7 +131,7 @@ def test_closed_form_residuals_and_jacobians_match_the_spline(samples):
     res, jac = (np.asarray(x) for x in jax.jit(P.rotation_residuals)(q_c, data))
     res_t = np.asarray(jax.jit(P.translation_residuals)(p_c, data))
     q_np, p_np = np.asarray(q_c)[:m], np.asarray(p_c)[:m]
-    control = SE3(SO3(jnp.asarray(q_np)), jnp.asarray(p_np))
+    control = SE3(SO3(wxyz=jnp.asarray(q_np)), jnp.asarray(p_np))
     (r_rot, r_acc, r_pos, r_lin), jac_ref, _, _ = _reference(control, t, noisy, dt)
     n, n_pad, k = t.shape[0], 64, 2 * (m - 3)
     np.testing.assert_allclose(res[:n, :3], r_rot, atol=1e-12)
@@ -212,7 +212,7 @@ def test_float32_fit_agrees_with_float64(samples, fitted):
     t, _, noisy = samples
     spline, info = fitted
     noisy32 = SE3(
-        SO3(noisy.rotation.wxyz.astype(jnp.float32)), noisy.translation.astype(jnp.float32)
+        SO3(wxyz=noisy.rotation.wxyz.astype(jnp.float32)), noisy.translation.astype(jnp.float32)
     )
     spline32, info32 = fit_bspline(t, noisy32, 0.5, **KW)
     assert spline32.control.dtype == jnp.float32
@@ -232,7 +232,7 @@ def test_epoch_times_are_offsets_on_the_host(samples, fitted):
     t, truth, noisy = samples
     epoch = 1.3e9 + t
     noisy32 = SE3(
-        SO3(noisy.rotation.wxyz.astype(jnp.float32)), noisy.translation.astype(jnp.float32)
+        SO3(wxyz=noisy.rotation.wxyz.astype(jnp.float32)), noisy.translation.astype(jnp.float32)
     )
     spline_e, info_e = fit_bspline(epoch, noisy32, 0.5, **KW)
     spline_o, info_o = fit_bspline(t, noisy32, 0.5, **KW)
@@ -356,11 +356,11 @@ def _with(t, index, value):
             r"translations\)` must be finite: element 5",
         ),
         (
-            lambda s: dict(poses=SO3(s[2].rotation.wxyz.at[9, 0].set(jnp.nan))),
+            lambda s: dict(poses=SO3(wxyz=s[2].rotation.wxyz.at[9, 0].set(jnp.nan))),
             r"quaternions\)` must be finite: element 9",
         ),
         (
-            lambda s: dict(poses=SO3(s[2].rotation.wxyz.at[3].set(0.0))),
+            lambda s: dict(poses=SO3(wxyz=s[2].rotation.wxyz.at[3].set(0.0))),
             "zero quaternion at index 3",
         ),
         (lambda s: dict(knot_spacing=0.0), "`knot_spacing` must be positive"),

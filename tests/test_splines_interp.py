@@ -79,7 +79,7 @@ def test_slerp_exact_at_ends_and_shorter_arc():
     assert _angle(slerp(a, b, 0.0), a).max() <= 1e-10
     assert _angle(slerp(a, b, 1.0), b).max() <= 1e-10
     # −b is the same rotation: same curve, and the angle along it is w · θ(a, b) ≤ π/2 · …
-    minus_b = lie.SO3(-b.wxyz)
+    minus_b = lie.SO3(wxyz=-b.wxyz)
     w = jnp.linspace(0.0, 1.0, 5)[:, None]
     np.testing.assert_allclose(slerp(a, minus_b, w).wxyz, slerp(a, b, w).wxyz, atol=1e-12)
     theta = _angle(a, b)
@@ -102,7 +102,7 @@ def test_slerp_broadcasts_and_extrapolates():
 
 
 def _slerp_loss(qa, qb, w):
-    out = splines.slerp(lie.SO3(qa), lie.SO3(qb), w)
+    out = splines.slerp(lie.SO3(wxyz=qa), lie.SO3(wxyz=qb), w)
     return jnp.sum(out.as_matrix() * jnp.arange(9.0).reshape(3, 3))
 
 
@@ -113,9 +113,9 @@ def test_slerp_gradients_finite_at_awkward_points():
     cases = {
         "a == b": qa,
         "a == -b": -qa,
-        "1e-8 apart": (lie.SO3(qa) @ lie.SO3.exp(1e-8 * axis)).wxyz,
-        "angle pi": (lie.SO3(qa) @ lie.SO3.exp(jnp.pi * axis)).wxyz,
-        "angle pi - 1e-6": (lie.SO3(qa) @ lie.SO3.exp((jnp.pi - 1e-6) * axis)).wxyz,
+        "1e-8 apart": (lie.SO3(wxyz=qa) @ lie.SO3.exp(1e-8 * axis)).wxyz,
+        "angle pi": (lie.SO3(wxyz=qa) @ lie.SO3.exp(jnp.pi * axis)).wxyz,
+        "angle pi - 1e-6": (lie.SO3(wxyz=qa) @ lie.SO3.exp((jnp.pi - 1e-6) * axis)).wxyz,
     }
     for name, qb in cases.items():
         for w in (0.0, 0.3, 1.0):
@@ -199,7 +199,7 @@ def test_se3_geodesic_is_one_parameter_subgroup():
 
 @jit
 def _bezier_checks(qw, u):
-    q = lie.SO3(qw)
+    q = lie.SO3(wxyz=qw)
     out = splines.bezier(q, u)
     deg1 = splines.bezier(q[:2], u)
     # Tangent at u = 0: body rate 2 vec(q* q̇) = n·log(q₀⁻¹q₁) for a degree-n curve.
@@ -239,7 +239,7 @@ def test_bezier_batched_control_and_float32():
     u = jnp.asarray([[0.1], [0.5], [0.9], [0.3], [0.0]], jnp.float32)
     out = bezier(q, u)
     assert out.batch_shape == (5, 2) and out.dtype == jnp.float32
-    ref = bezier(lie.SO3(q.wxyz[1].astype(jnp.float64)), 0.9)
+    ref = bezier(lie.SO3(wxyz=q.wxyz[1].astype(jnp.float64)), 0.9)
     assert _qdist(np.asarray(out.wxyz)[2, 1], ref.wxyz) <= 1e-5
 
 

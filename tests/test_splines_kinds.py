@@ -185,7 +185,7 @@ def test_bspline_with_traced_grid():
 
     @jax.jit
     def f(q, t0, dt, t):
-        s = splines.CumulativeBSpline(lie.SO3(q), t0, dt)
+        s = splines.CumulativeBSpline(lie.SO3(wxyz=q), t0, dt)
         lo, hi = s.time_range
         return s.evaluate(t).wxyz, s.angular_acceleration(t), lo, hi
 
@@ -266,7 +266,7 @@ def _se3_rates(spline, t):
 def test_slerp_se3_is_the_screw_motion_between_poses():
     rot = np.asarray(KEYS.wxyz)
     p = np.cumsum(np.random.default_rng(2).normal(size=(len(TIMES), 3)), axis=0)
-    poses = lie.SE3(lie.SO3(jnp.asarray(rot)), jnp.asarray(p))
+    poses = lie.SE3(lie.SO3(wxyz=jnp.asarray(rot)), jnp.asarray(p))
     s = splines.Slerp(TIMES, poses)
     assert s.value_type is lie.SE3
     q, trans, dp, ddp, v, acc = (np.asarray(x) for x in _se3_rates(s, jnp.asarray(Q)))
@@ -281,7 +281,7 @@ def test_slerp_se3_is_the_screw_motion_between_poses():
         ]
     )
     np.testing.assert_allclose(trans, want[:, :3, 3], atol=1e-9)
-    got_r = np.asarray(lie.SO3(jnp.asarray(q)).as_matrix())
+    got_r = np.asarray(lie.SO3(wxyz=jnp.asarray(q)).as_matrix())
     np.testing.assert_allclose(got_r, want[:, :3, :3], atol=1e-9)
     # Analytic linear rates against autodiff of the translation (inside the segments).
     inner = slice(0, 12)
@@ -292,13 +292,13 @@ def test_slerp_se3_is_the_screw_motion_between_poses():
 @pytest.mark.parametrize("kind", [k for k in SPLINE_KINDS if k.interpolating], ids=repr)
 def test_sign_flipped_and_duplicate_keys(kind):
     base = spline_everything_at(kind.build(TIMES, KEYS), Q)
-    flipped = kind.build(TIMES, lie.SO3(-KEYS.wxyz))
+    flipped = kind.build(TIMES, lie.SO3(wxyz=-KEYS.wxyz))
     q = spline_everything_at(flipped, Q)[0]
     assert qdist(q, base[0]).max() <= 1e-12
     # A key repeated as −q at the next time: a standstill segment, still finite and exact.
     dup = np.asarray(KEYS.wxyz).copy()
     dup[3] = -dup[2]
-    out = spline_everything_at(kind.build(TIMES, lie.SO3(dup)), Q)
+    out = spline_everything_at(kind.build(TIMES, lie.SO3(wxyz=dup)), Q)
     assert all(np.all(np.isfinite(x)) for x in out)
     assert qdist(out[0][12:19], dup).max() <= 1e-10
 

@@ -96,7 +96,7 @@ def test_solver_must_be_a_root_finder():
 def test_under_jit_the_options_are_checked_at_trace_time():
     times, keys = _keys()
     with pytest.raises(ValueError, match=r"^`tol` must be"):
-        jax.jit(lambda w: splines.ParkRavani(times, lie.SO3(w), tol=np.inf).a)(keys.wxyz)
+        jax.jit(lambda w: splines.ParkRavani(times, lie.SO3(wxyz=w), tol=np.inf).a)(keys.wxyz)
 
 
 @pytest.mark.parametrize(

@@ -222,7 +222,7 @@ def test_constant_rate_path_stays_on_the_geodesic_without_lag_inside():
     angles = omega * dt * np.arange(frames)
     path = base * Rotation.from_rotvec(angles[:, None] * axis)
     x = path.as_quat()
-    q = lie.SO3(jnp.asarray(np.concatenate([x[:, 3:], x[:, :3]], axis=-1)))
+    q = lie.SO3(wxyz=jnp.asarray(np.concatenate([x[:, 3:], x[:, :3]], axis=-1)))
     out = smoothing.exponential_filter(q, np.arange(frames) * dt, tau)
     rel = (base.inv() * to_scipy(out.wxyz)).as_rotvec()  # along `axis` on the geodesic
     assert np.max(np.linalg.norm(np.cross(rel, axis), axis=1)) < 1e-12
@@ -297,12 +297,12 @@ def scene():
 @pytest.mark.parametrize("dtype, tol", [(np.float64, 1e-4), (np.float32, 5e-2)])
 def test_crop_margin_matches_numpy(scene, dtype, tol):
     t, q_rows, rows = scene
-    virtual = np.asarray(smoothing.exponential_filter(lie.SO3(q_rows[:, 4]), t, 0.2).wxyz)
+    virtual = np.asarray(smoothing.exponential_filter(lie.SO3(wxyz=q_rows[:, 4]), t, 0.2).wxyz)
     zoom = 1.15
     got = smoothing.crop_margin(
-        lie.SO3(jnp.asarray(q_rows, dtype)),
+        lie.SO3(wxyz=jnp.asarray(q_rows, dtype)),
         rows,
-        lie.SO3(jnp.asarray(virtual, dtype)),
+        lie.SO3(wxyz=jnp.asarray(virtual, dtype)),
         camera(dtype),
         jnp.asarray(zoom, dtype),
         border=16,
@@ -320,7 +320,9 @@ def test_crop_margin_matches_numpy(scene, dtype, tol):
     assert got.dtype == dtype
     assert np.max(np.abs(np.asarray(got, np.float64) - ref)) < tol  # px
     assert np.any(ref < 0) and np.any(ref > 0)  # both sides of the constraint are tested
-    fits = smoothing.crop_fits(lie.SO3(q_rows), rows, lie.SO3(virtual), camera(), zoom, border=16)
+    fits = smoothing.crop_fits(
+        lie.SO3(wxyz=q_rows), rows, lie.SO3(wxyz=virtual), camera(), zoom, border=16
+    )
     assert np.array_equal(np.asarray(fits), ref >= 0)
 
 
@@ -328,12 +330,12 @@ def test_crop_margin_derivatives(scene):
     """Forward-mode derivatives of a frame's margin in the zoom and fx against central
     differences."""
     _, q_rows, rows = scene
-    virtual = lie.SO3(jnp.asarray(q_rows[:, 4]))
+    virtual = lie.SO3(wxyz=jnp.asarray(q_rows[:, 4]))
 
     def margin(x):
         zoom, fx = x
         cam = PinholeCamera(fx, 575.0448, 406.0101, 309.0112, -0.6974, width=W, height=H)
-        return smoothing.crop_margin(lie.SO3(q_rows), rows, virtual, cam, zoom)[10]
+        return smoothing.crop_margin(lie.SO3(wxyz=q_rows), rows, virtual, cam, zoom)[10]
 
     jvp = jax.jit(lambda x, d: jax.jvp(margin, (x,), (d,)))
     x = (1.1, 573.8534)
@@ -364,7 +366,7 @@ def test_stabilised_crop_fits_every_frame_and_cuts_jitter(scene, method, strengt
         q = np.stack([q_rows, rolling_rows(*shaky(8, jitter_deg=1.5))[0]])
     q = q.astype(dtype)
     res = smoothing.stabilise(
-        lie.SO3(jnp.asarray(q)), rows, t, camera(dtype), method=method, zoom=zoom, **strength
+        lie.SO3(wxyz=jnp.asarray(q)), rows, t, camera(dtype), method=method, zoom=zoom, **strength
     )
     assert res.virtual.wxyz.shape == (*q.shape[:2], 4) and res.virtual.wxyz.dtype == dtype
     assert bool(np.all(np.asarray(res.fits)))
@@ -379,7 +381,7 @@ def test_stabilised_crop_fits_every_frame_and_cuts_jitter(scene, method, strengt
         j_real, j_out = jitter_np(real[:, 4]), jitter_np(virtual, z)
         assert j_out <= 0.3 * j_real, (method, b, j_out, j_real)
         unit = virtual / np.linalg.norm(virtual, axis=-1, keepdims=True)
-        j_lib = float(smoothing.path_jitter(lie.SO3(jnp.asarray(unit)), camera(), z))
+        j_lib = float(smoothing.path_jitter(lie.SO3(wxyz=jnp.asarray(unit)), camera(), z))
         assert abs(j_lib - j_out) < 1e-9 * j_real
         pull = np.asarray(res.pull[b], np.float64)
         expect = angle_between(virtual, np.asarray(res.smoothed.wxyz[b], np.float64))
@@ -396,7 +398,7 @@ def test_stabilised_crop_fits_every_frame_and_cuts_jitter(scene, method, strengt
 
 def test_bad_input_names_the_argument(scene):
     t, q_rows, rows = scene
-    real = lie.SO3(q_rows)
+    real = lie.SO3(wxyz=q_rows)
     cam = camera()
     with pytest.raises(ValueError, match="`tau`"):
         smoothing.exponential_filter(real[:, 0], t, -1.0)

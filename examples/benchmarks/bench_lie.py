@@ -62,7 +62,7 @@ def _ops(jaxlie, Rotation):
             ("omega",),
         ),
         "SO3.log": (
-            lambda q: SO3(q).log(),
+            lambda q: SO3(wxyz=q).log(),
             jl and (lambda q: jaxlie.SO3(q).log()),
             sp and (lambda r: r.as_rotvec()),
             ("quat",),
@@ -74,13 +74,13 @@ def _ops(jaxlie, Rotation):
             ("matrix",),
         ),
         "SO3 @ SO3": (
-            lambda a, b: (SO3(a) @ SO3(b)).wxyz,
+            lambda a, b: (SO3(wxyz=a) @ SO3(wxyz=b)).wxyz,
             jl and (lambda a, b: (jaxlie.SO3(a) @ jaxlie.SO3(b)).wxyz),
             sp and (lambda a, b: (a * b).as_quat()),
             ("quat", "quat2"),
         ),
         "SO3.apply": (
-            lambda q, p: SO3(q).apply(p),
+            lambda q, p: SO3(wxyz=q).apply(p),
             jl and (lambda q, p: jaxlie.SO3(q) @ p),
             sp and (lambda r, p: r.apply(p)),
             ("quat", "omega"),
@@ -92,7 +92,7 @@ def _ops(jaxlie, Rotation):
             ("xi",),
         ),
         "SE3.log": (
-            lambda p: SE3(SO3(p[..., :4]), p[..., 4:]).log(),
+            lambda p: SE3(SO3(wxyz=p[..., :4]), p[..., 4:]).log(),
             jl and (lambda p: jaxlie.SE3(p).log()),
             None,
             ("pose",),
@@ -156,7 +156,7 @@ JACOBIANS = {
     "se3_left_jacobian_inverse(ξ)": (lie.se3_left_jacobian_inverse, "xi"),
     "se3_right_jacobian_inverse(ξ)": (lie.se3_right_jacobian_inverse, "xi"),
     "se3_right_jacobian_inverse(T.log())": (
-        lambda p: lie.se3_right_jacobian_inverse(SE3(SO3(p[..., :4]), p[..., 4:]).log()),
+        lambda p: lie.se3_right_jacobian_inverse(SE3(SO3(wxyz=p[..., :4]), p[..., 4:]).log()),
         "pose",
     ),
 }

@@ -117,7 +117,7 @@ def _family_table():
             steps, ok = [], 0
             for seed in range(8):
                 times, q = _family(6, 40, lo, hi, ratio, seed)
-                s = splines.ParkRavani(times, lie.SO3(jnp.asarray(q, dtype)))
+                s = splines.ParkRavani(times, lie.SO3(wxyz=jnp.asarray(q, dtype)))
                 steps += np.asarray(s.num_steps).tolist()
                 ok += int(np.sum(np.asarray(s.converged)))
             st = np.asarray(steps)
@@ -219,7 +219,7 @@ def _random_table(batches):
 def rows(quick: bool = False, repeats: int = 5) -> list[dict]:
     """The jitted build of the global spline against scipy's RotationSpline (float64)."""
     sizes = (100, 1000) if quick else (100, 1000, 10_000, 100_000)
-    build = jax.jit(lambda t, q: splines.ParkRavani(t, lie.SO3(q)))
+    build = jax.jit(lambda t, q: splines.ParkRavani(t, lie.SO3(wxyz=q)))
     out = []
     for n in sizes:
         times, rot = _keys(n)

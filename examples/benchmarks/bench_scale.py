@@ -101,14 +101,17 @@ def validation_overhead(quick: bool):
     work = _workloads(sizes)
     kernel = smoothing.binomial_kernel(5, dtype=jnp.float32)
     cases = {
-        "SO3(q).log()  [unit check]": (lambda q: lie.SO3(q).log(), work["SO3.log"][1].wxyz),
+        "SO3(wxyz=q).log()  [unit check]": (
+            lambda q: lie.SO3(wxyz=q).log(),
+            work["SO3.log"][1].wxyz,
+        ),
         "SO3.exp  [finite check]": (lambda w: lie.SO3.exp(w).wxyz, work["SO3.exp"][1]),
         "SO3.from_matrix  [rotation check]": (
             lambda m: lie.SO3.from_matrix(m).wxyz,
             work["SO3.log"][1].as_matrix(),
         ),
         "smooth  [trajectory check + SO3()]": (
-            lambda q: smoothing.smooth(lie.SO3(q), kernel).wxyz,
+            lambda q: smoothing.smooth(lie.SO3(wxyz=q), kernel).wxyz,
             work["smooth (batch of trajectories)"][1].wxyz,
         ),
     }

@@ -72,7 +72,7 @@ def mean_rows(sizes, repeats):
             rot = Rotation.from_quat(np.roll(q, -1, axis=-1))
             scipy_t = host_time(rot.mean, repeats=repeats)
         for dtype in (np.float32, np.float64):
-            r = lie.SO3(jnp.asarray(q, dtype))
+            r = lie.SO3(wxyz=jnp.asarray(q, dtype))
             for name, fn in MEANS.items():
                 t = median_time(jax.jit(lambda x, fn=fn: fn(x).wxyz), r, repeats=repeats)
                 peer = scipy_t if name == "chordal_mean" and dtype == np.float64 else None
@@ -111,7 +111,7 @@ def smoothing_rows(t_len, repeats):
     out = []
     size = f"T = {sci(t_len)}"
     for dtype in (np.float32, np.float64):
-        r = lie.SO3(jnp.asarray(q, dtype))
+        r = lie.SO3(wxyz=jnp.asarray(q, dtype))
         k = jnp.asarray(kernel, dtype)
         for method in ("quaternion", "chordal", "geodesic", "robust"):
             f = jax.jit(lambda x, k=k, m=method: smoothing.smooth(x, k, method=m).wxyz)
@@ -130,7 +130,7 @@ def smoothing_rows(t_len, repeats):
     times = 1.7e9 + 0.01 * (np.arange(t_len) + 0.1 * rng.random(t_len))
     sigma = 0.01 * 2 / 3  # radius 3σ = 2 steps: 5-sample windows
     for method in ("quaternion", "chordal", "geodesic"):
-        r = lie.SO3(jnp.asarray(q))
+        r = lie.SO3(wxyz=jnp.asarray(q))
         t = median_time(
             lambda x, m=method: smoothing.smooth(x, times=times, sigma=sigma, method=m).wxyz,
             r,
@@ -138,7 +138,7 @@ def smoothing_rows(t_len, repeats):
         )
         out.append(row("smoothing", f"smooth(times=, sigma=), {method}", f"{size}, float64", t))
     n = min(3000, t_len)
-    poses = lie.SE3(lie.SO3(jnp.asarray(q[:n])), jnp.asarray(walk[:n]))
+    poses = lie.SE3(lie.SO3(wxyz=jnp.asarray(q[:n])), jnp.asarray(walk[:n]))
     t = median_time(
         lambda x: smoothing.select_sigma(x, times[:n]).sigma_rotation,
         poses,

@@ -109,10 +109,10 @@ def evaluation_rows(n_keys, n_eval, repeats):
 
 def _build(name):
     if name == "SE3Spline":
-        return jax.jit(lambda t, q, x: splines.SE3Spline(t, lie.SE3(lie.SO3(q), x)))
+        return jax.jit(lambda t, q, x: splines.SE3Spline(t, lie.SE3(lie.SO3(wxyz=q), x)))
     if name == "CumulativeBSpline":
-        return jax.jit(lambda t, q, x: splines.CumulativeBSpline(lie.SO3(q), t[0], 1.0))
-    return jax.jit(lambda t, q, x: KINDS[name](t, lie.SO3(q), q.shape[0]))
+        return jax.jit(lambda t, q, x: splines.CumulativeBSpline(lie.SO3(wxyz=q), t[0], 1.0))
+    return jax.jit(lambda t, q, x: KINDS[name](t, lie.SO3(wxyz=q), q.shape[0]))
 
 
 def construction_rows(n, repeats):

@@ -55,17 +55,17 @@ def np_matrix(q):
 omega = jnp.asarray(rng.normal(size=(1000, 3)))
 xi = jnp.asarray(rng.normal(size=(1000, 6)))
 q1, q2 = np_exp(rng.normal(size=(1000, 3))), np_exp(rng.normal(size=(1000, 3)))
-R, R2 = lie.SO3(jnp.asarray(q1)), lie.SO3(jnp.asarray(q2))
+R, R2 = lie.SO3(wxyz=jnp.asarray(q1)), lie.SO3(wxyz=jnp.asarray(q2))
 T = lie.SE3(R, jnp.asarray(rng.normal(size=(1000, 3))))
 M = np_matrix(q1)
 times = np.sort(rng.uniform(0, 10, 100)); times[0] = 0.0; times[-1] = 10.0
-keys = lie.SO3(jnp.asarray(np_exp(np.cumsum(0.2 * rng.normal(size=(100, 3)), axis=0))))
+keys = lie.SO3(wxyz=jnp.asarray(np_exp(np.cumsum(0.2 * rng.normal(size=(100, 3)), axis=0))))
 t_eval = jnp.linspace(0.0, 10.0, 1000)
-sets = lie.SO3(jnp.asarray(q1.reshape(10, 100, 4)))
+sets = lie.SO3(wxyz=jnp.asarray(q1.reshape(10, 100, 4)))
 traj = lie.SE3(R, jnp.asarray(np.cumsum(rng.normal(size=(1000, 3)), axis=0)))
 T2 = lie.SE3(R2, jnp.asarray(rng.normal(size=(1000, 3))))
 poses = lie.SE3(keys, jnp.asarray(np.cumsum(rng.normal(size=(100, 3)), axis=0)))
-control = lie.SO3(jnp.asarray(q1.reshape(250, 4, 4)))
+control = lie.SO3(wxyz=jnp.asarray(q1.reshape(250, 4, 4)))
 kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.0) ** 2); kernel /= kernel.sum()
 """
 

@@ -97,7 +97,7 @@ def _poses(n: int, se3: bool, dtype=jnp.float32):
     """n poses (all the same unit quaternion): built by one broadcast, so making the input
     does not raise the peak above what the measured operation needs."""
     q = jax.jit(lambda: jnp.full((n, 4), 0.5, dtype))()
-    r = lie.SO3(q)
+    r = lie.SO3(wxyz=q)
     return lie.SE3(r, jax.jit(lambda: jnp.zeros((n, 3), dtype))()) if se3 else r
 
 
