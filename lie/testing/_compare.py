@@ -223,11 +223,12 @@ def _compare_array(path: str, a: Any, e: Any, atol: float | None, rtol: float | 
     x, y = a.astype(work), e.astype(work)
     both_nan = np.isnan(x) & np.isnan(y)
     equal = (a == e) | both_nan
+    # A non-finite value equals only the same non-finite value (NaN, or ±inf of one sign).
+    mismatch = ~equal & ~(np.isfinite(x) & np.isfinite(y))
     with np.errstate(invalid="ignore", over="ignore"):
-        err = np.where(equal, 0.0, np.abs(x - y))
-        err = np.where(np.isnan(err), np.inf, err)
-        bound = at + rt * np.abs(y)
-    score = _score(err.astype(np.float64), np.where(np.isfinite(bound), bound, np.inf))
+        err = np.where(equal | mismatch, 0.0, np.abs(x - y)).astype(np.float64)
+        bound = at + rt * np.abs(np.where(np.isfinite(y), y, 0.0)).astype(np.float64)
+    score = np.where(mismatch, np.inf, _score(err, bound))
     bad = score > 1
     if not bad.any():
         return []
