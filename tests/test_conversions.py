@@ -12,12 +12,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from common import DTYPES, numerical_jacobian
+from common import DTYPES, numerical_jacobian, wxyz_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import lie
+import lie.testing as lt
 from lie import SE3, SO3
 
 ORDERS = ["".join(p) for p in itertools.product("xyz", repeat=3) if p[0] != p[1] and p[1] != p[2]]
@@ -84,17 +85,15 @@ def test_from_euler_matches_scipy(dtype):
     a[1] = [np.pi, -np.pi / 2, 4 * np.pi + 0.3]
     a = a.astype(dtype).astype(np.float64)  # exact in both dtypes
     seqs, angles, _, (_, _, direct, short) = _run(dtype, dict.fromkeys(SEQUENCES, a))
-    for i, s in enumerate(seqs):
-        want = Rotation.from_euler(s, angles[i]).as_matrix()
-        np.testing.assert_allclose(_matrices(direct[i]), want, atol=MATRIX_TOL[dtype], err_msg=s)
-        assert np.all(direct[i][:, 0] >= 0)
-    for i, s in enumerate(SHORT):
-        want = Rotation.from_euler(s, a[:, : len(s)]).as_matrix()
-        np.testing.assert_allclose(_matrices(short[i]), want, atol=MATRIX_TOL[dtype], err_msg=s)
+    # by the angle to scipy's rotation (sign-invariant), keyed by sequence in the message
+    ours = {s: SO3(wxyz=direct[i]) for i, s in enumerate(seqs)}
+    ours |= {f"short {s}": SO3(wxyz=short[i]) for i, s in enumerate(SHORT)}
+    want = {s: SO3(wxyz=wxyz_of(Rotation.from_euler(s, angles[i]))) for i, s in enumerate(seqs)}
+    want |= {f"short {s}": SO3(wxyz=wxyz_of(Rotation.from_euler(s, a[:, : len(s)]))) for s in SHORT}
+    lt.assert_close(ours, want, atol=MATRIX_TOL[dtype])
+    assert all(np.all(direct[i][:, 0] >= 0) for i in range(len(seqs)))
     deg = SO3.from_euler("ZYX", np.degrees(a[:3]), degrees=True)
-    np.testing.assert_allclose(
-        deg.as_matrix(), Rotation.from_euler("ZYX", a[:3]).as_matrix(), atol=1e-12
-    )
+    lt.assert_close(deg, SO3(wxyz=wxyz_of(Rotation.from_euler("ZYX", a[:3]))), atol=1e-12)
 
 
 def _angle_sets(middle_kind, base):
@@ -276,6 +275,7 @@ def test_scipy_round_trips():
     rot = Rotation.random(6, random_state=4)
     r = SO3.from_scipy(rot)
     assert r.batch_shape == (6,)
+    lt.assert_close(r, SO3(wxyz=wxyz_of(rot)), atol=1e-15)
     np.testing.assert_allclose(r.as_matrix(), rot.as_matrix(), atol=1e-15)
     back = r.as_scipy()
     assert isinstance(back, Rotation)
@@ -294,7 +294,7 @@ def test_scipy_round_trips():
     rigid = t.as_scipy()
     assert isinstance(rigid, transform.RigidTransform)
     np.testing.assert_allclose(rigid.as_matrix(), t.as_matrix(), atol=1e-15)
-    np.testing.assert_allclose(SE3.from_scipy(rigid).as_matrix(), t.as_matrix(), atol=1e-15)
+    lt.assert_close(SE3.from_scipy(rigid), t, atol=1e-15)
     with pytest.raises(ValueError, match="RigidTransform"):
         SE3.from_scipy(rot)
 
