@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import lie
+import lie.testing as lt
 import splines
 
 TIMES = np.array([0.0, 0.7, 1.5, 2.0, 3.1])
@@ -28,10 +29,7 @@ def test_equals_se3_decoupled_on_each_segment(dtype, centre):
         tau = np.array([0.0, 0.25, 0.6, 1.0])
         t = TIMES[i] + tau * (TIMES[i + 1] - TIMES[i])
         ref = splines.se3_decoupled(keys[i], keys[i + 1], jnp.asarray(tau, dtype), centre=centre)
-        out = spline(t)
-        np.testing.assert_allclose(out.translation, ref.translation, atol=atol)
-        dots = np.abs(np.sum(np.asarray(out.rotation.wxyz) * np.asarray(ref.rotation.wxyz), -1))
-        np.testing.assert_allclose(dots, 1.0, atol=atol)
+        lt.assert_close(spline(t), ref, atol=atol, rtol=0.0)  # angle and translation
 
 
 def test_the_centre_moves_on_straight_lines_and_the_rates_are_its_derivatives():
@@ -65,7 +63,7 @@ def test_batched_keys_with_a_centre_per_element_and_gradients():
     assert out.batch_shape == (2, 3)
     for b in range(2):
         one = splines.Slerp(TIMES, keys[b], decoupled=True, centre=centres[b])(t)
-        np.testing.assert_allclose(out.translation[b], one.translation, atol=1e-12)
+        lt.assert_close(out[b], one, atol=1e-12)
 
     def loss(c):
         return jnp.sum(splines.Slerp(TIMES, keys, decoupled=True, centre=c)(t).translation ** 2)
