@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
-import math
 import os
-import sys
 import threading
 import time
 from pathlib import Path
@@ -39,69 +37,26 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lie import SE3, SO3  # noqa: E402
+from lie.commands import arguments  # noqa: E402
+from lie.commands.arguments import (  # noqa: E402, F401  (the examples import them from here)
+    OneLineParser,
+    finite_float,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
+from lie.commands.figures import break_at_gaps, rolling_median  # noqa: E402, F401
 
 HERE = Path(__file__).resolve().parent
 EMBEDDED = HERE / "data" / "freiburg1_xyz-groundtruth.txt"
 SHARED = HERE.parent.parent / "shared" / "data"
 
 
-class OneLineParser(argparse.ArgumentParser):
-    """An `argparse.ArgumentParser` whose errors are one line on stderr (exit status 2):
-    ``evaluate.py: error: argument --offset: must be seconds or 'auto', got 'abc'``."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
-
-
 def run(main, argv=None) -> int:
-    """Runs an example's `main(argv)` as a command: a bad option, a missing or unreadable
-    file and input the library refuses (a `ValueError` or `OSError`, such as degenerate
-    positions for an alignment) end in one line on stderr and exit status 2 instead of a
-    traceback. Returns the exit status (0 on success)."""
-    try:
-        main(argv)
-    except (ValueError, OSError) as err:
-        prog = os.path.basename(sys.argv[0]) or "example"
-        text = " ".join(str(err).split())
-        print(f"{prog}: error: {text}", file=sys.stderr)
-        return 2
-    return 0
-
-
-def _number(text: str, what: str, ok) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
-    if not (math.isfinite(value) and ok(value)):
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
-    return value
-
-
-def finite_float(text: str) -> float:
-    """An argparse type: a finite number."""
-    return _number(text, "a finite number", lambda v: True)
-
-
-def non_negative_float(text: str) -> float:
-    """An argparse type: a finite number ≥ 0."""
-    return _number(text, "a finite number ≥ 0", lambda v: v >= 0)
-
-
-def positive_float(text: str) -> float:
-    """An argparse type: a finite number > 0."""
-    return _number(text, "a finite number > 0", lambda v: v > 0)
-
-
-def positive_int(text: str) -> int:
-    """An argparse type: an integer ≥ 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer ≥ 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer ≥ 1, got {text!r}")
-    return value
+    """Runs an example's `main(argv)` as a command (`lie.commands.arguments.run`): a bad
+    option, a missing or unreadable file and input the library refuses end in one line on
+    stderr and exit status 2 instead of a traceback. Returns the exit status."""
+    return arguments.run(main, argv)
 
 
 def base_parser(description: str) -> argparse.ArgumentParser:
@@ -109,38 +64,22 @@ def base_parser(description: str) -> argparse.ArgumentParser:
     one line (`OneLineParser`)."""
     p = OneLineParser(description=description)
     p.add_argument("--quick", action="store_true", help="a small, fast run (what CI runs)")
-    p.add_argument("--out", default="out", help="folder for the figures (default: out/)")
+    p.add_argument("--out", default="out", help="folder for the figures")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise")
     p.add_argument(
         "--no-cache",
         action="store_true",
-        help="do not use JAX's persistent compilation cache (default: on, under "
+        help="do not use JAX's persistent compilation cache (otherwise on, under "
         "$XDG_CACHE_HOME/lietraj or ~/.cache/lietraj)",
     )
     return p
 
 
-def cache_dir() -> Path:
-    """Where the examples keep JAX's persistent compilation cache."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "lietraj" / "jax"
-
-
 def use_compilation_cache(args: argparse.Namespace) -> str | None:
-    """Switches JAX's persistent compilation cache on (unless --no-cache, or the
-    environment sets LIETRAJ_COMPILATION_CACHE=0, as the test suite does).
-
-    Every compiled program is stored (also the ones that compile in well under a second),
-    so a second run of an example skips compilation. Returns the folder, or None when off.
-    """
-    if args.no_cache or os.environ.get("LIETRAJ_COMPILATION_CACHE", "1") == "0":
-        return None
-    path = cache_dir()
-    path.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return str(path)
+    """Switches JAX's persistent compilation cache on unless --no-cache
+    (`lie.commands.arguments.use_compilation_cache`; LIETRAJ_COMPILATION_CACHE=0, as the
+    test suite sets, also keeps it off). Returns the folder, or None when off."""
+    return arguments.use_compilation_cache(not args.no_cache)
 
 
 def non_negative(name: str, value: float) -> float:
@@ -213,18 +152,8 @@ def timed(fn, *args, repeats: int = 3):
 
 
 def print_table(title: str, header: list[str], rows: list[list]) -> None:
-    widths = [max(len(str(h)), *(len(_fmt(r[i])) for r in rows)) for i, h in enumerate(header)]
-    print(f"\n{title}")
-    print("| " + " | ".join(str(h).ljust(w) for h, w in zip(header, widths, strict=True)) + " |")
-    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
-    for r in rows:
-        print("| " + " | ".join(_fmt(v).ljust(w) for v, w in zip(r, widths, strict=True)) + " |")
-
-
-def _fmt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.3e}"
-    return str(v)
+    """Prints a markdown table under a title (`lie.commands.arguments.format_table`)."""
+    print(arguments.format_table(title, header, rows))
 
 
 def figure_path(out: str, name: str) -> Path:
@@ -275,27 +204,3 @@ def _import_pyplot():
 def as_jax_times(t: np.ndarray, t_ref: float) -> jax.Array:
     """Seconds relative to t_ref (epoch times do not fit float32)."""
     return jnp.asarray(np.asarray(t, np.float64) - t_ref)
-
-
-# ---------------------------------------------------------------------------------------
-# Evaluation plots (examples/evaluate.py): rolling statistics and gap-aware lines.
-
-
-def rolling_median(y: np.ndarray, window: int) -> np.ndarray:
-    """The median of each centred window of `window` samples (shrunk at the ends)."""
-    y = np.asarray(y, np.float64)
-    half = max(int(window) // 2, 0)
-    if half == 0 or y.size == 0:
-        return y.copy()
-    padded = np.pad(y, half, mode="constant", constant_values=np.nan)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
-    return np.nanmedian(windows, axis=-1)
-
-
-def break_at_gaps(t: np.ndarray, *ys: np.ndarray, max_gap: float):
-    """(t, *ys) with a NaN row inserted after every step longer than `max_gap`, so that a
-    line plot does not draw a straight segment across a gap."""
-    t = np.asarray(t, np.float64)
-    cut = np.flatnonzero(np.diff(t) > max_gap) + 1
-    out_t = np.insert(t, cut, np.nan)
-    return (out_t, *(np.insert(np.asarray(y, np.float64), cut, np.nan, axis=0) for y in ys))

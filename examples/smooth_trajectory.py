@@ -21,7 +21,13 @@ window (`smoothing.smooth(..., times=, sigma=)`) by the quaternion mean (``--mea
 quaternion chordal geodesic`` compares the three), and a cumulative B-spline is fitted to
 them (`splines.fit_bspline`). Prints the cross-validation table, the rotation and
 translation RMSE against the reference before and after, and the time of each phase; saves
-a figure (top view, errors over time with rolling medians, the cross-validation curves).
+a figure (top view with a zoomed inset, errors over time with rolling medians, the
+cross-validation curves; one colour per meaning: reference black, noisy input grey, window
+mean blue, B-spline orange).
+
+The installed command ``lietraj-smooth FILE`` (`smoothing.commands`) smooths a trajectory
+file the same way (its load, σ selection and smoothing are the functions used here) and
+saves the result in the file's format.
 """
 
 from __future__ import annotations
@@ -52,12 +58,21 @@ from _common import (  # noqa: E402
     use_compilation_cache,
 )
 
-import smoothing  # noqa: E402
 from lie.align import align_umeyama, associate  # noqa: E402
-from lie.io import load_euroc, load_tum  # noqa: E402
+from lie.commands.arguments import load_trajectory  # noqa: E402
+from smoothing.commands import choose_sigma, selection_table, smooth_poses  # noqa: E402
 from splines.fit import fit_bspline  # noqa: E402
 
 METHODS = ("quaternion", "chordal", "geodesic")
+#: One colour per meaning in every panel (reference, input, each window mean, B-spline).
+COLOURS = {
+    "reference": "black",
+    "input": "0.55",
+    "quaternion": "tab:blue",
+    "chordal": "tab:cyan",
+    "geodesic": "navy",
+    "B-spline": "tab:orange",
+}
 _IMPORTED = time.perf_counter()
 
 
@@ -76,15 +91,15 @@ class Phases:
     def print(self) -> float:
         total = time.perf_counter() - _START
         print_table(
-            "Phase times (wall clock)", ["phase", "seconds"], [*self.rows, ["total", total]]
+            "Phase times (wall clock)", ["phase", "wall time [s]"], [*self.rows, ["total", total]]
         )
         return total
 
 
 def load(path: str, fmt: str):
-    if fmt == "auto":
-        fmt = "euroc" if str(path).endswith(".csv") else "tum"
-    traj = load_euroc(path) if fmt == "euroc" else load_tum(path)
+    """A TUM or EuRoC file (`lie.commands.arguments.load_trajectory`, as lietraj-smooth
+    reads it); prints its report."""
+    traj, _ = load_trajectory(path, fmt)
     print(traj.report)
     return traj
 
@@ -100,7 +115,7 @@ def parse_args(argv=None):
         "--sigma",
         type=float,
         default=None,
-        help="a fixed Gaussian σ in seconds for rotations and translations (default: chosen "
+        help="a fixed Gaussian σ in seconds for rotations and translations (None: chosen "
         "by smoothing.select_sigma)",
     )
     p.add_argument(
@@ -108,8 +123,8 @@ def parse_args(argv=None):
         nargs="+",
         choices=METHODS,
         default=["quaternion"],
-        help="the window means to run (default: the quaternion mean; at these noise levels "
-        "the three agree to 1e-4 deg, and each costs its own compilation)",
+        help="the window means to run (at these noise levels the three agree to 1e-4 deg, "
+        "and each costs its own compilation)",
     )
     p.add_argument("--knot-spacing", type=float, default=0.1, help="B-spline knot spacing [s]")
     return p.parse_args(argv)
@@ -158,9 +173,9 @@ def main(argv=None) -> dict:
 
     selection = None
     if args.sigma is None:
-        selection = smoothing.select_sigma(noisy, t)
+        selection = choose_sigma(noisy, t)
         sigma = selection.sigma
-        print(f"\nσ by leave-one-out cross validation (* = chosen)\n{selection}")
+        print(selection_table(selection))
         phases.done("σ selection (select_sigma)")
     else:
         sigma = args.sigma
@@ -174,7 +189,7 @@ def main(argv=None) -> dict:
     smoothed = {}
     for method in args.means:
         t0 = time.perf_counter()
-        out = jax.block_until_ready(smoothing.smooth(noisy, times=t, sigma=sigma, method=method))
+        out = smooth_poses(noisy, t, sigma, method=method)
         first = time.perf_counter() - t0
         r, tr, curve = rmse(out[pick_j], truth_at)
         rows.append([f"window, {method} mean", r, tr, first])
@@ -224,9 +239,51 @@ def _trans_cm(estimate, reference) -> np.ndarray:
     )
 
 
+def _zoom_window(tt: np.ndarray, xy: np.ndarray, seconds: float = 1.0) -> np.ndarray:
+    """Indices of about `seconds` of samples around the slowest turn of the middle 80 %
+    (where the curves separate most visibly)."""
+    n = tt.size
+    if n < 10:
+        return np.arange(n)
+    speed = np.linalg.norm(np.gradient(xy, axis=0), axis=-1)  # per sample
+    lo, hi = n // 10, n - n // 10
+    centre = lo + int(np.argmin(speed[lo:hi]))
+    half = max(3, round(0.5 * seconds / max(float(np.median(np.diff(tt))), 1e-9)))
+    return np.arange(max(0, centre - half), min(n, centre + half + 1))
+
+
+def _top_view(ax, args, tt, pick, noisy, ref_xyz, named, max_gap) -> None:
+    """The top view (reference and input) and an inset zoomed on one turn with every
+    curve, each in its own colour."""
+    inp = np.asarray(noisy.translation)[pick]
+    ax.plot(*inp[:, :2].T, ".", ms=1.5, color=COLOURS["input"], label="input (noisy)")
+    ref_xy = break_at_gaps(tt, ref_xyz[:, 0], ref_xyz[:, 1], max_gap=max_gap)[1:]
+    ax.plot(*ref_xy, "-", color=COLOURS["reference"], lw=1.0, label="reference")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectory seen from above (inset: zoom)")
+    ax.axis("equal")
+    idx = _zoom_window(tt, ref_xyz[:, :2], seconds=0.4)
+    centre = 0.5 * (ref_xyz[idx, :2].min(axis=0) + ref_xyz[idx, :2].max(axis=0))
+    half = 0.6 * max(float(np.ptp(ref_xyz[idx, :2], axis=0).max()), 0.01)
+    (x0, y0), (x1, y1) = centre - half, centre + half
+    inset = ax.inset_axes([0.01, 0.4, 0.34, 0.57])
+    near = np.all(np.abs(inp[:, :2] - centre) <= half, axis=-1) & (np.abs(tt - tt[idx].mean()) < 1)
+    inset.plot(*inp[near, :2].T, ".", ms=3, color=COLOURS["input"])
+    inset.plot(*ref_xyz[idx, :2].T, "-", color=COLOURS["reference"], lw=1.6)
+    for name, (poses, style, colour) in named.items():
+        xyz = np.asarray(poses.translation)[pick]
+        inset.plot(*xyz[idx, :2].T, style, color=colour, lw=1.4)
+        ax.plot([], [], style, color=colour, lw=1.4, label=f"{name} (inset)")
+    inset.set(xlim=(x0, x1), ylim=(y0, y1), xticks=[], yticks=[], aspect="equal")
+    span = 100 * (x1 - x0)
+    inset.set_title(f"zoom: {tt[idx[-1]] - tt[idx[0]]:.1f} s, box {span:.1f} cm across", fontsize=7)
+    ax.indicate_inset([x0, y0, x1 - x0, y1 - y0], inset, edgecolor="0.3")
+    ax.legend(fontsize=7, loc="lower right")
+
+
 def plot(args, t, pick, noisy, truth_at, smoothed, fitted, curves, selection) -> str:
-    """Top view; rotation and translation errors over time (raw input faint, rolling
-    medians); the cross-validation curves with the chosen σ."""
+    """Top view with a zoomed inset; rotation and translation errors over time (raw input
+    faint, rolling medians); the cross-validation curves with the chosen σ. One colour
+    per meaning across the panels (`COLOURS`)."""
     plt = pyplot()
     size = (9.0, 6.3) if args.quick else (12.0, 8.4)
     fig, ((ax_xy, ax_r), (ax_cv, ax_t)) = plt.subplots(2, 2, figsize=size)
@@ -235,48 +292,53 @@ def plot(args, t, pick, noisy, truth_at, smoothed, fitted, curves, selection) ->
     window = max(3, round(0.5 / dt) | 1)  # about half a second of samples
     max_gap = 5 * dt
 
-    ref_xyz = np.asarray(truth_at.translation)
-    ax_xy.plot(*np.asarray(noisy.translation)[:, :2].T, ".", ms=1.5, color="0.75", label="input")
-    ax_xy.plot(*break_at_gaps(tt, ref_xyz[:, 0], ref_xyz[:, 1], max_gap=max_gap)[1:], "k-",
-               lw=1.2, label="reference")  # fmt: skip
-    for name, poses, style in (
-        (f"window, {args.means[-1]}", smoothed, "-"),
-        ("B-spline", fitted, "--"),
-    ):
-        xyz = np.asarray(poses.translation)[pick]
-        ax_xy.plot(*break_at_gaps(tt, xyz[:, 0], xyz[:, 1], max_gap=max_gap)[1:], style, lw=1,
-                   label=name)  # fmt: skip
-    ax_xy.set(xlabel="x [m]", ylabel="y [m]", title="Trajectory seen from above")
-    ax_xy.axis("equal")
-    ax_xy.legend(fontsize=8)
+    method = args.means[-1]
+    named = {
+        f"window, {method} mean": (smoothed, "-", COLOURS[method]),
+        "B-spline": (fitted, "--", COLOURS["B-spline"]),
+    }
+    _top_view(ax_xy, args, tt, pick, noisy, np.asarray(truth_at.translation), named, max_gap)
 
-    for ax, k, unit in ((ax_r, 0, "rotation error [deg]"), (ax_t, 1, "translation error [cm]")):
-        for i, (name, c) in enumerate(curves.items()):
+    for ax, k, what, unit in (
+        (ax_r, 0, "Rotation error", "deg"),
+        (ax_t, 1, "Translation error", "cm"),
+    ):
+        for name, c in curves.items():
             y = c[k]
             if name == "input":
+                colour, style = COLOURS["input"], "-"
                 t_b, raw = break_at_gaps(tt, y, max_gap=max_gap)
-                ax.plot(t_b, raw, color="0.8", lw=0.5, label="input (raw)")
+                ax.plot(t_b, raw, color=colour, lw=0.4, alpha=0.35, label="input (each pose)")
+            elif name == "B-spline":
+                colour, style = COLOURS["B-spline"], "--"
+            else:
+                colour, style = COLOURS[name.split(", ")[-1]], "-"
             t_b, med = break_at_gaps(tt, rolling_median(y, window), max_gap=max_gap)
-            ax.plot(t_b, med, color="0.45" if name == "input" else f"C{i - 1}", lw=1.2,
-                    label=f"{name}, rolling median")  # fmt: skip
-        ax.set(
-            xlabel="time [s]", ylabel=unit, title=unit.split(" [")[0].capitalize() + " over time"
-        )
+            ax.plot(t_b, med, style, color=colour, lw=1.3, label=f"{name}, rolling median")
+        ax.set(xlabel="time [s]", ylabel=f"{what.lower()} [{unit}]", title=f"{what} over time")
         ax.set_ylim(bottom=0)
         ax.legend(fontsize=7, loc="upper right")
 
     if selection is not None:
         sig = np.asarray(selection.candidates)
         x = np.where(sig > 0, sig, sig[sig > 0].min() / 2)  # σ = 0 drawn left of the grid
-        ax_cv.semilogx(x, np.rad2deg(selection.cv_rotation), "o-", ms=3, label="rotation [deg]")
+        c_rot, c_tr = "tab:green", "tab:purple"
+        ax_cv.semilogx(x, np.rad2deg(selection.cv_rotation), "o-", ms=3, color=c_rot,
+                       label="rotation [deg] (left axis)")  # fmt: skip
         ax_cv2 = ax_cv.twinx()
-        ax_cv2.semilogx(x, 100 * np.asarray(selection.cv_translation), "s-", ms=3, color="C1",
-                        label="translation [cm]")  # fmt: skip
-        for s_val, color in ((selection.sigma_rotation, "C0"), (selection.sigma_translation, "C1")):
-            ax_cv.axvline(s_val if s_val > 0 else x[0], color=color, ls="--", lw=1)
-        ax_cv.set(xlabel="σ [s] (leftmost: no smoothing)", ylabel="LOO rotation RMSE [deg]",
-                  title="Cross validation of σ (dashed: chosen)")  # fmt: skip
-        ax_cv2.set_ylabel("LOO translation RMSE [cm]")
+        ax_cv2.semilogx(x, 100 * np.asarray(selection.cv_translation), "s--", ms=3, color=c_tr,
+                        label="translation [cm] (right axis)")  # fmt: skip
+        for s_val, colour, ls in (
+            (selection.sigma_rotation, c_rot, "-"),
+            (selection.sigma_translation, c_tr, "--"),
+        ):
+            ax_cv.axvline(s_val if s_val > 0 else x[0], color=colour, ls=ls, lw=0.8, alpha=0.6)
+        ax_cv.set(xlabel="σ [s] (leftmost: no smoothing)", title="Cross validation of σ "
+                  "(vertical lines: chosen)")  # fmt: skip
+        ax_cv.set_ylabel("LOO rotation RMSE [deg]", color=c_rot)
+        ax_cv.tick_params(axis="y", colors=c_rot)
+        ax_cv2.set_ylabel("LOO translation RMSE [cm]", color=c_tr)
+        ax_cv2.tick_params(axis="y", colors=c_tr)
         ax_cv.legend(fontsize=7, loc="upper left")
         ax_cv2.legend(fontsize=7, loc="upper right")
     else:

@@ -21,7 +21,7 @@ def test_embedded_noisy_copy(tmp_path, capsys):
         ["--quick", "--out", str(tmp_path), "--shift", "0.15", "--offset", "auto"]
     )
     out = capsys.readouterr().out
-    assert "| translation [m] | 1000" in out and "estimated time offset" in out
+    assert "| translation [cm]     | 1000" in out and "estimated time offset" in out
     # The clock offset is found, every pose matches, and the errors are the seeded noise:
     # 1 cm and 0.5° per axis, so √3 cm and √3 · 0.5° per pose (white noise: RPE √6 cm).
     assert res["offset"] == pytest.approx(-0.15, abs=3e-3)
@@ -67,6 +67,7 @@ def test_orb_slam_on_fr2_desk(tmp_path, capsys):
         str(SHARED / "fr2_desk_ORB.txt"),
     ]
     evaluate = _evaluate()
+    args += ["--max-dt", "0.02"]
     res = evaluate.main([*args, "--rpe-delta", "1", "--rpe-unit", "m"])
     # The data README: SE(3)-aligned ATE RMSE 0.81 cm (max 2.4 cm), median rotation error
     # 0.95°, about 2225 of 2893 poses within 20 ms.
@@ -77,7 +78,7 @@ def test_orb_slam_on_fr2_desk(tmp_path, capsys):
     assert res["ape_rotation_deg"]["median"] == pytest.approx(0.95, abs=0.02)
     assert 2200 <= res["matches"] <= 2230 and res["estimate_rows"] == 2893
     assert 0.005 < res["rpe_translation"]["rmse"] < 0.03
-    assert "| translation [m] | 2223" in capsys.readouterr().out
+    assert "| translation [cm]     | 2223" in capsys.readouterr().out
     sim = evaluate.main([*args, "--align", "sim3"])
     assert sim["scale"] == pytest.approx(0.997, abs=1e-3)
     assert sim["ape_translation"]["rmse"] < ape["rmse"]
