@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 import re
 import shlex
 import shutil
@@ -38,6 +37,8 @@ from pathlib import Path
 import jax
 import pytest
 import tomllib
+
+import lie
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))]
@@ -125,11 +126,19 @@ def _line_matches(expected: str, actual: str) -> bool:
     match = re.fullmatch(_line_pattern(expected), actual)
     if not match:
         return False
-    wanted = [float(x) for x in NUMBER.findall(expected.replace("...", " "))]
-    got = [float(x) for x in match.groups()]
-    return all(
-        math.isclose(g, w, rel_tol=1e-3, abs_tol=1e-9) for g, w in zip(got, wanted, strict=True)
-    )
+    wanted = NUMBER.findall(expected.replace("...", " "))
+    return all(_number_matches(w, g) for w, g in zip(wanted, match.groups(), strict=True))
+
+
+def _number_matches(expected: str, actual: str) -> bool:
+    """Integers exactly; decimals to a relative 1e-3 or one unit of the last digit shown."""
+    if re.fullmatch(r"[-+]?\d+", expected):
+        return re.fullmatch(r"[-+]?\d+", actual) is not None and int(actual) == int(expected)
+    mantissa, _, exponent = expected.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    unit = 10.0 ** (int(exponent or 0) - decimals)
+    want, got = float(expected), float(actual)
+    return abs(got - want) <= max(1e-3 * abs(want), unit * (1 + 1e-9))
 
 
 def output_matches(expected: str, actual: str) -> bool:
@@ -156,23 +165,34 @@ def test_python_blocks_run(page, monkeypatch):
     assert runnable, f"{page}: every python block is marked skip"
     monkeypatch.chdir(ROOT)
     namespace: dict = {"__name__": f"docs:{page}"}
-    with jax.numpy_rank_promotion("allow"):  # user code, not library code
-        for number, block in enumerate(blocks, 1):
-            if block.skip is not None:
-                continue
-            where = f"{page}, block {number} (line {block.line}: {block.first_line!r})"
-            stdout = io.StringIO()
-            try:
-                code = compile(block.text, f"{ROOT / page}:block{number}", "exec")
-                with contextlib.redirect_stdout(stdout):
-                    exec(code, namespace)
-            except Exception as err:
-                raise AssertionError(f"{where} raised {type(err).__name__}: {err}") from err
-            if block.output is not None:
-                assert output_matches(block.output.text, stdout.getvalue()), (
-                    f"{where} printed\n{stdout.getvalue()}\nwhich does not match the output "
-                    f"block at line {block.output.line}:\n{block.output.text}"
-                )
+    x64, checks = jax.config.jax_enable_x64, lie.checks.is_enabled()
+    # A reader's defaults: x64 off (a page may switch it on for itself), rank promotion on.
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with jax.numpy_rank_promotion("allow"):
+            _run_blocks(page, blocks, namespace)
+    finally:
+        jax.config.update("jax_enable_x64", x64)
+        (lie.checks.enable if checks else lie.checks.disable)()
+
+
+def _run_blocks(page: str, blocks: list[Block], namespace: dict) -> None:
+    for number, block in enumerate(blocks, 1):
+        if block.skip is not None:
+            continue
+        where = f"{page}, block {number} (line {block.line}: {block.first_line!r})"
+        stdout = io.StringIO()
+        try:
+            code = compile(block.text, f"{ROOT / page}:block{number}", "exec")
+            with contextlib.redirect_stdout(stdout):
+                exec(code, namespace)
+        except Exception as err:
+            raise AssertionError(f"{where} raised {type(err).__name__}: {err}") from err
+        if block.output is not None:
+            assert output_matches(block.output.text, stdout.getvalue()), (
+                f"{where} printed\n{stdout.getvalue()}\nwhich does not match the output "
+                f"block at line {block.output.line}:\n{block.output.text}"
+            )
 
 
 @cache
@@ -297,7 +317,9 @@ def test_output_convention():
     assert not output_matches("mean 0.5000 rad", "mean 0.51 rad")
     assert not output_matches("converged True", "converged False")
     assert not output_matches("a\nb", "a")
-    assert output_matches("1e-09 ...", "3e-10 float32")
+    assert output_matches("1e-09 ...", "1.4e-09 float32")
+    assert not output_matches("steps 4", "steps 4.0")
+    assert output_matches("17.17 dB", "17.1749 dB") and not output_matches("17.17 dB", "17.19 dB")
 
 
 def test_block_parser():
