@@ -133,6 +133,10 @@ def test_arrays_follow_numpy_nan_and_inf_rules():
     # shapes must match (no broadcasting)
     assert "shapes differ" in failure(np.zeros(3), np.zeros((1, 3)))
     lt.assert_close(1.0, np.float32(1.0))
+    # bfloat16 (numpy does not call it inexact): the 16-bit tolerance
+    half = jnp.linspace(0.0, 1.0, 4, dtype=jnp.bfloat16)
+    lt.assert_close(half, np.linspace(0.0, 1.0, 4))
+    assert "bfloat16" in failure(half, np.linspace(0.0, 1.1, 4))
 
 
 def test_groups_nan_rules():

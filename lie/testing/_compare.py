@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .._base import Group
@@ -41,9 +42,9 @@ def default_tolerance(dtype: Any) -> float:
         1e-2 for 16-bit floats, 1e-5 for float32, 1e-10 for float64 (a Python float).
     """
     dt = np.dtype(dtype)
-    if not np.issubdtype(dt, np.inexact):
+    if not _inexact(dt):
         return 0.0
-    if np.issubdtype(dt, np.complexfloating):
+    if jnp.issubdtype(dt, jnp.complexfloating):
         return _DEFAULTS[min(8, dt.itemsize // 2)]
     return _DEFAULTS[min(8, max(2, dt.itemsize))]
 
@@ -175,10 +176,22 @@ def _host(x: Any) -> np.ndarray:
     return np.asarray(x)
 
 
+def _inexact(dt: np.dtype) -> bool:
+    # jnp's test: numpy does not count bfloat16 and the other ml_dtypes floats as inexact
+    return bool(jnp.issubdtype(dt, jnp.inexact))
+
+
+def _numeric(x: np.ndarray) -> np.ndarray:
+    """x, with ml_dtypes floats (bfloat16, float8) as float32 so that numpy computes."""
+    if _inexact(x.dtype) and not np.issubdtype(x.dtype, np.inexact):
+        return x.astype(np.float32)
+    return x
+
+
 def _tolerances(
     dtypes: Sequence[Any], atol: float | None, rtol: float | None
 ) -> tuple[float, float, Any]:
-    floats = [np.dtype(d) for d in dtypes if np.issubdtype(np.dtype(d), np.inexact)]
+    floats = [np.dtype(d) for d in dtypes if _inexact(np.dtype(d))]
     low = min(floats, key=lambda d: d.itemsize) if floats else None
     default = default_tolerance(low) if low is not None else 0.0
     a = default if atol is None else float(atol)
@@ -213,12 +226,16 @@ def _score(err: np.ndarray, tol: np.ndarray | float) -> np.ndarray:
 def _compare_array(path: str, a: Any, e: Any, atol: float | None, rtol: float | None) -> list[str]:
     a, e = _host(a), _host(e)
     where = _where(path)
-    if a.dtype.kind in "OSUV" or e.dtype.kind in "OSUV":
+    if not (_inexact(a.dtype) or a.dtype.kind in "biu") or not (
+        _inexact(e.dtype) or e.dtype.kind in "biu"
+    ):
         same = a.shape == e.shape and bool(np.all(a == e))
         return [] if same else [f"at {where}: actual {a!r} != expected {e!r}"]
     if a.shape != e.shape:
         return [f"at {where}: shapes differ: actual {a.shape}, expected {e.shape}"]
     at, rt, _ = _tolerances([a.dtype, e.dtype], atol, rtol)
+    dtypes = (a.dtype, e.dtype)
+    a, e = _numeric(a), _numeric(e)
     work = np.result_type(a.dtype, e.dtype, np.float64)
     x, y = a.astype(work), e.astype(work)
     both_nan = np.isnan(x) & np.isnan(y)
@@ -235,7 +252,7 @@ def _compare_array(path: str, a: Any, e: Any, atol: float | None, rtol: float | 
     k = int(np.argmax(np.where(bad, score, -1.0)))
     i = _index(k, a.shape)
     head = (
-        f"at {where}: array {a.shape} {_dtype_names(a.dtype, e.dtype)} "
+        f"at {where}: array {a.shape} {_dtype_names(*dtypes)} "
         f"(|actual − expected| ≤ {at:.1e} + {rt:.1e}·|expected|): "
         f"{int(bad.sum())} of {a.size} elements differ; worst at index {i}:"
     )
