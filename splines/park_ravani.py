@@ -18,7 +18,8 @@ Two ways to choose the coefficients:
 - ``method="global"`` (default): the angular velocities ω_k at all keys are unknowns; each
   segment is the cubic Hermite polynomial with ṗ_i(0) = h_i ω_i and
   ṗ_i(1) = h_i J_r(r_i)⁻¹ ω_{i+1}, and ω̇ must be continuous at every interior key, plus
-  either natural ends (ω̇ = 0 at both ends) or clamped ends (given ω at both ends). These are
+  either natural ends (ω̇ = 0 at both ends) or clamped ends (given ω at both ends, or
+  ``end_velocities="scipy"``: the end segments' secant rates, scipy's `RotationSpline`). These are
   3N nonlinear equations, quadratic in the ω_k, with a block-tridiagonal Jacobian. They
   are solved by a damped Newton iteration from ω = 0, each step preceded, while far from
   the root, by solving every equation for its own key's velocity with the neighbours held
@@ -70,6 +71,10 @@ __all__ = ["ParkRavani", "park_ravani_coefficients"]
 
 _METHODS = ("global", "recursive")
 
+#: ``end_velocities=SCIPY_ENDS``: the ends clamped to the end segments' secant rates, the
+#: end condition of scipy's `RotationSpline`.
+SCIPY_ENDS = "scipy"
+
 #: The recursion warns once a coefficient exceeds this factor times max(π, ‖b₀‖, ‖c₀‖).
 _RECURSIVE_BOUND = 1e3
 
@@ -112,10 +117,17 @@ def _hermite(r: Array, h: Array, w: Array, x: Array):
     return a, b, c
 
 
-def _one_sequence(knots, q, ends, method: str, tol: float, max_steps: int, solver):
-    """a, b, c (S, 3), the knot velocities (S + 1, 3) and (steps, converged, worst key)."""
+def _one_sequence(
+    knots, q, ends, method: str, tol: float, max_steps: int, solver, secant_ends: bool = False
+):
+    """a, b, c (S, 3), the knot velocities (S + 1, 3) and (steps, converged, worst key).
+
+    With `secant_ends` the ends are clamped to the end segments' secant rates r_0/h_0 and
+    r_{S−1}/h_{S−1} (scipy's `RotationSpline`; `ends` is then ignored)."""
     r = quat.log_relative(q[:-1], q[1:])
     h = jnp.diff(knots)
+    if secant_ends:
+        ends = jnp.stack([r[0] / h[0], r[-1] / h[-1]])
     if method == "recursive":
         a, b, c, w = _recursive(r, h, ends[0], ends[1])
         return (
@@ -138,7 +150,7 @@ def _one_sequence(knots, q, ends, method: str, tol: float, max_steps: int, solve
 def park_ravani_coefficients(
     knots: Array,
     q: Array,
-    ends: Array | None,
+    ends: Array | str | None,
     method: str = "global",
     tol: float | None = None,
     max_steps: int = 256,
@@ -149,8 +161,10 @@ def park_ravani_coefficients(
     Arguments:
         knots: key time offsets, shape (N,) or (*batch, N).
         q: key quaternions, shape (*batch, N, 4).
-        ends: "recursive": (ω₀, ω̇₀), shape (*batch, 2, 3); "global": None (natural ends)
-            or the clamped end velocities, shape (*batch, 2, 3).
+        ends: "recursive": (ω₀, ω̇₀), shape (*batch, 2, 3); "global": None (natural ends),
+            the clamped end velocities, shape (*batch, 2, 3), or ``"scipy"`` (clamped to
+            the end segments' secant rates r_0/h_0 and r_{N−2}/h_{N−2}, as scipy's
+            `RotationSpline`).
         method: ``"global"`` or ``"recursive"``.
         tol: global only; relative tolerance on the Newton update of the knot velocities,
             in (0, 1e-2] (default ``lie.tolerance(dtype, "newton")``).
@@ -166,19 +180,26 @@ def park_ravani_coefficients(
     """
     batch, n = q.shape[:-2], q.shape[-2]
     tol = check_tol(tol, q.dtype)
+    secant = isinstance(ends, str)
+    if secant and (ends != SCIPY_ENDS or method != "global"):
+        raise ValueError(
+            f"`ends` must be None, {SCIPY_ENDS!r} (method='global') or an array, got {ends!r}"
+        )
     fn = functools.partial(
         _one_sequence,
         method=method,
         tol=tol,
         max_steps=check_max_steps(max_steps),
         solver=check_solver(solver),
+        secant_ends=secant,
     )
+    given = None if isinstance(ends, str) else ends
     if not batch:
-        return fn(knots, q, ends)
+        return fn(knots, q, given)
     nb = q.reshape(-1, n, 4).shape[0]
     shared = knots.ndim == 1
     k = knots if shared else knots.reshape(nb, n)
-    e = None if ends is None else ends.reshape(nb, 2, 3)
+    e = None if given is None else given.reshape(nb, 2, 3)
     out = jax.vmap(fn, in_axes=(None if shared else 0, 0, None if e is None else 0))(
         k, q.reshape(nb, n, 4), e
     )
@@ -307,8 +328,17 @@ class ParkRavani(AbstractParkRavaniSpline):
       with spacings that vary by up to 10⁶ (up to about 10 for steps near π). Where the
       equations have several roots (very uneven spacing) it reaches the spline continued
       from the small-rotation limit (docs/design.md §4.4).
-      With ``end_velocities=(r_0/h_0, r_{N−1}/h_{N−1})`` it is the spline scipy's
-      `RotationSpline` computes.
+    - ``end_velocities="scipy"``: the end condition of scipy's `RotationSpline` (the end
+      angular velocities clamped to the end segments' secant rates r_0/h_0 and
+      r_{N−2}/h_{N−2}, r_i = log(R_iᵀR_{i+1}), h_i = t_{i+1} − t_i): the same curve, rates
+      and accelerations as ``RotationSpline(times, rotations)(t, order)`` (body-frame rates
+      both; equal to 1e-10 in float64, tests/test_rotation_spline_parity.py). scipy stops
+      its fixed-point iteration for the knot rates after 10 steps: on large or very uneven
+      key steps it stops short of its own C² equations (its ω̇ then jumps at the keys),
+      and this spline is the one its iteration converges to. The default natural ends
+      (ω̇ = 0 at both ends) are another curve on the same keys: they differ from scipy's
+      mostly in the end segments, by about a degree for key steps below 1 rad and up to
+      tens of degrees for steps near π (30° measured).
     - ``"recursive"``: the published forward recursion via `jax.lax.scan` from a given
       initial angular velocity and acceleration (default zero). Exponentially unstable
       (≈3.7× growth per key): for a handful of keys only. Built from concrete input it
@@ -319,8 +349,10 @@ class ParkRavani(AbstractParkRavaniSpline):
         times: key times, shape (N,) or (*batch, N), strictly increasing, N ≥ 2.
         rotations: key rotations, an `SO3` of batch shape (*batch, N).
         method: ``"global"`` or ``"recursive"``.
-        end_velocities: global only; None for natural ends, or a pair (ω_start, ω_end) of
-            body angular velocities, each shape (3,) or (*batch, 3), for clamped ends.
+        end_velocities: global only; None for natural ends, ``"scipy"`` for scipy's
+            `RotationSpline` (clamped to the end segments' secant rates), or a pair
+            (ω_start, ω_end) of body angular velocities, each shape (3,) or (*batch, 3),
+            for clamped ends.
         initial_velocity: recursive only; body ω at times[0], shape (3,) or (*batch, 3)
             (default 0).
         initial_acceleration: recursive only; body ω̇ at times[0], shape (3,) or
@@ -343,7 +375,8 @@ class ParkRavani(AbstractParkRavaniSpline):
             ``"extrapolate"`` (the end cubic with τ < 0 or τ > 1).
 
     Raises:
-        ValueError: for a bad option (`tol`, `max_steps`, `solver`, `method`, or non-finite
+        ValueError: for a bad option (`tol`, `max_steps`, `solver`, `method`, an
+            `end_velocities` string other than ``"scipy"``, or non-finite
             concrete `end_velocities` / `initial_velocity` / `initial_acceleration`, named,
             before any solve), non-finite concrete keys (naming the key), or when the
             global solve does not converge (naming the key).
@@ -383,7 +416,7 @@ class ParkRavani(AbstractParkRavaniSpline):
         solver = check_solver(solver)
         self.extrapolate, self.t_ref, self._knots = prepare_keys(times, rotations, extrapolate)
         batch, dtype = rotations.batch_shape[:-1], rotations.dtype
-        ends = None
+        ends: Array | str | None = None
         if method == "recursive":
             if end_velocities is not None:
                 raise ValueError("`end_velocities` is for method='global'")
@@ -402,7 +435,14 @@ class ParkRavani(AbstractParkRavaniSpline):
                 raise ValueError(
                     "`initial_velocity` / `initial_acceleration` are for method='recursive'"
                 )
-            if end_velocities is not None:
+            if isinstance(end_velocities, str):
+                if end_velocities != SCIPY_ENDS:
+                    raise ValueError(
+                        f"`end_velocities` must be None, {SCIPY_ENDS!r} or a pair "
+                        f"(ω_start, ω_end), got {end_velocities!r}"
+                    )
+                ends = SCIPY_ENDS
+            elif end_velocities is not None:
                 if len(end_velocities) != 2:
                     raise ValueError("`end_velocities` must be a pair (ω_start, ω_end)")
                 ends = jnp.stack(
