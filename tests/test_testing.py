@@ -372,6 +372,9 @@ def test_trajectories():
         assert len(tr) == 5 and tr.stamps_ns is not None
 
     fixed()
+    with pytest.raises(ValueError, match="`min_step`"):
+        lt.trajectories(min_step=1e-7)
+    lt.trajectories(min_step=1e-7, epoch=False)
 
 
 def test_import_without_hypothesis():

@@ -141,7 +141,10 @@ def rotations(batch_shape: Any = (), dtype: Any = None, near: str | None = None)
 
     Returns:
         A hypothesis strategy of `SO3` of batch shape `batch_shape` holding unit
-        quaternions of `dtype` (stored with either sign).
+        quaternions of `dtype` (stored with either sign). Each element is drawn on its
+        own: with ``near=None`` a third are uniform rotations and the rest are spread
+        over the awkward points (identity, −identity, 1e-8 rad, exactly π, w = ±1e-12,
+        negative w).
     """
     st = _hypothesis()
     _check_near(near)
@@ -308,8 +311,8 @@ def trajectories(
             strategy of them.
         epoch: True for Unix-epoch times (about 1.7e9 s, with exact int64 ``stamps_ns``),
             False for times from 0 s (float seconds only), None for either.
-        min_step, max_step: the range of the time steps in seconds (0 < min ≤ max; at
-            epoch times keep min_step above a microsecond, the float64 spacing is 238 ns).
+        min_step, max_step: the range of the time steps in seconds (0 < min ≤ max; with
+            epoch times possible, min_step ≥ 1e-6: their float64 spacing is 238 ns).
         max_rate: the largest angular rate in rad/s (each step turns by at most
             max_rate · step).
 
@@ -321,6 +324,11 @@ def trajectories(
         raise ValueError(f"need 0 < `min_step` ≤ `max_step`, got {min_step!r}, {max_step!r}")
     if not max_rate >= 0:
         raise ValueError(f"`max_rate` must be ≥ 0, got {max_rate!r}")
+    if epoch is not False and min_step < 1e-6:
+        raise ValueError(
+            f"`min_step` {min_step!r} s is below the float64 resolution of epoch times "
+            "(238 ns): give epoch=False or min_step ≥ 1e-6"
+        )
     sizes = st.integers(min_value=2, max_value=20) if n is None else _strategy(st, n)
     epochs = st.booleans() if epoch is None else st.just(bool(epoch))
     return st.builds(
