@@ -11,13 +11,16 @@ theme:
 nav:
   - Home: index.md
   - Topics:
-      - The mathematics (design): design.md
+      - The mathematics: design.md
       - Splines: splines.md
       - Smoothing: smoothing.md
       - Evaluation: evaluation.md
       - Video: video.md
+      - Migrating: migrating.md
+      - Testing: testing.md
       - Validation: validation.md
       - Bad input: bad_input.md
+      - Compile time: compilation.md
       - Memory: memory.md
       - Scale: scale.md
   - API reference:
