@@ -265,7 +265,7 @@ def _top_view(ax, args, tt, pick, noisy, ref_xyz, named, max_gap) -> None:
     centre = 0.5 * (ref_xyz[idx, :2].min(axis=0) + ref_xyz[idx, :2].max(axis=0))
     half = 0.6 * max(float(np.ptp(ref_xyz[idx, :2], axis=0).max()), 0.01)
     (x0, y0), (x1, y1) = centre - half, centre + half
-    inset = ax.inset_axes([0.01, 0.4, 0.34, 0.57])
+    inset = ax.inset_axes([0.02, 0.4, 0.34, 0.52])
     near = np.all(np.abs(inp[:, :2] - centre) <= half, axis=-1) & (np.abs(tt - tt[idx].mean()) < 1)
     inset.plot(*inp[near, :2].T, ".", ms=3, color=COLOURS["input"])
     inset.plot(*ref_xyz[idx, :2].T, "-", color=COLOURS["reference"], lw=1.6)

@@ -59,7 +59,7 @@ class OneLineParser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
 
-    def error(self, message: str):  # noqa: D102
+    def error(self, message: str):
         """Exits with status 2 after one line: the message and a pointer to --help."""
         text = " ".join(message.split())
         self.exit(2, f"{self.prog}: error: {text} (--help lists the options)\n")

@@ -271,6 +271,8 @@ def _scaled(res: metrics.MetricResult, length_unit: str) -> tuple[float, str]:
 
 
 def _alignment_text(ev: Evaluation, length_unit: str) -> str:
+    if ev.options["align"] == "none":
+        return "alignment none: the estimate as given"
     res = ev.ape["translation"]
     sim = res.alignment
     w = np.asarray(sim.rotation.wxyz, np.float64)
@@ -421,7 +423,7 @@ def plot(
 
     full_ref = np.asarray(reference.poses.translation, np.float64)
     xy = break_at_gaps(reference.timestamps, full_ref[:, 0], full_ref[:, 1], max_gap=1.0)[1:]
-    ax_xy.plot(*xy, "--", color="black", lw=0.8, label="reference")
+    ax_xy.plot(*xy, "--", color="black", lw=0.8, label="reference", zorder=3)  # on top
     segments = np.stack([p_est[:-1, :2], p_est[1:, :2]], axis=1)
     keep = np.diff(t) <= max_gap
     lines = LineCollection(segments[keep], cmap="viridis", linewidths=1.6)
