@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import decimal
 import re
+from typing import Any
 
 import numpy as np
 
@@ -95,3 +96,19 @@ def format_ns(ns: int) -> str:
     whole, frac = divmod(abs(int(ns)), NS)
     digits = f"{frac:09d}".rstrip("0") or "0"
     return f"{sign}{whole}.{digits}"
+
+
+def ns_to_seconds(stamps_ns: Any) -> np.ndarray:
+    """Integer nanoseconds → the nearest float64 seconds (correctly rounded, not ns·1e-9).
+
+    Arguments:
+        stamps_ns: integers, shape (T,).
+
+    Returns:
+        float64 seconds, shape (T,).
+    """
+    ns = np.asarray(stamps_ns, np.int64)
+    if ns.size == 0 or np.max(np.abs(ns)) <= 2**53:
+        return ns.astype(np.float64) / 1e9  # exact operands: one correctly rounded division
+    # Python's int / int rounds correctly at any size.
+    return np.array([int(v) / NS for v in ns.tolist()], np.float64)

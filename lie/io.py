@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import arrays
+from . import _host, arrays
 from . import quaternion as quat
 from ._decimal import INT64_MAX, NON_FINITE, decimal_ns, format_ns, integer_ns, is_number
 from ._padding import call_padded
@@ -266,6 +266,8 @@ def _finish(
     ns = None if ns is None else ns[rows]
     if fmt == "kitti":
         rotation, max_error = _kitti_rotations(rotations, path, lines, dtype)
+        # The float64 copy for evaluation: the nearest rotation of each block, in numpy.
+        wxyz = _host.quaternions(_host.nearest_rotations(rotations))
     else:
         wxyz, max_error = _unit_quaternions(rotations, path, lines)
         q = _bucketed(_normalize, _cast(wxyz, dtype, path, lines, "quaternion"), _IDENTITY_Q)
@@ -286,7 +288,8 @@ def _finish(
         time_source=time_source,
         gap_factor=gap_factor,
     )
-    return Trajectory._make(t, SE3(rotation, translation), report, ns)
+    host = (wxyz, np.asarray(xyz, np.float64))
+    return Trajectory._make(t, SE3(rotation, translation), report, ns, host)
 
 
 def load_tum(

@@ -11,49 +11,66 @@ Systems" (IROS 2012):
   path, seconds, or degrees of accumulated rotation; by default consecutive pairs (each
   pair starts where the previous one ended), or every pose as a start (``all_pairs``).
 
-Each error pose E reduces to a number by the relation: ``"translation"`` ‖t(E)‖ (metres;
-for APE the distance between the positions), ``"rotation_angle"`` the angle of R(E)
-(degrees), ``"full"`` ‖E − I₄‖_F (no unit; = √(8 sin²(θ/2) + ‖t‖²)). The statistics are
-evo's: rmse, mean, median, std (population), min, max and sse (Σ e²).
+Each error pose E reduces to a number by the relation (`RELATIONS`; evo's names are
+accepted beside the shorter ones): ``"translation"`` = ``"translation_part"`` ‖t(E)‖ (m;
+for APE the distance between the positions), ``"rotation_angle"`` =
+``"rotation_angle_deg"`` the angle θ of R(E) (deg), ``"rotation_angle_rad"`` θ (rad),
+``"rotation_part"`` ‖R(E) − I₃‖_F (no unit), ``"full"`` = ``"full_transformation"``
+‖E − I₄‖_F (no unit), ``"point_distance"`` (m; RPE: |‖q_i − q_j‖ − ‖p_i − p_j‖|, APE: the
+translation) and ``"point_distance_error_ratio"`` (RPE only: that difference in percent of
+the reference's ‖q_i − q_j‖). The statistics are evo's: rmse, mean, median, std
+(population, ddof = 0), min, max and sse (Σ e²).
 
-These functions run on the host: they associate by time, choose pairs and summarise,
-calling compiled kernels for the pose algebra (padded to power-of-two sizes, so trajectories
-of similar length share one compilation).
+These functions run on the host in float64 numpy (association, alignment, pair selection,
+relations, statistics), on `Trajectory.host_poses` — for loaded files the parsed values —
+so their numbers are the same with ``jax_enable_x64`` on or off, and nothing is compiled.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import numbers
+import warnings
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import quaternion as quat
+from . import _fits, _host, _pairs, _relations
 from ._numerics import tolerance
-from ._padding import call_padded
-from .align import ALIGNMENTS, Sim3, align, associate_trajectories, estimate_offset
-from .compilation import kernel
+from ._pairs import PAIR_SELECTIONS
+from ._relations import RELATIONS
+from .align import ALIGNMENTS, Sim3, associate_trajectories, estimate_offset
 from .se3 import SE3
+from .so3 import SO3
 from .trajectory import Trajectory
 
 __all__ = [
+    "DEFAULT_MAX_DT",
     "DELTA_UNITS",
+    "PAIR_SELECTIONS",
     "RELATIONS",
+    "RELATION_UNITS",
     "ErrorStatistics",
     "MetricResult",
     "ape",
+    "path_length",
     "rpe",
     "statistics",
 ]
 
-#: The pose relations of `ape` and `rpe`.
-RELATIONS = ("translation", "rotation_angle", "full")
 #: The units of the RPE pair distance `delta`.
 DELTA_UNITS = ("frames", "m", "s", "deg", "rad")
-_RELATION_UNITS = {"translation": "m", "rotation_angle": "deg", "full": ""}
+#: The unit of each relation's errors ("" = no unit; "%" for the RPE ratio).
+RELATION_UNITS = dict(_relations.UNITS)
+#: The association tolerance of `ape`, `rpe` (and `lie.align`'s association and offset
+#: search), seconds: evo's ``t_max_diff``.
+DEFAULT_MAX_DT = 0.01
+
+
+def __dir__() -> list[str]:
+    return list(__all__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,7 +98,7 @@ class ErrorStatistics:
 
 
 def statistics(errors: Any) -> ErrorStatistics:
-    """The statistics of an error array (see `ErrorStatistics`).
+    """The statistics of an error array (see `ErrorStatistics`), in float64.
 
     Arguments:
         errors: shape (K,), K ≥ 1, finite.
@@ -109,21 +126,55 @@ def statistics(errors: Any) -> ErrorStatistics:
     )
 
 
+def path_length(poses: Any) -> float:
+    """The distance travelled, metres: Σ ‖p_k+1 − p_k‖ over consecutive positions (evo's
+    ``path_length``), in float64 on the host.
+
+    Arguments:
+        poses: a `Trajectory` (its `Trajectory.host_poses`: a loaded file's parsed
+            values), an `SE3` of batch shape (N,), or positions of shape (N, 3).
+
+    Returns:
+        The length as a float (0 for fewer than two poses).
+
+    Raises:
+        ValueError: another shape, or non-finite positions. TypeError: traced input.
+    """
+    if isinstance(poses, Trajectory):
+        p = poses.host_poses[1]
+    else:
+        leaf = poses.translation if isinstance(poses, SE3) else poses
+        if isinstance(leaf, jax.core.Tracer):
+            raise TypeError("`path_length` runs on the host: call it outside jit/vmap/grad")
+        p = np.asarray(leaf, np.float64)
+        if p.ndim != 2 or p.shape[-1] != 3:
+            raise ValueError(
+                f"`poses` must be a Trajectory, an SE3 of batch shape (N,) or positions "
+                f"(N, 3), got shape {p.shape}"
+            )
+    bad = np.flatnonzero(~np.all(np.isfinite(p), axis=-1))
+    if bad.size:
+        raise ValueError(f"`poses` has a non-finite position at row {int(bad[0])}")
+    return float(np.sum(np.linalg.norm(p[:-1] - p[1:], axis=-1))) if len(p) > 1 else 0.0
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class MetricResult:
     """The result of `ape` or `rpe`.
 
     Attributes:
         metric: ``"APE"`` or ``"RPE"``.
-        relation: the pose relation (`RELATIONS`).
-        unit: the errors' unit: ``"m"``, ``"deg"`` or ``""`` (``"full"``).
+        relation: the pose relation as given (one of `RELATIONS`).
+        unit: the errors' unit (`RELATION_UNITS`): ``"m"``, ``"deg"``, ``"rad"``, ``"%"``
+            or ``""`` (no unit).
         errors: per pose (APE) or per pair (RPE), float64 numpy, shape (K,).
         stats: their `ErrorStatistics`.
         timestamps: the reference time of each error (APE: the pose's; RPE: the pair's
             second pose's), shape (K,); frame indices when the inputs were poses.
         pairs: indices (i, j) into `reference`/`estimate` of each error, shape (K, 2)
             (APE: (k, k)).
-        reference: the matched reference poses, `SE3` (M,).
+        reference: the matched reference poses, `SE3` (M,) (in the default float dtype;
+            the errors were computed in float64).
         estimate: the matched estimate poses after alignment, `SE3` (M,).
         alignment: the `Sim3` applied to the estimate.
         offset: the time offset added to the estimate's times before matching, seconds.
@@ -157,79 +208,109 @@ class MetricResult:
 
 
 # ---------------------------------------------------------------------------------------
-# Compiled kernels (raw quaternion layer), padded to power-of-two sizes.
+# Shared preparation: association, finiteness, alignment (all float64 on the host).
 
 
-def _relation_values(q: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(‖t‖, angle θ in degrees, ‖E − I‖_F) of error poses E = (q, t)."""
-    v = q[..., 1:]
-    sin_half2 = jnp.sum(v * v, axis=-1)  # |v| = sin(θ/2) for a unit quaternion
-    tn2 = jnp.sum(t * t, axis=-1)
-    full = jnp.sqrt(8.0 * sin_half2 + tn2)
-    return jnp.sqrt(tn2), jnp.rad2deg(quat.angle(q)), full
+@dataclasses.dataclass(frozen=True)
+class _Matched:
+    """Matched poses: SE3 objects for the result, float64 host arrays for the numbers."""
+
+    ref: SE3
+    est: SE3  # aligned
+    t_ref: np.ndarray | None
+    t_est: np.ndarray | None
+    r_ref: np.ndarray
+    p_ref: np.ndarray
+    r_est: np.ndarray  # aligned
+    p_est: np.ndarray  # aligned
+    q_est: np.ndarray  # aligned
+    sim: Sim3
+    offset: float
 
 
-def _between(qa: jax.Array, ta: jax.Array, qb: jax.Array, tb: jax.Array):
-    """a⁻¹ b of poses (q, t)."""
-    return quat.relative(qa, qb), quat.rotate_inverse(qa, tb - ta)
-
-
-@kernel
-def _ape_kernel(q_est, t_est, q_ref, t_ref):
-    # E = P⁻¹ Q (evo's APE).
-    return _relation_values(*_between(q_est, t_est, q_ref, t_ref))
-
-
-@kernel
-def _rpe_kernel(qi, ti, qj, tj, pi, pti, pj, ptj):
-    # E = (Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j) (evo's RPE).
-    q_ref, t_ref = _between(qi, ti, qj, tj)
-    q_est, t_est = _between(pi, pti, pj, ptj)
-    return _relation_values(*_between(q_ref, t_ref, q_est, t_est))
-
-
-def _padded_call(kernel: Any, arrays: list[np.ndarray]) -> list[np.ndarray]:
-    """kernel(*arrays) on rows padded with identity poses (see `lie.io`'s size classes)."""
-    fills = [np.array([1.0, 0.0, 0.0, 0.0]) if a.shape[1] == 4 else np.zeros(3) for a in arrays]
-    return [np.asarray(o, np.float64) for o in call_padded(kernel, arrays, fills)]
-
-
-def _host_poses(poses: SE3) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(poses.rotation.wxyz), np.asarray(poses.translation)
-
-
-# ---------------------------------------------------------------------------------------
-# Shared preparation: association, finiteness, alignment.
-
-
-def _check_finite_poses(poses: SE3, name: str) -> None:
-    """Non-finite poses and non-unit quaternions are refused (the inputs are concrete)."""
-    q, t = _host_poses(poses)
-    bad = ~(np.all(np.isfinite(q), axis=-1) & np.all(np.isfinite(t), axis=-1))
+def _host_arrays(x: Any, name: str) -> tuple[np.ndarray, np.ndarray, Any]:
+    """(wxyz, xyz) float64 of matched poses and the dtype whose resolution they carry
+    (float64 for a loaded file's parsed values); refuses non-finite or non-unit ones."""
+    if isinstance(x, Trajectory):
+        q, p = x.host_poses
+        exact = "_host" in x.__dict__
+        dtype = np.float64 if exact else np.dtype(x.poses.dtype)
+    else:
+        q = np.asarray(x.rotation.wxyz, np.float64)
+        p = np.asarray(x.translation, np.float64)
+        dtype = np.dtype(x.dtype)
+    bad = ~(np.all(np.isfinite(q), axis=-1) & np.all(np.isfinite(p), axis=-1))
     if bad.any():
         raise ValueError(f"`{name}` has a non-finite pose at row {int(np.argmax(bad))}")
-    norm = np.linalg.norm(q.astype(np.float64), axis=-1)
-    off = np.abs(norm - 1.0) > tolerance(poses.dtype, "unit")
+    norm = np.linalg.norm(q, axis=-1)
+    off = np.abs(norm - 1.0) > tolerance(dtype, "unit")
     if off.any():
         i = int(np.argmax(off))
         raise ValueError(
             f"`{name}` has a non-unit quaternion at row {i} (|q| = {norm[i]:.6g}); build "
             f"rotations with SO3.from_wxyz or .normalize()"
         )
+    return q / norm[:, None], p, dtype
+
+
+def _fit(method: str, host: tuple, n: Any, gravity: Any, dtype: Any):
+    """The alignment (R (3, 3), t (3,), s) of the estimate onto the reference, float64:
+    the formulas of `lie._fits` (those of `lie.align.align`), run in numpy."""
+    r_ref, p_ref, r_est, p_est = host
+    total = p_ref.shape[0]
+    if n is not None:
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+            raise ValueError(f"`n_align` must be a positive integer or None, got {n!r}")
+        n = min(int(n), total)
+    count = total if n is None else n
+    if method == "none":
+        return np.eye(3), np.zeros(3), 1.0
+    if method == "origin":
+        r = r_ref[0] @ r_est[0].T
+        return r, p_ref[0] - r @ p_est[0], 1.0
+    x, y, w = p_est[:count], p_ref[:count], np.ones(count)
+    what, names = f"align({method!r})", ("estimate", "reference")
+    if method == "4dof":
+        if count < 2:
+            raise ValueError(f"a 4-DoF alignment needs at least 2 pose pairs, got {count}")
+        g = np.asarray(gravity, np.float64)
+        norm = float(np.linalg.norm(g)) if g.shape == (3,) else float("nan")
+        if not (np.isfinite(norm) and norm > 0):
+            raise ValueError(f"`gravity` must be a finite non-zero vector (3,), got {gravity!r}")
+        g = g / norm
+        _fits.check_points(x, y, w, g, names, what, dtype, "positions")
+        sin_part, cos_part, mx, my = _fits.yaw_core(np, x, y, w, g)
+        r = _host.axis_rotation(g, sin_part, cos_part)
+        return r, my - r @ mx, 1.0
+    if count < 3:
+        raise ValueError(f"a {method} alignment needs at least 3 pose pairs, got {count}")
+    d = _fits.check_points(x, y, w, None, names, what, dtype, "positions")
+    if d[1] <= tolerance(dtype, "unit") * d[0]:
+        warnings.warn(
+            f"{what}: the positions are (nearly) collinear, so the rotation about their line "
+            f"is not determined by the fit (singular values {d.tolist()})",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+    r, t, s, _ = _fits.umeyama_core(np, x, y, w, method == "sim3")
+    return r, t, float(s)
+
+
+def _check_traced(x: Any, name: str, where: str) -> None:
+    leaf = x.timestamps if isinstance(x, Trajectory) else getattr(x, "translation", None)
+    if isinstance(leaf, jax.core.Tracer) or (
+        isinstance(x, SE3) and isinstance(x.rotation.wxyz, jax.core.Tracer)
+    ):
+        raise TypeError(
+            f"`{name}` of `{where}` is traced: metrics run on the host (association, "
+            f"pair selection, statistics); call them outside jit/vmap/grad"
+        )
 
 
 def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, where):
-    """(matched reference SE3, aligned matched estimate SE3, their times or None,
-    reference-side times or None, Sim3, offset)."""
-    for name, x in (("reference", reference), ("estimate", estimate)):
-        leaf = x.timestamps if isinstance(x, Trajectory) else getattr(x, "translation", None)
-        if isinstance(leaf, jax.core.Tracer) or (
-            isinstance(x, SE3) and isinstance(x.rotation.wxyz, jax.core.Tracer)
-        ):
-            raise TypeError(
-                f"`{name}` of `{where}` is traced: metrics run on the host (association, "
-                f"pair selection, statistics); call them outside jit/vmap/grad"
-            )
+    """The matched, aligned poses (`_Matched`)."""
+    _check_traced(reference, "reference", where)
+    _check_traced(estimate, "estimate", where)
     if not isinstance(align_with, Sim3) and not (
         isinstance(align_with, str) and align_with in ALIGNMENTS
     ):
@@ -243,16 +324,13 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
                 raise ValueError(f"`offset` must be seconds or 'auto', got {offset!r}")
             # The search fits the alignment that the errors will be measured after.
             found = estimate_offset(
-                reference,
-                estimate,
-                max_dt=max_dt,
-                align=align_with,
-                n_align=n_align,
+                reference, estimate, max_dt=max_dt, align=align_with, n_align=n_align,
                 gravity=gravity,
-            )
+            )  # fmt: skip
             offset = found.offset
         ref_m, est_m = associate_trajectories(reference, estimate, max_dt, offset=offset)
         ref, est = ref_m.poses, est_m.poses
+        src_ref, src_est = ref_m, est_m
         t_ref, t_est = ref_m.timestamps, est_m.timestamps
     elif isinstance(reference, SE3) and isinstance(estimate, SE3):
         if isinstance(offset, str) or offset != 0:
@@ -265,6 +343,7 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
                 f"got {reference.batch_shape} and {estimate.batch_shape}"
             )
         ref, est, t_ref, t_est = reference, estimate, None, None
+        src_ref, src_est = reference, estimate
     else:
         raise ValueError(
             f"`reference` and `estimate` must both be Trajectory objects (matched by time) "
@@ -273,51 +352,50 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
         )
     if ref.batch_shape[0] == 0:
         raise ValueError("`reference` and `estimate` hold no matched poses (they are empty)")
-    _check_finite_poses(ref, "reference")
-    _check_finite_poses(est, "estimate")
+    q_ref, p_ref, d_ref = _host_arrays(src_ref, "reference")
+    q_est, p_est, d_est = _host_arrays(src_est, "estimate")
+    r_ref, r_est = _host.matrices(q_ref), _host.matrices(q_est)
     if isinstance(align_with, Sim3):
         sim = align_with
+        r_s = _host.matrices(np.asarray(sim.rotation.wxyz, np.float64))
+        t_s = np.asarray(sim.translation, np.float64)
+        s = float(sim.scale)
     else:
-        sim = align(ref, est, align_with, n=n_align, gravity=gravity)
-    return ref, sim.apply_to(est), t_ref, t_est, sim, float(offset)
+        dtype = np.promote_types(d_ref, d_est)
+        host = (r_ref, p_ref, r_est, p_est)
+        r_s, t_s, s = _fit(align_with, host, n_align, gravity, dtype)
+        sim = Sim3(SO3(wxyz=jnp.asarray(_host.quaternions(r_s))), jnp.asarray(t_s), s)
+    r_al, p_al = _host.transformed(r_s, t_s, s, r_est, p_est)
+    q_al = _host.quaternions(r_al)
+    est_al = SE3(SO3(wxyz=jnp.asarray(q_al, est.dtype)), jnp.asarray(p_al, est.dtype))
+    return _Matched(ref, est_al, t_ref, t_est, r_ref, p_ref, r_al, p_al, q_al, sim, float(offset))
 
 
-def _check_relation(relation: str) -> None:
-    if relation not in RELATIONS:
+def _check_relation(relation: Any, metric: str) -> None:
+    if not isinstance(relation, str) or relation not in RELATIONS:
         raise ValueError(f"`relation` must be one of {RELATIONS}, got {relation!r}")
+    if metric == "APE" and relation in _relations.RPE_ONLY:
+        raise ValueError(
+            f"`relation` {relation!r} is defined for RPE only (a ratio of pair distances)"
+        )
 
 
-def _pick(values: list[np.ndarray], relation: str) -> np.ndarray:
-    return values[RELATIONS.index(relation)]
-
-
-def _result(
-    metric: str,
-    relation: str,
-    errors: np.ndarray,
-    timestamps: np.ndarray,
-    pairs: np.ndarray,
-    matched: tuple[SE3, SE3, Sim3, float],
-    delta: float | None = None,
-    delta_unit: str | None = None,
-) -> MetricResult:
-    """The `MetricResult` of `errors`: their statistics, the unit of `relation`, and the
-    matched (reference, aligned estimate, alignment, offset) from `_prepare`."""
-    ref, est, sim, off = matched
+def _result(metric, relation, errors, timestamps, pairs, m: _Matched, delta=None, unit=None):
+    """The `MetricResult` of `errors`, their statistics and the relation's unit."""
     return MetricResult(
         metric=metric,
         relation=relation,
-        unit=_RELATION_UNITS[relation],
+        unit=RELATION_UNITS[relation],
         errors=errors,
         stats=statistics(errors),
         timestamps=timestamps,
         pairs=pairs,
-        reference=ref,
-        estimate=est,
-        alignment=sim,
-        offset=off,
+        reference=m.ref,
+        estimate=m.est,
+        alignment=m.sim,
+        offset=m.offset,
         delta=delta,
-        delta_unit=delta_unit,
+        delta_unit=unit,
     )
 
 
@@ -333,21 +411,24 @@ def ape(
     align: Any = "se3",
     n_align: int | None = None,
     gravity: Any = (0.0, 0.0, 1.0),
-    max_dt: float = 0.02,
+    max_dt: float = DEFAULT_MAX_DT,
     offset: Any = 0.0,
 ) -> MetricResult:
-    """The absolute pose error of `estimate` against `reference` (evo's APE).
+    """The absolute pose error of `estimate` against `reference` (evo's APE), in float64.
 
     Arguments:
         reference, estimate: `Trajectory` objects (matched by time: `associate`, within
             `max_dt`, after adding `offset` to the estimate's times), or `SE3` of batch
             shape (N,) already matched pose by pose.
-        relation: ``"translation"`` (m), ``"rotation_angle"`` (deg) or ``"full"``.
-        align: ``"se3"`` (default), ``"sim3"``, ``"origin"``, ``"4dof"``, ``"none"``, or a
-            `Sim3` to apply (see `lie.align.align`).
-        n_align: fit the alignment to the first n matched poses only.
+        relation: one of `RELATIONS` except ``"point_distance_error_ratio"``: default
+            ``"translation"`` (m); ``"rotation_angle"`` (deg), ``"full"``, evo's names…
+        align: ``"se3"`` (default: Umeyama on all matched poses, as evo's ``--align``),
+            ``"sim3"``, ``"origin"``, ``"4dof"``, ``"none"``, or a `Sim3` to apply (see
+            `lie.align.align`).
+        n_align: fit the alignment to the first n matched poses only (evo's
+            ``n_to_align``); None: all.
         gravity: the gravity axis for ``align="4dof"``.
-        max_dt: association tolerance, seconds.
+        max_dt: association tolerance, seconds (default 0.01, evo's ``t_max_diff``).
         offset: seconds added to the estimate's times, or ``"auto"`` (`estimate_offset`,
             searched with this call's `align`, `n_align` and `gravity`).
 
@@ -360,75 +441,22 @@ def ape(
             ``"auto"`` offset at the edge of the search window. TypeError: traced input
             (these functions run on the host).
     """
-    _check_relation(relation)
-    ref, est, t_ref, _, sim, off = _prepare(
-        reference, estimate, align, n_align, gravity, max_dt, offset, "ape"
-    )
-    qe, te = _host_poses(est)
-    qr, tr = _host_poses(ref)
-    errors = _pick(_padded_call(_ape_kernel, [qe, te, qr, tr]), relation)
-    m = errors.size
-    stamps = np.arange(m, dtype=np.float64) if t_ref is None else t_ref
-    pairs = np.stack([np.arange(m), np.arange(m)], axis=-1)
-    return _result("APE", relation, errors, stamps, pairs, (ref, est, sim, off))
+    _check_relation(relation, "APE")
+    m = _prepare(reference, estimate, align, n_align, gravity, max_dt, offset, "ape")
+    if _relations.canonical(relation) in ("translation", "point_distance"):
+        errors = np.linalg.norm(m.p_est - m.p_ref, axis=-1)  # as evo: ‖p − q‖
+    else:
+        errors = _relations.of_error_poses(
+            relation, *_host.between(m.r_est, m.p_est, m.r_ref, m.p_ref)
+        )
+    k = errors.size
+    stamps = np.arange(k, dtype=np.float64) if m.t_ref is None else m.t_ref
+    pairs = np.stack([np.arange(k), np.arange(k)], axis=-1)
+    return _result("APE", relation, errors, stamps, pairs, m)
 
 
 # ---------------------------------------------------------------------------------------
 # RPE.
-
-
-def _measure(unit: str, poses: SE3, times: np.ndarray | None) -> np.ndarray:
-    """The non-decreasing coordinate c (M,) along which pairs are `delta` apart."""
-    m = poses.batch_shape[0]
-    if unit == "frames":
-        return np.arange(m, dtype=np.float64)
-    if unit == "s":
-        if times is None:
-            raise ValueError("`delta_unit='s'` needs times: pass Trajectory objects")
-        return times - times[0]
-    q, t = _host_poses(poses)
-    if unit == "m":
-        step = np.linalg.norm(np.diff(np.asarray(t, np.float64), axis=0), axis=-1)
-    else:
-        # The angle between consecutive poses: APE's kernel on (P_k, P_k+1).
-        _, step, _ = _padded_call(_ape_kernel, [q[:-1], t[:-1], q[1:], t[1:]])
-        step = step if unit == "deg" else np.deg2rad(step)
-    return np.concatenate([[0.0], np.cumsum(step)])
-
-
-def _pairs(c: np.ndarray, delta: float, all_pairs: bool, rel_tol: float) -> np.ndarray:
-    """Index pairs (i, j), i < j, with c[j] − c[i] reaching `delta` (see `rpe`)."""
-    m = c.size
-    if all_pairs:
-        i = np.arange(m)
-        k = np.searchsorted(c, c + delta, side="left")
-        # Below the target: the first pose of a run of equal c (ties go to the nearer pose).
-        below = np.maximum(np.searchsorted(c, c[np.maximum(k - 1, 0)], side="left"), i + 1)
-        best = np.full(m, -1)
-        err = np.full(m, np.inf)
-        for cand in (below, k):
-            ok = (cand > i) & (cand < m)
-            cj = np.where(ok, cand, 0)
-            e = np.where(ok, np.abs(c[cj] - c - delta), np.inf)
-            better = e < err
-            best, err = np.where(better, cj, best), np.where(better, e, err)
-        keep = err <= rel_tol * delta
-        return np.stack([i[keep], best[keep]], axis=-1)
-    out = []
-    start = 0
-    while True:
-        j = int(np.searchsorted(c, c[start] + delta, side="left"))
-        # searchsorted compares with a rounded sum: settle on the exact condition.
-        j = max(j, start + 1)
-        while j < m and c[j] - c[start] < delta:
-            j += 1
-        while j - 1 > start and c[j - 1] - c[start] >= delta:
-            j -= 1
-        if j >= m:
-            break
-        out.append((start, j))
-        start = j
-    return np.asarray(out, np.int64).reshape(-1, 2)
 
 
 def rpe(
@@ -439,50 +467,59 @@ def rpe(
     *,
     relation: str = "translation",
     all_pairs: bool = False,
+    pair_selection: str = "evo",
     pairs_from: str = "estimate",
     rel_tol: float = 0.1,
     align: Any = "se3",
     n_align: int | None = None,
     gravity: Any = (0.0, 0.0, 1.0),
-    max_dt: float = 0.02,
+    max_dt: float = DEFAULT_MAX_DT,
     offset: Any = 0.0,
 ) -> MetricResult:
-    """The relative pose error of `estimate` against `reference` (evo's RPE).
+    """The relative pose error of `estimate` against `reference` (evo's RPE), in float64.
 
-    Pairs (i, j) of matched poses are chosen along a coordinate c of one trajectory
-    (`pairs_from`, default the aligned estimate, as evo): the frame index (``"frames"``),
-    the travelled path length (``"m"``), the time (``"s"``) or the accumulated rotation
-    angle between consecutive poses (``"deg"``, ``"rad"``). Consecutive pairs (default):
-    the first starts at pose 0, each ends at the first pose with c[j] − c[i] ≥ delta and
-    the next starts there (for frames: pairs (0, δ), (δ, 2δ), …, as evo). With
-    `all_pairs`, every pose i starts a pair: j = i + δ for frames, otherwise the j whose
-    c[j] − c[i] is nearest to δ, kept when within ``rel_tol · δ`` of it. This is evo's
-    pair selection except in its all-pairs angle mode, which pairs i with every j whose
-    direct angle to it is within the tolerance.
+    Pairs (i, j) of matched poses are chosen as evo's ``filters`` choose them, along one
+    trajectory (`pairs_from`, default the aligned estimate, as evo): by frame index
+    (``"frames"``), travelled path (``"m"``), time (``"s"``, the library's own) or rotation
+    angle (``"deg"``, ``"rad"``). Consecutive pairs (default): the first starts at pose 0;
+    the steps between consecutive poses (‖Δp‖, the angle of R_kᵀR_k+1, Δt) are summed until
+    the sum reaches delta, where the pair ends and the next starts (frames: (0, δ),
+    (δ, 2δ), …). With `all_pairs`: frames (i, i + δ); m and s: for each i the j whose
+    accumulated distance from i is nearest to δ, kept within ``rel_tol · δ``; deg and rad
+    (``pair_selection="evo"``, default): every j > i whose direct angle to i lies within
+    δ ± rel_tol · δ (so many pairs per pose); ``pair_selection="nearest"``: one partner per
+    pose, the j whose accumulated angle is nearest to δ, as for m.
 
     Arguments:
         reference, estimate: as in `ape`.
-        delta: the pair distance: a positive integer for frames, positive otherwise.
+        delta: the pair distance: a positive integer for frames, positive otherwise (at
+            most 180° / π for angles with all pairs).
         delta_unit: one of `DELTA_UNITS` (``"s"`` needs Trajectory inputs).
-        relation: ``"translation"`` (m), ``"rotation_angle"`` (deg) or ``"full"``.
+        relation: one of `RELATIONS` (default ``"translation"``, m).
         all_pairs: every pose starts a pair (see above).
-        pairs_from: ``"estimate"`` or ``"reference"``: whose coordinate chooses the pairs.
-        rel_tol: the all-pairs tolerance, relative to delta.
+        pair_selection: one of `PAIR_SELECTIONS` (all-pairs angle modes; see above).
+        pairs_from: ``"estimate"`` or ``"reference"``: whose poses choose the pairs.
+        rel_tol: the all-pairs tolerance, relative to delta (evo's ``rel_delta_tol``).
         align, n_align, gravity, max_dt, offset: as in `ape` (a rigid alignment does not
             change the RPE; a Sim(3) one corrects the estimate's scale).
 
     Returns:
-        A `MetricResult` with one error per pair.
+        A `MetricResult` with one error per pair (``"point_distance_error_ratio"`` leaves
+        out pairs whose reference distance is zero, as evo).
 
     Raises:
         ValueError: unknown options, a bad `delta`, no pair (the message says how far the
             trajectory reaches), and the errors of `ape`.
     """
-    _check_relation(relation)
+    _check_relation(relation, "RPE")
     if delta_unit not in DELTA_UNITS:
         raise ValueError(f"`delta_unit` must be one of {DELTA_UNITS}, got {delta_unit!r}")
     if pairs_from not in ("estimate", "reference"):
         raise ValueError(f"`pairs_from` must be 'estimate' or 'reference', got {pairs_from!r}")
+    if pair_selection not in PAIR_SELECTIONS:
+        raise ValueError(
+            f"`pair_selection` must be one of {PAIR_SELECTIONS}, got {pair_selection!r}"
+        )
     if delta_unit == "frames":
         if isinstance(delta, bool) or not (
             isinstance(delta, numbers.Integral) or (isinstance(delta, float) and delta.is_integer())
@@ -491,27 +528,43 @@ def rpe(
     d = float(delta) if isinstance(delta, numbers.Real) else float("nan")
     if not (np.isfinite(d) and d > 0):
         raise ValueError(f"`delta` must be positive and finite, got {delta!r}")
+    limit = {"deg": 180.0, "rad": np.pi}.get(delta_unit)
+    if all_pairs and pair_selection == "evo" and limit is not None and d > limit:
+        raise ValueError(
+            f"`delta` must be at most {limit:g} {delta_unit} for all pairs by angle (the "
+            f"direct angle between two rotations), got {d:g}"
+        )
     tol = float(rel_tol)
     if not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"`rel_tol` must be non-negative, got {rel_tol!r}")
-    ref, est, t_ref, t_est, sim, off = _prepare(
-        reference, estimate, align, n_align, gravity, max_dt, offset, "rpe"
-    )
-    chooser, times = (est, t_est) if pairs_from == "estimate" else (ref, t_ref)
-    c = _measure(delta_unit, chooser, times)
-    # Frame pairs are exact: (i, i + δ).
-    pairs = _pairs(c, d, all_pairs, 0.0 if delta_unit == "frames" else tol)
+    m = _prepare(reference, estimate, align, n_align, gravity, max_dt, offset, "rpe")
+    if delta_unit == "s" and m.t_ref is None:
+        raise ValueError("`delta_unit='s'` needs times: pass Trajectory objects")
+    if pairs_from == "estimate":
+        chooser = (m.r_est, m.p_est, m.q_est, m.t_est)
+    else:
+        chooser = (m.r_ref, m.p_ref, _host.quaternions(m.r_ref), m.t_ref)
+    pairs = _pairs.select(delta_unit, d, all_pairs, tol, pair_selection, chooser)
     if pairs.shape[0] == 0:
-        unit = delta_unit
+        step = _pairs.steps(delta_unit, *chooser[:2], chooser[3])
+        reach = float(np.sum(step))
+        reach = float(np.rad2deg(reach)) if delta_unit == "deg" else reach
         raise ValueError(
-            f"delta = {d:g} {unit} gives no pose pair: the {pairs_from} reaches "
-            f"{c[-1]:.6g} {unit} over {c.size} matched poses (try a smaller delta)"
+            f"delta = {d:g} {delta_unit} gives no pose pair: the {pairs_from} reaches "
+            f"{reach:.6g} {delta_unit} over {m.p_ref.shape[0]} matched poses (try a smaller "
+            f"delta{' or a larger rel_tol' if all_pairs else ''})"
         )
     i, j = pairs[:, 0], pairs[:, 1]
-    qr, tr = _host_poses(ref)
-    qe, te = _host_poses(est)
-    values = _padded_call(_rpe_kernel, [qr[i], tr[i], qr[j], tr[j], qe[i], te[i], qe[j], te[j]])
-    errors = _pick(values, relation)
-    stamps = np.arange(ref.batch_shape[0], dtype=np.float64) if t_ref is None else t_ref
-    matched = (ref, est, sim, off)
-    return _result("RPE", relation, errors, stamps[j], pairs, matched, d, delta_unit)
+    rel = _relations.canonical(relation)
+    if rel in ("point_distance", "point_distance_error_ratio"):
+        ratio = rel == "point_distance_error_ratio"
+        errors, keep = _relations.point_distances(m.p_ref, m.p_est, i, j, ratio)
+        if keep.size == 0:
+            raise ValueError("every pair's reference distance is zero: no distance ratio")
+        pairs, j = pairs[keep], j[keep]
+    else:
+        q_rel = _host.between(m.r_ref[i], m.p_ref[i], m.r_ref[j], m.p_ref[j])
+        p_rel = _host.between(m.r_est[i], m.p_est[i], m.r_est[j], m.p_est[j])
+        errors = _relations.of_error_poses(relation, *_host.between(*q_rel, *p_rel))
+    stamps = np.arange(m.p_ref.shape[0], dtype=np.float64) if m.t_ref is None else m.t_ref
+    return _result("RPE", relation, errors, stamps[j], pairs, m, d, delta_unit)

@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _fits
-from .se3 import SE3
+from . import _fits, _host
 from .sim3 import Sim3
 from .trajectory import Trajectory
 
@@ -49,8 +48,7 @@ def _nearest(r: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return j, np.abs(q - r[j])
 
 
-def _finite_positions(poses: SE3, name: str) -> np.ndarray:
-    p = np.asarray(poses.translation, np.float64)
+def _finite_positions(p: np.ndarray, name: str) -> np.ndarray:
     bad = ~np.all(np.isfinite(p), axis=-1)
     if bad.any():
         raise ValueError(f"`{name}` has a non-finite position at row {int(np.argmax(bad))}")
@@ -112,24 +110,11 @@ def _search_alignment(align: Any, with_scale: Any, n_align: Any, gravity: Any):
     return method, None if n_align is None else int(n_align), g
 
 
-def _matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions q (..., 4), wxyz."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def _rotation_at(tr: np.ndarray, q_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The reference rotation matrices at times t (C,) inside its span: the slerp of the
     neighbouring rows (the rotational counterpart of the positions' linear interpolation)."""
     if tr.size == 1:
-        return np.broadcast_to(_matrices(q_ref[0]), (*t.shape, 3, 3))
+        return np.broadcast_to(_host.matrices(q_ref[0]), (*t.shape, 3, 3))
     i = np.clip(np.searchsorted(tr, t, side="right") - 1, 0, tr.size - 2)
     h = tr[i + 1] - tr[i]
     f = np.clip(np.where(h > 0, (t - tr[i]) / np.where(h > 0, h, 1.0), 0.0), 0.0, 1.0)
@@ -143,7 +128,7 @@ def _rotation_at(tr: np.ndarray, q_ref: np.ndarray, t: np.ndarray) -> np.ndarray
     wa = np.where(small, 1 - f, np.sin((1 - f) * theta) / safe)
     wb = np.where(small, f, np.sin(f * theta) / safe)
     q = wa[:, None] * a + wb[:, None] * b
-    return _matrices(q / np.linalg.norm(q, axis=-1, keepdims=True))
+    return _host.matrices(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def _fitted(method, x, y, w, g, first, r_ref0, r_est) -> np.ndarray:
@@ -171,7 +156,7 @@ def estimate_offset(
     reference: Trajectory,
     estimate: Trajectory,
     *,
-    max_dt: float = 0.02,
+    max_dt: float = 0.01,
     window: float = 1.0,
     step: float | None = None,
     criterion: str = "ape",
@@ -229,19 +214,24 @@ def estimate_offset(
             f"`step` must be at most `window` ({window:g} s), got {step:g} s: no grid point "
             f"would lie inside the window but 0"
         )
-    if isinstance(align, Sim3):
-        estimate = align.apply_to(estimate)
     if len(reference) == 0 or len(estimate) == 0:
         raise ValueError("`reference` and `estimate` must not be empty")
     t0 = reference.timestamps[0]
     tr = reference.timestamps - t0
     te = estimate.timestamps - t0
-    p_ref = _finite_positions(reference.poses, "reference")
-    p_est = _finite_positions(estimate.poses, "estimate")
-    q_ref = r_est = None
+    # The float64 poses (a loaded file's parsed values, whatever the poses' dtype).
+    q_ref, p_ref = reference.host_poses
+    q_est, p_est = estimate.host_poses
+    if isinstance(align, Sim3):
+        r_s = _host.matrices(np.asarray(align.rotation.wxyz, np.float64))
+        p_est = float(align.scale) * (p_est @ r_s.T) + np.asarray(align.translation, np.float64)
+    p_ref = _finite_positions(p_ref, "reference")
+    p_est = _finite_positions(p_est, "estimate")
+    r_est = None
     if method == "origin":
-        q_ref = np.asarray(reference.poses.rotation.wxyz, np.float64)
-        r_est = _matrices(np.asarray(estimate.poses.rotation.wxyz, np.float64))
+        r_est = _host.matrices(q_est)
+    else:
+        q_ref = None
 
     def matched(offsets: np.ndarray) -> np.ndarray:
         q = te[None, :] + offsets[:, None]

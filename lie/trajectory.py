@@ -14,7 +14,6 @@ T_world_body (body/camera coordinates → world).
 from __future__ import annotations
 
 import dataclasses
-import fractions
 import numbers
 import os
 from collections.abc import Iterator
@@ -23,12 +22,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array
 
-from . import kinematics as kin
-from ._decimal import INT64_MAX, NS
-from ._padding import call_padded
-from .compilation import kernel
+from ._decimal import INT64_MAX
+from ._decimal import ns_to_seconds as _ns_to_seconds
+from ._interpolation import EXTRAPOLATE, exact_offsets, interpolated
 from .se3 import SE3
 from .so3 import SO3
 
@@ -132,6 +129,10 @@ class Trajectory:
         stamps_ns: the exact times in integer nanoseconds, int64 numpy array of shape (T,),
             or None when the source had none (float seconds beyond ns precision, frame
             indices).
+
+    `host_poses` gives the poses as float64 numpy arrays: for a loaded file the parsed
+    values themselves (exact also when ``poses`` is float32, e.g. with ``jax_enable_x64``
+    off), which is what `lie.metrics` evaluates.
     """
 
     timestamps: np.ndarray
@@ -196,10 +197,37 @@ class Trajectory:
 
     @classmethod
     def _make(
-        cls, t: np.ndarray, poses: SE3, report: TrajectoryReport, ns: np.ndarray | None
+        cls,
+        t: np.ndarray,
+        poses: SE3,
+        report: TrajectoryReport,
+        ns: np.ndarray | None,
+        host: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Trajectory:
-        """Wraps consistent parts without checking them (the library's own results)."""
-        return cls(t, poses, report, ns, _trusted=True)
+        """Wraps consistent parts without checking them (the library's own results);
+        `host` is the float64 (wxyz (T, 4), xyz (T, 3)) of the same poses, when known more
+        exactly than `poses` holds them."""
+        traj = cls(t, poses, report, ns, _trusted=True)
+        if host is not None:
+            q, p = (_frozen(a, np.float64) for a in host)
+            object.__setattr__(traj, "_host", (q, p))
+        return traj
+
+    @property
+    def host_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """The poses as float64 numpy arrays: (wxyz (T, 4), positions (T, 3)), read-only.
+
+        For a trajectory from a loader (and its rows, crops and matches) these are the
+        parsed values, normalised in float64, whatever the dtype of `poses`; otherwise
+        `poses` converted to float64. `lie.metrics` evaluates these, so its numbers do not
+        depend on ``jax_enable_x64``.
+        """
+        host = self.__dict__.get("_host")
+        if host is not None:
+            return host
+        q = _frozen(np.asarray(self.poses.rotation.wxyz), np.float64)
+        p = _frozen(np.asarray(self.poses.translation), np.float64)
+        return q, p
 
     # ---- sequence protocol ---------------------------------------------------------------
     def __len__(self) -> int:
@@ -260,7 +288,9 @@ class Trajectory:
         # Host-side gathers: JAX would compile a gather for every new row count.
         q, p = np.asarray(self.poses.rotation.wxyz), np.asarray(self.poses.translation)
         poses = SE3(SO3(wxyz=jnp.asarray(q[index])), jnp.asarray(p[index]))
-        return Trajectory._make(t, poses, _derived_report(self.report, t, note), ns)
+        host = self.__dict__.get("_host")
+        host = None if host is None else (host[0][index], host[1][index])
+        return Trajectory._make(t, poses, _derived_report(self.report, t, note), ns, host)
 
     # ---- time ----------------------------------------------------------------------------
     def crop(self, t_start: float | None = None, t_end: float | None = None) -> Trajectory:
@@ -338,12 +368,12 @@ class Trajectory:
             # times) share a float64 second; their exact stamps still tell them apart.
             if self.stamps_ns is None or np.any(np.diff(self.stamps_ns) <= 0):
                 raise ValueError(self._repeat_advice())
-            knots, query = _exact_offsets(self.stamps_ns, times, ns)
+            knots, query = exact_offsets(self.stamps_ns, times, ns)
         if len(self) < 2:
             raise ValueError(f"interpolation needs at least 2 rows, got {len(self)}")
-        if extrapolate not in _EXTRAPOLATE:
-            raise ValueError(f"`extrapolate` must be one of {_EXTRAPOLATE}, got {extrapolate!r}")
-        poses = _interpolated(knots, self.poses, query, extrapolate)
+        if extrapolate not in EXTRAPOLATE:
+            raise ValueError(f"`extrapolate` must be one of {EXTRAPOLATE}, got {extrapolate!r}")
+        poses = interpolated(knots, self.poses, query, extrapolate)
         note = f"interpolated at {times.size} times (Slerp, extrapolate={extrapolate!r})"
         return Trajectory._make(times, poses, _derived_report(self.report, times, note), ns)
 
@@ -371,6 +401,13 @@ class Trajectory:
         t = self.timestamps
         return float(t[-1] - t[0]) if t.size > 1 else 0.0
 
+    @property
+    def path_length(self) -> float:
+        """The distance travelled, metres: Σ ‖p_k+1 − p_k‖ over consecutive positions, in
+        float64 from `host_poses` (evo's ``path_length``; 0 for fewer than two rows)."""
+        p = self.host_poses[1]
+        return float(np.sum(np.linalg.norm(p[:-1] - p[1:], axis=-1))) if len(p) > 1 else 0.0
+
     def __repr__(self) -> str:
         n = len(self)
         if n == 0:
@@ -397,22 +434,6 @@ def _frozen(x: Any, dtype: Any) -> np.ndarray:
     a = np.array(a, dtype, copy=True)
     a.setflags(write=False)
     return a
-
-
-def _ns_to_seconds(stamps_ns: Any) -> np.ndarray:
-    """Integer nanoseconds → the nearest float64 seconds (correctly rounded, not ns·1e-9).
-
-    Arguments:
-        stamps_ns: integers, shape (T,).
-
-    Returns:
-        float64 seconds, shape (T,).
-    """
-    ns = np.asarray(stamps_ns, np.int64)
-    if ns.size == 0 or np.max(np.abs(ns)) <= 2**53:
-        return ns.astype(np.float64) / 1e9  # exact operands: one correctly rounded division
-    # Python's int / int rounds correctly at any size.
-    return np.array([int(v) / NS for v in ns.tolist()], np.float64)
 
 
 def _seconds(x: Any, name: str) -> np.ndarray:
@@ -511,66 +532,3 @@ def _derived_report(report: TrajectoryReport, t: np.ndarray, note: str) -> Traje
     return dataclasses.replace(
         report, gaps=gaps, median_dt=median_dt, history=(*report.history, note)
     )
-
-
-# ---------------------------------------------------------------------------------------
-# Interpolation.
-
-
-def _exact_offsets(
-    stamps_ns: np.ndarray, t: np.ndarray, t_ns: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Knots and query times as float64 seconds from the first stamp, from the exact stamps
-    (the query's own stamps when it has them, else its float seconds corrected by the
-    first stamp's rounding)."""
-    origin = int(stamps_ns[0])
-    knots = _ns_to_seconds(np.asarray(stamps_ns, np.int64) - origin)
-    if t_ns is not None:
-        return knots, _ns_to_seconds(np.asarray(t_ns, np.int64) - origin)
-    first = float(_ns_to_seconds(stamps_ns[:1])[0])
-    rounding = float(fractions.Fraction(first) - fractions.Fraction(origin, NS))
-    return knots, (t - first) + rounding
-
-
-_EXTRAPOLATE = ("nan", "clamp", "extrapolate")
-
-
-def _interpolated(knots: np.ndarray, poses: SE3, t: np.ndarray, extrapolate: str) -> SE3:
-    """The screw-motion interpolant of `poses` at knots (N,), N ≥ 2, at times t (M,).
-
-    The segment and τ are found on the host in float64; one compiled kernel (padded to a
-    size class) evaluates T_i exp(τ log(T_i⁻¹ T_{i+1})) for all M times.
-    """
-    inside = (t >= knots[0]) & (t <= knots[-1])
-    if extrapolate == "nan":
-        s = np.where(inside, t, knots[0])
-    elif extrapolate == "clamp":
-        s = np.clip(t, knots[0], knots[-1])
-    else:
-        s = t
-    i = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, knots.size - 2)
-    tau = (s - knots[i]) / (knots[i + 1] - knots[i])
-    dtype = np.dtype(poses.dtype)
-    q, p = np.asarray(poses.rotation.wxyz), np.asarray(poses.translation)
-    keep = inside if extrapolate == "nan" else np.ones_like(inside)
-    rows = [q[i], p[i], q[i + 1], p[i + 1], tau.astype(dtype), keep]
-    one = np.array([1.0, 0.0, 0.0, 0.0])
-    fills = [one, np.zeros(3), one, np.zeros(3), np.zeros(()), np.ones((), bool)]
-    q_t, p_t = call_padded(_screw_motion, rows, fills)
-    return SE3(SO3(wxyz=q_t), p_t)
-
-
-@kernel
-def _screw_motion(
-    q0: Array, p0: Array, q1: Array, p1: Array, tau: Array, keep: Array
-) -> tuple[Array, Array]:
-    """T_0 exp(τ log(T_0⁻¹ T_1)) of poses (q (*, 4), p (*, 3)) and fractions τ (*,);
-    NaN where `keep` (*,) is False.
-
-    log(T_0⁻¹ T_1) = (v, ω) with ω = log(q_0⁻¹ q_1) (the shorter arc) and
-    v = J_l⁻¹(ω) R_0ᵀ(p_1 − p_0); then R = R_0 exp(τω) and p = p_0 + R_0 J_l(τω) τv
-    (Barfoot 2017, eq. 7.83).
-    """
-    q, p = kin.screw(q0, p0, *kin.twist_between(q0, p0, q1, p1), tau)
-    k = keep[..., None]
-    return jnp.where(k, q, jnp.nan), jnp.where(k, p, jnp.nan)

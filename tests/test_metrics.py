@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 from lie import SE3, SO3
 from lie.align import Sim3
 from lie.io import Trajectory, load_tum
-from lie.metrics import _pairs, ape, rpe, statistics
+from lie import _pairs
+from lie.metrics import ape, rpe, statistics
 
 ROOT = Path(__file__).resolve().parents[1]
 EMBEDDED = ROOT / "examples" / "data" / "freiburg1_xyz-groundtruth.txt"
@@ -65,9 +66,9 @@ def aligned(m_est, sim4):
     return out
 
 
-def measure_loop(unit, m, t):
-    """The pair coordinate, accumulated step by step."""
-    c = [0.0]
+def step_loop(unit, m, t):
+    """The steps between consecutive poses (radians for both angle units), one by one."""
+    out = []
     for k in range(1, len(m)):
         if unit == "frames":
             step = 1.0
@@ -76,13 +77,18 @@ def measure_loop(unit, m, t):
         elif unit == "m":
             step = np.linalg.norm(m[k, :3, 3] - m[k - 1, :3, 3])
         else:
-            rel = Rotation.from_matrix(m[k - 1, :3, :3].T @ m[k, :3, :3]).magnitude()
-            step = np.rad2deg(rel) if unit == "deg" else rel
-        c.append(c[-1] + step)
-    return np.asarray(c)
+            step = Rotation.from_matrix(m[k - 1, :3, :3].T @ m[k, :3, :3]).magnitude()
+        out.append(step)
+    return np.asarray(out)
 
 
-def pairs_loop(c, delta, all_pairs, rel_tol, frames=False):
+def measure_loop(unit, m, t):
+    """The pair coordinate, accumulated step by step."""
+    return np.concatenate([[0.0], np.cumsum(step_loop(unit, m, t))])
+
+
+def pairs_loop(c, delta, all_pairs, rel_tol, frames=False, steps=None):
+    """evo's pair rules (filters.filter_pairs_by_*), written as loops."""
     m = len(c)
     if all_pairs and frames:
         return np.asarray([(i, i + delta) for i in range(m - delta)]).reshape(-1, 2)
@@ -94,11 +100,24 @@ def pairs_loop(c, delta, all_pairs, rel_tol, frames=False):
             if e[j] <= rel_tol * delta:
                 out.append((i, i + 1 + j))
         return np.asarray(out).reshape(-1, 2)
-    out, start = [], 0
+    steps = np.diff(c) if steps is None else steps
+    out, start, total = [], 0, 0.0
     for j in range(1, m):
-        if c[j] - c[start] >= delta:
+        total += steps[j - 1]
+        if total >= delta:
             out.append((start, j))
-            start = j
+            start, total = j, 0.0
+    return np.asarray(out).reshape(-1, 2)
+
+
+def angle_pairs_loop(m, delta, rel_tol):
+    """evo's all-pairs angle rule: every j > i whose direct angle to i is within δ ± tol."""
+    r = Rotation.from_matrix(m[:, :3, :3])
+    out = []
+    for i in range(len(m) - 1):
+        a = (r[i].inv() * r[i + 1 :]).magnitude()
+        ok = np.flatnonzero((a >= delta - rel_tol * delta) & (a <= delta + rel_tol * delta))
+        out += [(i, i + 1 + j) for j in ok]
     return np.asarray(out).reshape(-1, 2)
 
 
@@ -242,9 +261,19 @@ def test_rpe_against_numpy(data, delta, unit, all_pairs):
     res = rpe(ref, est, delta, unit, all_pairs=all_pairs, align="sim3")
     q_m = mats(ref.poses)
     p_m = aligned(mats(est.poses), umeyama(mats(est.poses)[:, :3, 3], q_m[:, :3, 3], True))
-    c = measure_loop(unit, p_m, est.timestamps)  # pairs from the aligned estimate (evo)
-    pairs = pairs_loop(c, delta, all_pairs, 0.1, frames=unit == "frames")
+    # Pairs from the aligned estimate (evo); angles compared in radians (evo's deg2rad(δ)).
+    d = np.deg2rad(delta) if unit == "deg" else delta
+    steps = step_loop(unit, p_m, est.timestamps)
+    c = np.concatenate([[0.0], np.cumsum(steps)])
+    if all_pairs and unit in ("deg", "rad"):
+        pairs = angle_pairs_loop(p_m, d, 0.1)
+    else:
+        pairs = pairs_loop(c, d, all_pairs, 0.1, frames=unit == "frames", steps=steps)
     np.testing.assert_array_equal(res.pairs, pairs)
+    if all_pairs and unit in ("deg", "rad"):
+        # The nearest-partner selection: one j per pose, along the accumulated angle.
+        near = rpe(ref, est, delta, unit, all_pairs=True, pair_selection="nearest", align="sim3")
+        np.testing.assert_array_equal(near.pairs, pairs_loop(c, d, True, 0.1))
     i, j = pairs[:, 0], pairs[:, 1]
     inv = np.linalg.inv
     e = inv(inv(q_m[i]) @ q_m[j]) @ (inv(p_m[i]) @ p_m[j])
@@ -284,9 +313,12 @@ pair_inputs = st.tuples(
 def test_pair_selection_matches_the_loop(args):
     steps, delta, all_pairs = args
     c = np.concatenate([[0.0], np.cumsum(steps)])
-    np.testing.assert_array_equal(
-        _pairs(c, delta, all_pairs, 0.1), pairs_loop(c, delta, all_pairs, 0.1)
+    got = (
+        _pairs.nearest(c, delta, 0.1 * delta)
+        if all_pairs
+        else _pairs.consecutive(np.asarray(steps), delta)
     )
+    np.testing.assert_array_equal(got, pairs_loop(c, delta, all_pairs, 0.1, steps=steps))
 
 
 def test_metrics_bad_input(data):
@@ -338,15 +370,18 @@ def test_metrics_bad_input(data):
 def test_orb_slam_estimate():
     gt = load_tum(SHARED / "fr2_desk_groundtruth.txt")
     orb = load_tum(SHARED / "fr2_desk_ORB.txt")
-    se3 = ape(gt, orb)
+    # evo's association tolerance (10 ms, the default) matches 2174 poses; these figures
+    # are at 20 ms.
+    assert ape(gt, orb).errors.size == 2174
+    se3 = ape(gt, orb, max_dt=0.02)
     # The data README: SE(3)-aligned ATE RMSE 0.81 cm (max 2.4 cm), Sim(3) scale 0.997,
     # median rotation error 0.95°, about 2225 of 2893 poses matched within 20 ms.
     assert se3.stats.rmse == pytest.approx(0.0081, abs=2e-4)
     assert se3.stats.max == pytest.approx(0.024, abs=1e-3)
     assert 2200 <= se3.errors.size <= 2230
-    sim = ape(gt, orb, align="sim3")
+    sim = ape(gt, orb, max_dt=0.02, align="sim3")
     assert float(sim.alignment.scale) == pytest.approx(0.997, abs=1e-3)
-    rot = ape(gt, orb, relation="rotation_angle")
+    rot = ape(gt, orb, max_dt=0.02, relation="rotation_angle")
     assert rot.stats.median == pytest.approx(0.95, abs=0.02)
     q_m, p_m = mats(se3.reference), mats(se3.estimate)
     np.testing.assert_allclose(
@@ -355,10 +390,12 @@ def test_orb_slam_estimate():
     # evo 1.38.1 (evo_ape/evo_rpe -a) given the same 2223 matched pairs prints these.
     assert se3.stats.rmse == pytest.approx(0.008144, abs=1e-6) and se3.errors.size == 2223
     assert sim.stats.rmse == pytest.approx(0.006186, abs=1e-6)
-    assert ape(gt, orb, relation="full").stats.rmse == pytest.approx(0.025830, abs=1e-6)
+    assert ape(gt, orb, max_dt=0.02, relation="full").stats.rmse == pytest.approx(
+        0.025830, abs=1e-6
+    )
     assert rot.stats.rmse == pytest.approx(0.993123, abs=1e-6)
-    assert ape(gt, orb, align="origin").stats.rmse == pytest.approx(0.042337, abs=1e-6)
-    first = ape(gt, orb, align="sim3", n_align=300)  # evo --n_to_align 300
+    assert ape(gt, orb, max_dt=0.02, align="origin").stats.rmse == pytest.approx(0.042337, abs=1e-6)
+    first = ape(gt, orb, max_dt=0.02, align="sim3", n_align=300)  # evo --n_to_align 300
     assert first.stats.rmse == pytest.approx(0.015994, abs=1e-6)
     for args, kwargs, n, rmse in [
         ((1, "frames"), {}, 2222, 0.003582),
@@ -367,7 +404,7 @@ def test_orb_slam_estimate():
         ((0.5, "m"), dict(all_pairs=True), 2035, 0.009051),
         ((10.0, "deg"), {}, 87, 0.008030),
     ]:
-        res = rpe(gt, orb, *args, **kwargs)
+        res = rpe(gt, orb, *args, max_dt=0.02, **kwargs)
         assert res.errors.size == n and res.stats.rmse == pytest.approx(rmse, abs=1e-6), args
-    angle = rpe(gt, orb, 10, "frames", all_pairs=True, relation="rotation_angle")
+    angle = rpe(gt, orb, 10, "frames", all_pairs=True, max_dt=0.02, relation="rotation_angle")
     assert angle.stats.rmse == pytest.approx(0.398521, abs=1e-6)
