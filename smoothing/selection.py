@@ -16,6 +16,14 @@ interpolation of its two neighbours; the signal's curvature adds only O(Δ²)). 
 whose error is drift rather than noise (smooth in time) has ν̂ ≈ 0, so σ = 0 wins and the
 estimate is left alone. Rotations and translations each get the σ of their own smallest
 score.
+
+**It assumes white measurement noise** (uncorrelated from sample to sample): it separates
+the signal from that noise only. Coloured noise, correlated over several samples (hand
+tremor, a camera's shake, a filter's lag), is predictable from a sample's neighbours, so
+cross validation sees it as signal and keeps it: σ comes out small and the noise estimate
+low (an AR(1) noise of 1° correlated over 20 samples: σ = Δ/2, its 1.8° error kept, where
+white noise of the same size is estimated at its size and reduced 4×;
+tests/test_select_sigma_white_noise.py). Remove such motion with a σ of your own choice.
 """
 
 from __future__ import annotations
@@ -208,6 +216,11 @@ def select_sigma(
     square prediction error is taken over the samples that have a neighbour within
     `max_gap`. All candidates run in one compiled program (a loop over them), in the
     memory of one smoothing pass.
+
+    It assumes white (uncorrelated) measurement noise and separates the signal from that
+    noise only: coloured noise, correlated over several samples (hand tremor), is
+    predictable from the neighbours and is kept as signal (σ comes out small; module
+    notes).
 
     Arguments:
         trajectory: an `SO3` or `SE3` of batch shape (*b, T), time on the last batch axis,
