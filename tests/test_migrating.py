@@ -10,6 +10,7 @@ evo rows need evo; without it they are skipped with a reason.
 
 import importlib.util
 import re
+import shlex
 from pathlib import Path
 
 import jax
@@ -37,26 +38,30 @@ def _code(cell):
 
 
 def _parse(text):
-    """The python blocks and the table rows (peer, line, peer code, lietraj code, note)."""
+    """The python blocks, the table rows (peer, line, peer code, lietraj code, note) and
+    the rows of the command table (line, evo command, lietraj command)."""
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    rows = []
+    rows, commands = [], []
     peer = None
     for number, line in enumerate(text.splitlines(), 1):
         if not line.startswith("|"):
             peer = None
             continue
         cells = _cells(line)
-        if cells[0] in PEERS and cells[1] == "lietraj":
+        if cells[1] in ("lietraj", "lietraj command"):
             peer = cells[0]
             continue
         if peer is None or set(line) <= set("|- "):
             continue
         assert len(cells) == 3, f"docs/migrating.md:{number}: a row needs 3 cells: {line}"
-        rows.append((peer, number, *cells))
-    return blocks, rows
+        if peer == "evo command":
+            commands.append((number, _code(cells[0]), _code(cells[1])))
+        else:
+            rows.append((peer, number, *cells))
+    return blocks, rows, commands
 
 
-BLOCKS, ROWS = _parse(PAGE.read_text(encoding="utf-8"))
+BLOCKS, ROWS, COMMANDS = _parse(PAGE.read_text(encoding="utf-8"))
 
 
 def _run(code, namespace):
@@ -174,3 +179,76 @@ def test_the_comparison_can_fail():
     assert not _close(np.eye(3), np.eye(3) + 1e-8)
     with pytest.raises(AssertionError):
         _same((np.zeros(2),), (np.zeros(2), np.zeros(2)))
+
+
+# evo's command-line names and lietraj's (`lie.metrics.RELATIONS`, `DELTA_UNITS`).
+EVO_RELATIONS = {
+    "trans_part": "translation",
+    "rot_part": "rotation_part",
+    "angle_deg": "rotation_angle",
+    "angle_rad": "rotation_angle_rad",
+    "full": "full",
+    "point_distance": "point_distance",
+    "point_distance_error_ratio": "point_distance_error_ratio",
+}
+EVO_DELTA_UNITS = {"f": "frames", "m": "m", "d": "deg", "r": "rad"}
+# lietraj's relation names that evo spells otherwise: the same numbers.
+SAME_RELATION = {
+    "translation_part": "translation",
+    "rotation_angle_deg": "rotation_angle",
+    "full_transformation": "full",
+}
+
+
+def _lietraj_request(argv):
+    """What a ``lietraj-evaluate`` command line asks for, in evo's terms."""
+    evaluate = pytest.importorskip(
+        "lie.commands.evaluate", reason="lietraj-evaluate (lie.commands) is not available"
+    )
+    a = evaluate.build_parser().parse_args(argv)
+    relations = {
+        "ape": {SAME_RELATION.get(r, r) for r in a.ape_relations},
+        "rpe": {SAME_RELATION.get(r, r) for r in a.rpe_relations},
+    }
+    request = {"align": a.align, "n_align": a.n_align, "max_dt": a.max_dt, "offset": a.offset}
+    request.update(delta=a.rpe_delta, unit=a.rpe_unit, all_pairs=a.all_pairs)
+    return request, relations, a.format
+
+
+def _evo_request(tool, argv):
+    """What an ``evo_ape`` / ``evo_rpe`` command line asks for, read by evo's parser."""
+    from evo.cli import ape_parser, rpe_parser
+
+    a = (ape_parser if tool == "evo_ape" else rpe_parser).parser().parse_args(argv)
+    align = "none"
+    if a.align:
+        align = "sim3" if a.correct_scale else "se3"
+    elif a.align_origin:
+        align = "origin"
+    else:
+        assert not a.correct_scale, "lietraj has no scale-only alignment"
+    request = {"align": align, "n_align": None if a.n_to_align == -1 else a.n_to_align}
+    if a.subcommand != "kitti":  # KITTI files have no times to associate
+        request.update(max_dt=a.t_max_diff, offset=a.t_offset)
+    if tool == "evo_rpe":
+        request.update(delta=a.delta, unit=EVO_DELTA_UNITS[a.delta_unit], all_pairs=a.all_pairs)
+    return request, EVO_RELATIONS[a.pose_relation], a.subcommand
+
+
+# evo's settings module leaves a file open at import.
+@pytest.mark.filterwarnings("ignore::ResourceWarning")
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.parametrize("row", COMMANDS, ids=[f"line{n}" for n, *_ in COMMANDS])
+def test_command_asks_for_what_evo_does(row):
+    number, evo_command, lie_command = row
+    where = f"docs/migrating.md:{number}"
+    tool, *evo_argv = shlex.split(evo_command)
+    program, *lie_argv = shlex.split(lie_command)
+    assert tool in ("evo_ape", "evo_rpe") and program == "lietraj-evaluate", where
+    got, relations, fmt = _lietraj_request(lie_argv)
+    if not HAS_EVO:
+        pytest.skip(NO_EVO)
+    expected, relation, subcommand = _evo_request(tool, evo_argv)
+    assert {k: got[k] for k in expected} == expected, where
+    assert relation in relations["ape" if tool == "evo_ape" else "rpe"], where
+    assert fmt == subcommand or (fmt == "auto" and subcommand in ("tum", "euroc")), where
