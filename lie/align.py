@@ -64,6 +64,11 @@ __all__ = [
     "pose_errors",
 ]
 
+
+def __dir__() -> list[str]:
+    return list(__all__)
+
+
 # ---------------------------------------------------------------------------------------
 # Time association.
 
@@ -144,13 +149,14 @@ def associate(
 
 
 def associate_trajectories(
-    reference: Trajectory, estimate: Trajectory, max_dt: float = 0.02, *, offset: float = 0.0
+    reference: Trajectory, estimate: Trajectory, max_dt: float = 0.01, *, offset: float = 0.0
 ) -> tuple[Trajectory, Trajectory]:
     """The matched rows of two trajectories (`associate` of their times).
 
     Arguments:
         reference, estimate: `Trajectory` objects.
-        max_dt: the largest accepted time difference, seconds (default 20 ms).
+        max_dt: the largest accepted time difference, seconds (default 10 ms, evo's
+            ``t_max_diff``).
         offset: seconds added to the estimate's times before matching.
 
     Returns:

@@ -66,6 +66,11 @@ __all__ = [
     "save_tum",
 ]
 
+
+def __dir__() -> list[str]:
+    return list(__all__)
+
+
 _TUM_COLUMNS = "timestamp tx ty tz qx qy qz qw"
 _EUROC_COLUMNS = "timestamp[ns] px py pz qw qx qy qz [...]"
 _KITTI_COLUMNS = "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz"

@@ -25,6 +25,10 @@ from .trajectory import Trajectory
 __all__ = ["TimeOffset", "estimate_offset"]
 
 
+def __dir__() -> list[str]:
+    return list(__all__)
+
+
 def _seconds(x: Any, name: str, positive: bool = False) -> float:
     """`x` as finite non-negative (or positive) seconds, or a `ValueError` naming `name`."""
     try:

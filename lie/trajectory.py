@@ -32,6 +32,10 @@ from .so3 import SO3
 __all__ = ["Trajectory", "TrajectoryReport"]
 
 
+def __dir__() -> list[str]:
+    return list(__all__)
+
+
 @dataclasses.dataclass(frozen=True)
 class TrajectoryReport:
     """What a loader found in a file (and what was done to the trajectory since).
