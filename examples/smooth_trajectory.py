@@ -275,7 +275,8 @@ def _top_view(ax, args, tt, pick, noisy, ref_xyz, named, max_gap) -> None:
         ax.plot([], [], style, color=colour, lw=1.4, label=f"{name} (inset)")
     inset.set(xlim=(x0, x1), ylim=(y0, y1), xticks=[], yticks=[], aspect="equal")
     span = 100 * (x1 - x0)
-    inset.set_title(f"zoom: {tt[idx[-1]] - tt[idx[0]]:.1f} s, box {span:.1f} cm across", fontsize=7)
+    seconds = tt[idx[-1]] - tt[idx[0]]
+    inset.set_title(f"zoom: {span:.1f} cm box, {seconds:.1f} s", fontsize=7)
     ax.indicate_inset([x0, y0, x1 - x0, y1 - y0], inset, edgecolor="0.3")
     ax.legend(fontsize=7, loc="lower right")
 

@@ -11,6 +11,6 @@ format, the compilation cache and the markdown tables; `lie.commands.figures` ho
 figure helpers (matplotlib is optional: imported only when a figure is drawn).
 """
 
-from . import arguments as arguments
+from lie.commands import arguments as arguments
 
 __all__ = ["arguments"]
