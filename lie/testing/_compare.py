@@ -115,7 +115,10 @@ def assert_close(
 
 
 def _same_structure(ta: Any, te: Any) -> bool:
-    return bool(ta == te)
+    try:
+        return bool(ta == te)
+    except (TypeError, ValueError):  # static fields whose == is not a bool (arrays, groups)
+        return str(ta) == str(te)
 
 
 def _is_special(x: Any) -> bool:
