@@ -3,10 +3,10 @@
     python examples/upsample.py [--every 10] [--quick] [--out out/]
 
 Takes the 100 Hz TUM fr1/xyz ground truth (embedded), keeps every `--every`-th rotation as
-a key, and reconstructs the held-back rotations with piecewise slerp, Squad (Shoemake),
-the global Park–Ravani spline, and a cumulative B-spline fitted to the keys (an
-approximating spline, so it is fitted rather than built on the keys). Prints the rotation
-error at the held-back poses and ∫‖α‖² dt of each interpolant; plots the angular speed
+a key, and reconstructs the held-back rotations with piecewise slerp (`splines.Slerp`),
+Squad (Shoemake), the global Park–Ravani spline, and a cumulative B-spline fitted to the
+keys (an approximating spline, so it is fitted rather than built on the keys). Prints the
+rotation error at the held-back poses and ∫‖α‖² dt of each interpolant; plots the angular speed
 over time, where slerp's jumps at the keys and the splines' continuity are visible.
 """
 
@@ -34,39 +34,6 @@ from lie.io import load_tum
 from splines.fit import fit_bspline
 
 
-@jax.tree_util.register_pytree_node_class
-class PiecewiseSlerp:
-    """Slerp between consecutive keys; body angular velocity is constant per segment."""
-
-    def __init__(self, times, keys: SO3):
-        self.times, self.keys = times, keys
-        self.rates = (keys[:-1].inverse() @ keys[1:]).log() / jnp.diff(times)[:, None]
-
-    def tree_flatten(self):
-        return (self.times, self.keys, self.rates), None
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        obj = object.__new__(cls)
-        obj.times, obj.keys, obj.rates = children
-        return obj
-
-    def _segment(self, t):
-        i = jnp.clip(jnp.searchsorted(self.times, t, side="right") - 1, 0, self.times.shape[0] - 2)
-        w = (t - self.times[i]) / (self.times[i + 1] - self.times[i])
-        return i, w
-
-    def evaluate(self, t):
-        i, w = self._segment(t)
-        return splines.slerp(self.keys[i], self.keys[i + 1], w)
-
-    def angular_velocity(self, t):
-        return self.rates[self._segment(t)[0]]
-
-    def angular_acceleration(self, t):
-        return jnp.zeros((*jnp.shape(t), 3), self.rates.dtype)
-
-
 def main(argv=None) -> dict:
     p = base_parser(__doc__.splitlines()[0])
     p.add_argument("--every", type=int, default=10, help="keep every k-th pose as a key")
@@ -90,7 +57,7 @@ def main(argv=None) -> dict:
     )
 
     builders = {
-        "slerp (piecewise)": lambda: PiecewiseSlerp(tk, keys),
+        "slerp (piecewise)": lambda: splines.Slerp(tk, keys),
         "Squad (Shoemake)": lambda: splines.Squad(tk, keys),
         "Park-Ravani (global)": lambda: splines.ParkRavani(tk, keys),
         "B-spline (fitted)": lambda: fit_bspline(
@@ -140,7 +107,9 @@ def main(argv=None) -> dict:
         label="ground truth (finite differences, 100 Hz)",
     )
     for name, s in speeds.items():
-        ax.plot(t_np[window], np.rad2deg(s[window]), lw=1, label=name)
+        # Dashed B-spline: it lies almost on the Park–Ravani curve.
+        style = "--" if name.startswith("B-spline") else "-"
+        ax.plot(t_np[window], np.rad2deg(s[window]), style, lw=1, label=name)
     for tkey in np.asarray(tk)[np.asarray(tk) <= t_np[window][-1]]:
         ax.axvline(tkey, color="0.9", lw=0.5, zorder=0)
     ax.set(
