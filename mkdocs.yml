@@ -5,6 +5,8 @@ site_name: lietraj
 site_description: Differentiable SO(3)/SE(3) maps, rotation splines and rotation averaging for JAX
 docs_dir: docs
 site_dir: site
+validation:
+  anchors: warn  # a link to a heading that does not exist fails the strict build
 theme:
   name: mkdocs
   navigation_depth: 3
@@ -30,6 +32,8 @@ nav:
 markdown_extensions:
   - toc:
       permalink: true
+      # GitHub's heading anchors, so that links between pages work on GitHub and here.
+      slugify: !!python/object/apply:pymdownx.slugs.slugify {kwds: {case: lower}}
   - admonition
 plugins:
   - search
