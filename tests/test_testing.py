@@ -312,6 +312,8 @@ def test_rotations_near(near):
     check()
     with pytest.raises(ValueError, match="`near`"):
         lt.rotations(near="zero")
+    with pytest.raises(ValueError, match="`dtype` must be float32 or float64"):
+        lt.poses(dtype=np.int32)
 
 
 def test_poses_and_rotation_vectors():

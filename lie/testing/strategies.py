@@ -48,6 +48,13 @@ def _strategy(st: Any, value: Any) -> Any:
     return value if isinstance(value, st.SearchStrategy) else st.just(value)
 
 
+def _dtypes(st: Any, dtype: Any) -> Any:
+    """`_strategy` for a dtype, checking a plain dtype now (not at the first draw)."""
+    if not isinstance(dtype, st.SearchStrategy):
+        _dtype(dtype)
+    return _strategy(st, dtype)
+
+
 def _dtype(dtype: Any) -> np.dtype:
     dt = np.dtype(arrays.default_float(dtype))
     if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
@@ -151,7 +158,7 @@ def rotations(batch_shape: Any = (), dtype: Any = None, near: str | None = None)
     return st.builds(
         _make_rotations,
         _strategy(st, batch_shape),
-        _strategy(st, dtype),
+        _dtypes(st, dtype),
         st.just(near),
         _seeds(st),
     )
@@ -191,7 +198,7 @@ def poses(
     return st.builds(
         _make_poses,
         _strategy(st, batch_shape),
-        _strategy(st, dtype),
+        _dtypes(st, dtype),
         st.just(near),
         st.just(float(max_translation)),
         _seeds(st),
@@ -235,7 +242,7 @@ def rotation_vectors(batch_shape: Any = (), dtype: Any = None, max_angle: float 
     return st.builds(
         _make_rotvecs,
         _strategy(st, batch_shape),
-        _strategy(st, dtype),
+        _dtypes(st, dtype),
         st.just(float(max_angle)),
         _seeds(st),
     )
@@ -334,7 +341,7 @@ def trajectories(
     return st.builds(
         _make_trajectory,
         sizes,
-        _strategy(st, dtype),
+        _dtypes(st, dtype),
         epochs,
         st.just(float(min_step)),
         st.just(float(max_step)),
