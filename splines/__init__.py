@@ -7,7 +7,12 @@ time range (`time_range`), an extrapolation policy outside it (``extrapolate="na
 default, or ``"clamp"``, ``"extrapolate"``), a static float64 reference time (`t_ref`)
 and optional leading batch axes; the last axis of the evaluation times is time
 (docs/splines.md).
+
+``dir(splines)`` lists the public names only: `__all__` and the public submodules.
 """
+
+from importlib import import_module
+from types import ModuleType
 
 from ._base import AbstractSpline
 from .bspline import CumulativeBSpline
@@ -47,3 +52,33 @@ __all__ = [
     "track_rotations",
     "transfer_errors",
 ]
+
+#: The public submodules (attributes of the package once it is imported).
+_SUBMODULES = (
+    "banded_lm",
+    "bspline",
+    "calibration",
+    "chunked",
+    "fit",
+    "gyro",
+    "interpolate",
+    "park_ravani",
+    "piecewise",
+    "rolling_shutter",
+    "se3_spline",
+    "shoemake",
+    "tracks",
+)
+
+
+def __getattr__(name: str) -> ModuleType:
+    """`splines.banded_lm` loads on first use (no other module of the package needs it at
+    import)."""
+    if name == "banded_lm":
+        return import_module(".banded_lm", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    """The public names: `__all__` and the public submodules."""
+    return sorted({*__all__, *_SUBMODULES})

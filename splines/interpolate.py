@@ -36,6 +36,12 @@ __all__ = [
     "slerp_wxyz",
 ]
 
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)
+
+
 Quaternion = Float[Array, "*batch 4"]
 Vector = Float[Array, "*batch 3"]
 

@@ -69,6 +69,12 @@ from ._park_ravani_solve import knot_velocities
 
 __all__ = ["ParkRavani", "park_ravani_coefficients"]
 
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)
+
+
 _METHODS = ("global", "recursive")
 
 #: ``end_velocities=SCIPY_ENDS``: the ends clamped to the end segments' secant rates, the

@@ -34,6 +34,11 @@ from ._keys import prepare_keys, segment_table
 __all__ = ["Slerp"]
 
 
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)
+
+
 def centre_array(centre: ArrayLike, batch: tuple[int, ...]) -> Array:
     """The checked body point c, shape (3,) or (*batch, 3)."""
     c = lie.checks.as_float_array(centre, "centre", (3,))

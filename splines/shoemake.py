@@ -28,6 +28,11 @@ from .interpolate import scaled, slerp_rates, slerp_wxyz
 __all__ = ["BezierSpline", "Squad"]
 
 
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)
+
+
 def _squad_points(knots: Array, q: Array):
     """Outgoing intermediate points a_n, segment logs r_n and m_n = log(a_n⁻¹ b_{n+1}).
 
