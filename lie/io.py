@@ -40,6 +40,7 @@ import numpy as np
 from . import _host, arrays
 from . import quaternion as quat
 from ._decimal import INT64_MAX, NON_FINITE, decimal_ns, format_ns, integer_ns, is_number
+from ._decimal import ns_to_seconds as _ns_to_seconds
 from ._padding import call_padded
 from .compilation import kernel
 from .se3 import SE3
@@ -50,7 +51,6 @@ from .trajectory import (
     _finite_float,
     _format_seconds,
     _gaps,
-    _ns_to_seconds,
     _require_concrete,
     _seconds,
 )

@@ -330,7 +330,8 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
             offset = found.offset
         ref_m, est_m = associate_trajectories(reference, estimate, max_dt, offset=offset)
         ref, est = ref_m.poses, est_m.poses
-        src_ref, src_est = ref_m, est_m
+        src_ref: Any = ref_m
+        src_est: Any = est_m
         t_ref, t_est = ref_m.timestamps, est_m.timestamps
     elif isinstance(reference, SE3) and isinstance(estimate, SE3):
         if isinstance(offset, str) or offset != 0:

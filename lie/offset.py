@@ -224,18 +224,16 @@ def estimate_offset(
     tr = reference.timestamps - t0
     te = estimate.timestamps - t0
     # The float64 poses (a loaded file's parsed values, whatever the poses' dtype).
-    q_ref, p_ref = reference.host_poses
+    q_ref_all, p_ref = reference.host_poses
     q_est, p_est = estimate.host_poses
     if isinstance(align, Sim3):
         r_s = _host.matrices(np.asarray(align.rotation.wxyz, np.float64))
         p_est = float(align.scale) * (p_est @ r_s.T) + np.asarray(align.translation, np.float64)
     p_ref = _finite_positions(p_ref, "reference")
     p_est = _finite_positions(p_est, "estimate")
-    r_est = None
+    q_ref = r_est = None
     if method == "origin":
-        r_est = _host.matrices(q_est)
-    else:
-        q_ref = None
+        q_ref, r_est = q_ref_all, _host.matrices(q_est)
 
     def matched(offsets: np.ndarray) -> np.ndarray:
         q = te[None, :] + offsets[:, None]
