@@ -10,7 +10,8 @@ splines use to reuse compiled programs.
 What lives here is written once for both groups: the checked public methods (`log`,
 `inverse`, `@`, `apply`, `as_matrix`, `adjoint`), batch handling (`batch_shape`,
 broadcasting, indexing, `len`, iteration, `broadcast_to`) and the Python protocol
-(`repr`, refusing ``R @ array``). Each final class supplies its kernels as private
+(`repr` with the values, ``==`` refused, identity `hash`, refusing ``R @ array``; the
+peers' names `inv`, `multiply`, `get_batch_axes`). Each final class supplies its kernels as private
 methods that work on equal batch shapes and never validate.
 
 Validation (`lie.checks`): with validation on, each public method checks ``self`` and its
@@ -215,7 +216,35 @@ class Group(eqx.Module):
         )
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(batch_shape={self.batch_shape}, dtype={self.dtype})"
+        """The values, numpy-like: ``SO3(wxyz=[1., 0., 0., 0.])``.
+
+        Batches add ``batch_shape=…``, dtypes other than float64 add ``dtype=…``; large
+        batches are abbreviated with numpy's print options (`numpy.printoptions`:
+        ``threshold``, ``edgeitems``, ``precision``). Inside `jit`, `vmap` or `grad` (traced
+        leaves) it shows the batch shape and dtype only and never forces a value.
+        """
+        return _repr_values(self, type(self).__name__, self._repr_fields, self.batch_shape)
+
+    def _repr_fields(self, column: int) -> list[str]:
+        """``name=values`` strings of the parameter arrays, continuation lines indented to
+        `column` (the column where each field starts)."""
+        return [f"parameters={format_array(self.parameters(), column + 11)}"]
+
+    # ---- comparison ------------------------------------------------------------------------
+    def __eq__(self, other: object) -> bool:
+        """Refused (`TypeError`): q and −q are the same rotation, so comparing the stored
+        numbers exactly says nothing reliable about the elements. Compare with
+        `lie.testing.assert_close` (sign-invariant, tolerance from the dtype) or
+        `lie.geodesic_distance`; ``eqx.tree_equal(a, b)`` compares the stored leaves."""
+        raise TypeError(_eq_message(self, "=="))
+
+    def __ne__(self, other: object) -> bool:
+        """Refused, as ``==``."""
+        raise TypeError(_eq_message(self, "!="))
+
+    #: Identity hash (``object.__hash__``), consistent with ``==``, which never holds for
+    #: two elements: a group can key a dict or sit in a set as an object, never by value.
+    __hash__ = object.__hash__
 
     # ---- checked public maps --------------------------------------------------------------
     @_checked
@@ -272,11 +301,68 @@ class Group(eqx.Module):
         """Composition ``self ∘ other`` (apply `other` first); batch shapes broadcast."""
         return self.compose(other)
 
+    # ---- peers' names for the same maps (docs/migrating.md) ---------------------------------
+    def multiply(self: G, other: G) -> G:
+        """``self @ other`` (jaxlie's name for composition); batch shapes broadcast."""
+        return self.compose(other)
+
+    def inv(self: G) -> G:
+        """The inverse elements (scipy's name for `inverse`)."""
+        return self.inverse()
+
+    def get_batch_axes(self) -> tuple[int, ...]:
+        """The batch shape (jaxlie's name for `batch_shape`)."""
+        return self.batch_shape
+
     def __rmatmul__(self, other: Any):
         raise TypeError(
             f"unsupported operand for @: {type(other).__name__} @ {type(self).__name__}"
             + _points_hint(self, other)
         )
+
+
+def format_array(x: Any, column: int) -> str:
+    """numpy's text of `x` (``, `` separators, the current print options; the line width
+    counted from `column`), continuation lines indented to `column`."""
+    width = np.get_printoptions()["linewidth"] + column
+    return np.array2string(np.asarray(x), width, separator=", ", prefix=" " * column)
+
+
+def _is_value(x: Any) -> bool:
+    return isinstance(x, np.ndarray | jax.Array) and arrays.is_concrete(x)
+
+
+def _repr_values(
+    obj: Any, name: str, fields: Callable[[int], list[str]], batch_shape: tuple[int, ...]
+) -> str:
+    """``name(field=…, …, batch_shape=…, dtype=…)`` for a pytree whose leaves hold values;
+    the batch shape and dtype alone for traced (or abstract) leaves."""
+    leaves = jax.tree_util.tree_leaves(obj)
+    try:
+        dtype = np.dtype(jnp.result_type(*(x.dtype for x in leaves)))
+    except (AttributeError, TypeError):
+        dtype = None
+    tail = [f"batch_shape={batch_shape}"] if batch_shape else []
+    if dtype is not None and dtype != np.float64:
+        tail.append(f"dtype={dtype}")
+    if not leaves or not all(_is_value(x) for x in leaves):
+        kind = "traced" if any(isinstance(x, jax.core.Tracer) for x in leaves) else "abstract"
+        return f"{name}({', '.join([kind, f'batch_shape={batch_shape}', f'dtype={dtype}'])})"
+    column = len(name) + 1
+    parts = fields(column) + tail
+    sep = ",\n" + " " * column if any("\n" in p for p in parts) else ", "
+    return f"{name}({sep.join(parts)})"
+
+
+def _eq_message(g: Any, op: str) -> str:
+    name = type(g).__name__
+    return (
+        f"{name} {op} {name} is not defined: q and −q are the same rotation, so an exact "
+        "comparison of the stored numbers is misleading. Use "
+        "lie.testing.assert_close(a, b) (sign-invariant, tolerance from the dtype) or "
+        "lie.geodesic_distance(a, b) (the angle); eqx.tree_equal(a, b) compares the "
+        "stored leaves, `a is b` the objects"
+    )
 
 
 def _same_type(groups: Sequence[G], what: str) -> list[G]:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from typing import NamedTuple
 
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -42,9 +43,18 @@ from . import _numerics as nm
 from . import quaternion as quat
 from .compilation import kernel
 
-__all__ = ["as_euler", "from_euler", "parse_sequence"]
+__all__ = ["RollPitchYaw", "as_euler", "from_euler", "parse_sequence"]
 
 _AXES = "xyz"
+
+
+class RollPitchYaw(NamedTuple):
+    """Roll, pitch and yaw in radians, each of shape (*batch,), with
+    R = R_z(yaw) R_y(pitch) R_x(roll) (jaxlie's ``RollPitchYaw``; `lie.SO3.as_rpy_radians`)."""
+
+    roll: Array
+    pitch: Array
+    yaw: Array
 
 
 def parse_sequence(seq: str, n_axes: tuple[int, ...] = (1, 2, 3)) -> tuple[tuple[int, ...], bool]:
@@ -176,3 +186,8 @@ def as_euler(seq: str, q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
     first, last = _wrap(first), _wrap(last)
     out = (first, middle, last) if extrinsic else (last, middle, first)
     return jnp.stack(out, axis=-1)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -72,3 +72,8 @@ def se3_from_jaxlie(transform: Any) -> SE3:
 def se3_as_jaxlie(transform: SE3) -> Any:
     """A `jaxlie.SE3` with the same rotation and translation; see `SE3.as_jaxlie`."""
     return transform.as_jaxlie()
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

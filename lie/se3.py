@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _base, _optional, arrays, checks
 from . import _numerics as nm
-from . import _optional, arrays, checks
 from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
@@ -42,11 +42,18 @@ class SE3(Group):
     element); the batch shapes must be equal (use `SE3.from_rotation_translation` to
     broadcast).
 
-    Other constructors: `SE3.exp`, `from_matrix`, `from_rotation_translation`,
-    `from_rotation`, `from_translation`, `identity`, `sample_uniform`, and from scipy's
+    Other constructors: `SE3.exp`, `from_matrix`, `from_rotation_translation` (alias
+    `from_rotation_and_translation`, jaxlie's name), `from_rotation`, `from_translation`,
+    `identity`, `sample_uniform`, and from scipy's
     `RigidTransform` and jaxlie's `SE3` (`SE3.from_scipy`, `SE3.from_jaxlie`; these and
     `as_scipy`/`as_jaxlie` raise `ImportError` when the package, or scipy ≥ 1.16 for
     `RigidTransform`, is missing).
+
+    ``repr`` shows the rotation's quaternions and the translations (abbreviated for large
+    batches); ``T == T2`` raises a `TypeError` (see `SO3`), the hash is the identity. The
+    peers' `inv`, `multiply`, `jlog` and `get_batch_axes` are accepted; jaxlie's
+    ``T.rotation()``/``T.translation()`` are fields here (``T.rotation``), and ``T @ points``
+    is ``T.apply(points)``.
 
     Gradients: ``jax.grad`` of a function of an `SE3` returns an `SE3` holding the
     cotangents of ``rotation.wxyz`` and ``translation``, which is not a rigid motion. For
@@ -152,15 +159,15 @@ class SE3(Group):
 
     # ---- constructors ----------------------------------------------------------------------
     @classmethod
-    def identity(cls, batch_shape: tuple[int, ...] = (), dtype: Any = None) -> SE3:
+    def identity(cls, batch_shape: tuple[int, ...] | int = (), dtype: Any = None) -> SE3:
         """The identity motion, broadcast to `batch_shape`.
 
         Arguments:
-            batch_shape: the batch shape of the result.
+            batch_shape: the batch shape of the result (an integer n means (n,)).
             dtype: a float dtype (default: the default float dtype).
         """
         r = SO3.identity(batch_shape, dtype)
-        return cls._wrap(r.wxyz, jnp.zeros((*batch_shape, 3), r.dtype))
+        return cls._wrap(r.wxyz, jnp.zeros((*r.batch_shape, 3), r.dtype))
 
     @classmethod
     def from_rotation_translation(cls, rotation: SO3, translation: Any) -> SE3:
@@ -182,6 +189,19 @@ class SE3(Group):
         dtype = jnp.result_type(rotation.dtype, t.dtype)
         q = jnp.broadcast_to(rotation.wxyz, (*shape, 4)).astype(dtype)
         return cls._wrap(q, jnp.broadcast_to(t, (*shape, 3)).astype(dtype))
+
+    @classmethod
+    def from_rotation_and_translation(cls, rotation: SO3, translation: Any) -> SE3:
+        """jaxlie's name for `from_rotation_translation` (the same arguments and result).
+
+        Arguments:
+            rotation: an `SO3` of batch shape (*rbatch,).
+            translation: shape (*tbatch, 3).
+
+        Returns:
+            An `SE3` of batch shape broadcast(rbatch, tbatch).
+        """
+        return cls.from_rotation_translation(rotation, translation)
 
     @classmethod
     def from_rotation(cls, rotation: SO3) -> SE3:
@@ -261,6 +281,18 @@ class SE3(Group):
     def as_jaxlie(self) -> Any:
         """This motion as a ``jaxlie.SE3`` (parameters ``wxyz_xyz``; works under `jit`)."""
         return _optional.jaxlie("SE3.as_jaxlie").SE3(wxyz_xyz=self.parameters())
+
+    def jlog(self) -> Float[Array, "*batch 6 6"]:
+        """∂ log(T exp(δ))/∂δ at δ = 0: the inverse right Jacobian of log T, shape
+        (*batch, 6, 6), twists (v, ω) (jaxlie's ``SE3.jlog``)."""
+        return se3_right_jacobian_inverse(self.log())
+
+    def _repr_fields(self, column: int) -> list[str]:
+        q = "rotation=SO3(wxyz="
+        return [
+            f"{q}{_base.format_array(self.rotation.wxyz, column + len(q))})",
+            f"translation={_base.format_array(self.translation, column + 12)}",
+        ]
 
     @classmethod
     def exp(cls, xi: Any) -> SE3:
@@ -511,3 +543,8 @@ def _refuse_bad_last_row(m: np.ndarray) -> None:
             f"`matrix` at index {where} is not a rigid motion: its last row is "
             f"{row[i].tolist()}, not [0, 0, 0, 1]"
         )
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

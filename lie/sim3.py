@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import arrays, checks
+from . import _base, arrays, checks
+from . import _numerics as nm
 from . import quaternion as quat
 from ._padding import call_padded
 from .compilation import kernel
@@ -39,6 +40,10 @@ class Sim3(eqx.Module):
     scale is a scalar array without an event axis, and alignment needs none of the
     tangent-space maps; making it a Group would change the shape of `scale` and add a
     Sim(3) exp/log that nothing uses.
+
+    Construct it with `Sim3.identity`, `Sim3.from_se3` or `Sim3.from_matrix` (a 4×4
+    [[s R, t], [0, 1]], as evo's ``Sim3``). ``repr`` shows the values; ``==`` raises a
+    `TypeError` (as for the groups), the hash is the identity.
 
     Arguments:
         rotation: an `SO3` of batch shape ().
@@ -146,12 +151,116 @@ class Sim3(eqx.Module):
         )
         return jnp.concatenate([top, jnp.asarray([[0.0, 0.0, 0.0, 1.0]], top.dtype)], axis=0)
 
+    @classmethod
+    def from_matrix(cls, matrix: Any, project: bool = False) -> Sim3:
+        """The similarity of a 4×4 matrix [[s R, t], [0, 1]] (the inverse of `as_matrix`).
+
+        The scale is s = ‖A‖_F/√3 of the upper-left block A = s R (the root mean square
+        of its column norms; for an exact similarity every column has norm s), and R is
+        `SO3.from_matrix` of A/s.
+
+        Arguments:
+            matrix: shape (4, 4) (a `Sim3` is one transform; for a stack of matrices, one
+                `Sim3` per matrix).
+            project: passed to `SO3.from_matrix` for A/s: if True, A/s is replaced by the
+                nearest rotation (any A with a positive determinant is accepted); if False
+                (default), A/s must be orthonormal within ``lie.tolerance(dtype,
+                "rotation_matrix")``.
+
+        Returns:
+            A `Sim3` in the matrix's dtype.
+
+        Raises:
+            ValueError: for another shape, or concrete matrices that are not similarities
+                (naming `matrix`): a non-finite entry, det A ≤ 0 (a reflection, or a
+                singular block), A/s not orthonormal (without `project`), or a last row
+                other than (0, 0, 0, 1). Under `jit` such a matrix gives a NaN `Sim3` (the
+                last row is not read).
+        """
+        m = arrays.as_float_array(matrix, "matrix", (4, 4))
+        if m.shape != (4, 4):
+            raise ValueError(
+                f"`matrix` must have shape (4, 4), got {tuple(m.shape)} (a Sim3 is one "
+                "transform: build one per matrix)"
+            )
+        if arrays.is_concrete(m):
+            _refuse_non_similarity(np.asarray(m), project)
+        block, t, s = _similarity_parts(m)
+        rotation = SO3.from_matrix(block, project=project)
+        if not arrays.is_concrete(rotation.wxyz):  # a refused matrix: all of the Sim3 NaN
+            q, t, s = _nan_if_refused(rotation.wxyz, t, s)
+            rotation = SO3(wxyz=q)
+        return cls(rotation, t, s)
+
     def __repr__(self) -> str:
-        if not arrays.is_concrete(self.scale):
-            return "Sim3(traced)"
-        angle = np.rad2deg(float(quat.angle(self.rotation.wxyz)))
-        t = np.asarray(self.translation, np.float64).round(4).tolist()
-        return f"Sim3(scale={float(self.scale):.6g}, rotation {angle:.3f}°, translation={t})"
+        """The values, as the groups show theirs: ``Sim3(scale=…, rotation=SO3(wxyz=…),
+        translation=…)`` (a dtype other than float64 is named); shapes and dtype only
+        inside a trace."""
+
+        def fields(column: int) -> list[str]:
+            q = "rotation=SO3(wxyz="
+            return [
+                f"scale={_base.format_array(self.scale, column + 6)}",
+                f"{q}{_base.format_array(self.rotation.wxyz, column + len(q))})",
+                f"translation={_base.format_array(self.translation, column + 12)}",
+            ]
+
+        return _base._repr_values(self, "Sim3", fields, ())
+
+    def __eq__(self, other: object) -> bool:
+        """Refused (`TypeError`), as for the groups: compare with
+        `lie.testing.assert_close`, or the parts with `lie.geodesic_distance`."""
+        raise TypeError(_base._eq_message(self, "=="))
+
+    def __ne__(self, other: object) -> bool:
+        """Refused, as ``==``."""
+        raise TypeError(_base._eq_message(self, "!="))
+
+    #: Identity hash, consistent with ``==`` (see `lie.Group`).
+    __hash__ = object.__hash__
+
+
+@kernel
+def _similarity_parts(m: Array) -> tuple[Array, Array, Array]:
+    """(A/s, t, s) of [[A, t], [0, 1]] with s = ‖A‖_F/√3, NaN where det A ≤ 0."""
+    a = m[:3, :3]
+    s = jnp.sqrt(jnp.sum(a * a) / 3.0)
+    s = jnp.where(arrays.det3(a) > 0, s, jnp.nan)
+    return a / s, m[:3, 3], s
+
+
+@kernel
+def _nan_if_refused(q: Array, t: Array, s: Array) -> tuple[Array, Array, Array]:
+    """(q, t, s), all NaN where q or s is (a matrix that `Sim3.from_matrix` refuses)."""
+    bad = ~(jnp.all(jnp.isfinite(q)) & jnp.isfinite(s))
+    return tuple(jnp.where(bad, jnp.nan, x) for x in (q, t, s))  # type: ignore[return-value]
+
+
+def _refuse_non_similarity(m: np.ndarray, project: bool) -> None:
+    """ValueError naming `matrix` when the (4, 4) matrix is not [[s R, t], [0, 1]]."""
+    m64 = m.astype(np.float64)
+    tol = nm.tolerance(m.dtype, "rotation_matrix")
+    a = m64[:3, :3]
+    problem = None
+    if not np.all(np.isfinite(m64)):
+        problem = "has a non-finite entry"
+    elif not np.linalg.det(a) > 0:
+        problem = (
+            f"has an upper-left block with determinant {np.linalg.det(a):.3g} ≤ 0 "
+            "(a reflection or a singular matrix)"
+        )
+    elif not np.all(np.abs(m64[3] - np.array([0.0, 0.0, 0.0, 1.0])) <= tol):
+        problem = f"has the last row {m64[3].tolist()}, not [0, 0, 0, 1]"
+    elif not project:
+        r = a / np.sqrt(np.sum(a * a) / 3.0)
+        err = float(np.max(np.abs(r.T @ r - np.eye(3))))
+        if not err <= tol:
+            problem = (
+                f"is not a similarity: its block divided by the scale has max|RᵀR − I| = "
+                f"{err:.2e} > {tol:.0e} (pass project=True for the nearest rotation)"
+            )
+    if problem is not None:
+        raise ValueError(f"`matrix` {problem}: {m64.tolist()}")
 
 
 @kernel
@@ -161,3 +270,8 @@ def _move(q_s: Array, t_s: Array, s: Array, q: Array, t: Array) -> tuple[Array, 
     rot = quat.compose(qs, q)
     moved = s.astype(t.dtype) * quat.rotate(qs, t) + jnp.broadcast_to(t_s, t.shape).astype(t.dtype)
     return rot, moved
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

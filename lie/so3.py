@@ -22,12 +22,22 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _base, _optional, arrays, checks, euler
 from . import _numerics as nm
-from . import _optional, arrays, checks, euler
-from . import kinematics as kin
 from . import quaternion as quat
 from ._base import Group, _checked
 from ._polar import nearest_rotation_matrix
+from ._so3_maps import (
+    _refuse_non_rotations,
+    _refuse_zero_quaternions,
+    _rescale_subnormal,
+    hat,
+    so3_left_jacobian,
+    so3_left_jacobian_inverse,
+    so3_right_jacobian,
+    so3_right_jacobian_inverse,
+    vee,
+)
 from .compilation import kernel
 
 __all__ = [
@@ -38,6 +48,7 @@ __all__ = [
     "so3_left_jacobian_inverse",
     "so3_right_jacobian",
     "so3_right_jacobian_inverse",
+    "squared_geodesic_distance",
     "vee",
 ]
 
@@ -56,7 +67,14 @@ class SO3(Group):
     these and `as_scipy`/`as_jaxlie` raise `ImportError` when the package is missing).
     ``SO3(wxyz=q)`` wraps the array as it is, without normalising or checking it; with
     validation on (`lie.checks`), the first method that uses it reports a non-unit
-    quaternion.
+    quaternion. scipy's and jaxlie's names with the same meaning are accepted:
+    `from_rpy_radians`, `from_x_radians` (y, z), `as_rpy_radians`, `magnitude`, `inv`,
+    `multiply`, `jlog`, `get_batch_axes` (the list, and the names left out, is in the
+    `lie` module's docstring).
+
+    ``repr`` shows the quaternions (abbreviated for large batches); ``R == R2`` raises a
+    `TypeError` (q and −q are one rotation: use `lie.testing.assert_close` or
+    `geodesic_distance`); the hash is the object's identity.
 
     Gradients: ``jax.grad`` of a function of an `SO3` returns an `SO3` whose ``wxyz`` is
     the cotangent ∂f/∂q, which is not a rotation (do not use its methods). For the
@@ -139,14 +157,16 @@ class SO3(Group):
 
     # ---- constructors ----------------------------------------------------------------------
     @classmethod
-    def identity(cls, batch_shape: tuple[int, ...] = (), dtype: Any = None) -> SO3:
+    def identity(cls, batch_shape: tuple[int, ...] | int = (), dtype: Any = None) -> SO3:
         """The identity rotation, broadcast to `batch_shape`.
 
         Arguments:
-            batch_shape: the batch shape of the result.
+            batch_shape: the batch shape of the result; an integer n means (n,) (as
+                scipy's ``Rotation.identity(n)``).
             dtype: a float dtype (default: float64 with x64 enabled, else float32).
         """
-        q = jnp.zeros((*batch_shape, 4), arrays.default_float(dtype)).at[..., 0].set(1.0)
+        shape = _shape(batch_shape)
+        q = jnp.zeros((*shape, 4), arrays.default_float(dtype)).at[..., 0].set(1.0)
         return cls._from_parameters(q)
 
     @classmethod
@@ -165,10 +185,57 @@ class SO3(Group):
         return cls._exp(omega)
 
     @classmethod
-    def from_rotvec(cls, rotvec: Any) -> SO3:
-        """Rotation from rotation vectors (scipy's name for `SO3.exp`); shape (*batch, 3)."""
+    def from_rotvec(cls, rotvec: Any, degrees: bool = False) -> SO3:
+        """Rotation from rotation vectors (scipy's name for `SO3.exp`).
+
+        Arguments:
+            rotvec: shape (*batch, 3), the angle (the norm) in radians, or in degrees with
+                ``degrees=True`` (as scipy's ``Rotation.from_rotvec``).
+            degrees: whether the norms are in degrees.
+
+        Returns:
+            An `SO3` of batch shape (*batch,), with w ≥ 0.
+        """
         rotvec = checks.check_finite(arrays.as_float_array(rotvec, "rotvec", (3,)), "rotvec")
-        return cls._exp(rotvec)
+        return cls._exp(rotvec * (math.pi / 180.0) if degrees else rotvec)
+
+    @classmethod
+    def from_rpy_radians(cls, roll: Any, pitch: Any, yaw: Any) -> SO3:
+        """Rotation from roll, pitch and yaw (jaxlie's name and convention).
+
+        R = R_z(yaw) R_y(pitch) R_x(roll): roll about x is applied first, then pitch about
+        the fixed y, then yaw about the fixed z; the same as ``from_euler("xyz", [roll,
+        pitch, yaw])``.
+
+        Arguments:
+            roll, pitch, yaw: angles in radians, broadcastable shapes (*batch,).
+
+        Returns:
+            An `SO3` of batch shape (*batch,), with w ≥ 0.
+        """
+        angles = [
+            arrays.as_float_array(a, n) for a, n in ((roll, "roll"), (pitch, "pitch"), (yaw, "yaw"))
+        ]
+        return cls.from_euler("xyz", jnp.stack(jnp.broadcast_arrays(*angles), axis=-1))
+
+    @classmethod
+    def from_x_radians(cls, theta: Any) -> SO3:
+        """Rotation by `theta` (radians, shape (*batch,)) about the x axis (jaxlie's name)."""
+        return cls._about("x", theta)
+
+    @classmethod
+    def from_y_radians(cls, theta: Any) -> SO3:
+        """Rotation by `theta` (radians, shape (*batch,)) about the y axis (jaxlie's name)."""
+        return cls._about("y", theta)
+
+    @classmethod
+    def from_z_radians(cls, theta: Any) -> SO3:
+        """Rotation by `theta` (radians, shape (*batch,)) about the z axis (jaxlie's name)."""
+        return cls._about("z", theta)
+
+    @classmethod
+    def _about(cls, axis: str, theta: Any) -> SO3:
+        return cls.from_euler(axis, arrays.as_float_array(theta, "theta")[..., None])
 
     @classmethod
     def from_matrix(cls, matrix: Any, project: bool = False) -> SO3:
@@ -348,9 +415,39 @@ class SO3(Group):
         """The quaternions in scalar-last order (scipy's), shape (*batch, 4)."""
         return jnp.roll(self.wxyz, -1, axis=-1)
 
-    def as_rotvec(self) -> Float[Array, "*batch 3"]:
-        """Rotation vectors (scipy's name for `log`), shape (*batch, 3), angle in [0, π]."""
-        return self.log()
+    def as_rotvec(self, degrees: bool = False) -> Float[Array, "*batch 3"]:
+        """Rotation vectors (scipy's name for `log`), shape (*batch, 3), angle in [0, π]
+        (in degrees, [0, 180], with ``degrees=True``)."""
+        omega = self.log()
+        return omega * (180.0 / math.pi) if degrees else omega
+
+    @_checked
+    def magnitude(self) -> Float[Array, "*batch"]:
+        """The rotation angles θ = ‖log R‖ in radians, in [0, π], shape (*batch,) (scipy's
+        ``Rotation.magnitude``; `geodesic_distance` from the identity)."""
+        return quat.angle(self.wxyz)
+
+    def as_rpy_radians(self) -> euler.RollPitchYaw:
+        """(roll, pitch, yaw) with R = R_z(yaw) R_y(pitch) R_x(roll) (jaxlie's name and
+        convention; the inverse of `from_rpy_radians`): a named tuple of three (*batch,)
+        arrays, roll and yaw in [−π, π], pitch in [−π/2, π/2] (``as_euler("xyz")``)."""
+        a = self.as_euler("xyz")
+        return euler.RollPitchYaw(a[..., 0], a[..., 1], a[..., 2])
+
+    def jlog(self) -> Float[Array, "*batch 3 3"]:
+        """∂ log(R exp(δ))/∂δ at δ = 0: the inverse right Jacobian of log R, shape
+        (*batch, 3, 3) (jaxlie's ``SO3.jlog``)."""
+        return so3_right_jacobian_inverse(self.log())
+
+    def _repr_fields(self, column: int) -> list[str]:
+        return [f"wxyz={_base.format_array(self.wxyz, column + 5)}"]
+
+
+def _shape(batch_shape: tuple[int, ...] | int) -> tuple[int, ...]:
+    """A batch shape given as a tuple or as one integer n (meaning (n,))."""
+    if isinstance(batch_shape, int | np.integer):
+        return (int(batch_shape),)
+    return tuple(batch_shape)
 
 
 @functools.cache
@@ -374,170 +471,24 @@ def _from_matrix(m: Array, tol: float, project: bool) -> Array:
     return quat.from_matrix(m)
 
 
-def _refuse_non_rotations(m: np.ndarray, tol: float, project: bool) -> None:
-    flat = m.reshape(-1, 3, 3).astype(np.float64)
-    shape = m.shape[:-2]
-    finite = np.all(np.isfinite(flat), axis=(-2, -1))
-    safe = np.where(finite[:, None, None], flat, 0.0)
-    # The determinant relative to the scale s³ (s² = mean squared column norm), as
-    # `checks.non_rotation_mask`, of the matrix scaled by a power of two to entries of
-    # size 1: det and s² of s·R would overflow (or underflow) for valid finite s.
-    big = np.max(np.abs(safe), axis=(-2, -1))
-    _, e = np.frexp(np.where(big > 0, big, 1.0))
-    unit = np.ldexp(safe, -e[:, None, None])
-    det_unit = np.linalg.det(unit)
-    s2 = np.sum(unit * unit, axis=(-2, -1)) / 3.0
-    degenerate = ~(det_unit > tol * s2 * np.sqrt(s2))
-    with np.errstate(over="ignore", invalid="ignore"):
-        det = det_unit * np.exp2(3.0 * e)  # for the message only (may be inf)
-        gram = np.swapaxes(safe, -1, -2) @ safe
-        err = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
-    first = arrays.first_true(~finite | degenerate | (~np.asarray(project) & ~(err <= tol)), shape)
-    if first is None:
-        return
-    i, where = first
-    if not finite[i]:
-        problem = "has a non-finite entry"
-    elif degenerate[i]:
-        problem = (
-            f"has determinant {det[i]:.3g}, not positive relative to its scale "
-            "(a reflection or a singular matrix)"
-        )
-        if det_unit[i] <= 0:
-            problem = f"has determinant {det[i]:.3g} ≤ 0 (a reflection or a singular matrix)"
-    else:
-        problem = (
-            f"is not orthonormal: max|MᵀM − I| = {err[i]:.2e} > {tol:.0e} "
-            "(pass project=True for the nearest rotation)"
-        )
-    raise ValueError(
-        f"`matrix` at index {where} is not a rotation matrix: it {problem}: {flat[i].tolist()}"
-    )
-
-
-def _rescale_subnormal(q: Any, axes: tuple[int, ...] = (-1,)) -> Any:
-    """Concrete quaternions (or matrices, with ``axes=(-2, -1)``) with a subnormal
-    component, scaled on the host by an exact power of two into the normal range (the CPU
-    backend flushes subnormal inputs to zero, which would turn them into NaN or a wrong
-    rotation); other input is returned unchanged."""
-    a = np.asarray(q)
-    m = np.abs(a).max(axis=axes, keepdims=True)
-    if not np.any((a != 0) & (np.abs(a) < np.finfo(a.dtype).tiny)):
-        return q
-    _, e = np.frexp(np.where(m > 0, m, 1.0))
-    return jnp.asarray(np.ldexp(a, -e).astype(a.dtype))
-
-
-def _refuse_zero_quaternions(q: np.ndarray, name: str) -> None:
-    flat = q.reshape(-1, 4)
-    bad = ~np.all(np.isfinite(flat), axis=-1) | np.all(flat == 0, axis=-1)
-    first = arrays.first_true(bad, q.shape[:-1])
-    if first is not None:
-        i, where = first
-        raise ValueError(
-            f"`{name}` at index {where} cannot be normalised (zero or non-finite): "
-            f"{flat[i].tolist()}"
-        )
-
-
 # ---------------------------------------------------------------------------------------
 # Free functions.
-
-
-def hat(omega: Any) -> Float[Array, "*batch 3 3"]:
-    """The skew-symmetric matrix [ω]× with [ω]× p = ω × p.
-
-    Arguments:
-        omega: shape (*batch, 3).
-
-    Returns:
-        shape (*batch, 3, 3).
-    """
-    return kin.hat(arrays.as_float_array(omega, "omega", (3,)))
-
-
-def vee(matrix: Any) -> Float[Array, "*batch 3"]:
-    """Inverse of `hat`: the vector of a skew-symmetric matrix.
-
-    Only the skew part is read: vee(M) = vee((M − Mᵀ)/2).
-
-    Arguments:
-        matrix: shape (*batch, 3, 3).
-
-    Returns:
-        shape (*batch, 3).
-    """
-    m = arrays.as_float_array(matrix, "matrix", (3, 3))
-    return 0.5 * jnp.stack(
-        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]],
-        axis=-1,
-    )
-
-
-def so3_left_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
-    """Left Jacobian of SO(3): exp(ω + δ) ≈ exp(J_l(ω) δ) exp(ω).
-
-    J_l(ω) = I + (1 − cos θ)/θ² [ω]× + (θ − sin θ)/θ³ [ω]×².
-
-    Finite for every finite ω: for θ ≥ 1 it is evaluated with the unit axis n̂ = ω/θ,
-    I + ((1 − cos θ)/θ)[n̂]× + (1 − sin θ/θ)[n̂]×², so neither θ³ nor ωωᵀ overflows; it
-    tends to n̂n̂ᵀ as θ → ∞ (docs/design.md §2.5).
-
-    Arguments:
-        omega: shape (*batch, 3).
-
-    Returns:
-        shape (*batch, 3, 3).
-    """
-    return kin.left_jacobian(arrays.as_float_array(omega, "omega", (3,)))
-
-
-def so3_right_jacobian(omega: Any) -> Float[Array, "*batch 3 3"]:
-    """Right Jacobian of SO(3): exp(ω + δ) ≈ exp(ω) exp(J_r(ω) δ); J_r(ω) = J_l(−ω).
-
-    Arguments:
-        omega: shape (*batch, 3).
-
-    Returns:
-        shape (*batch, 3, 3).
-    """
-    return kin.left_jacobian(-arrays.as_float_array(omega, "omega", (3,)))
-
-
-def so3_left_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
-    """Inverse of the left Jacobian: I − ½[ω]× + (1 − (θ/2)cot(θ/2))/θ² [ω]×².
-
-    Singular at θ = 2π k (k ≥ 1), where J_l is not invertible; finite for every other
-    finite ω (its entries grow like θ; evaluated with the unit axis for θ ≥ 1).
-
-    Arguments:
-        omega: shape (*batch, 3).
-
-    Returns:
-        shape (*batch, 3, 3).
-    """
-    return kin.left_jacobian_inverse(arrays.as_float_array(omega, "omega", (3,)))
-
-
-def so3_right_jacobian_inverse(omega: Any) -> Float[Array, "*batch 3 3"]:
-    """Inverse of the right Jacobian, J_r⁻¹(ω) = J_l⁻¹(−ω).
-
-    Arguments:
-        omega: shape (*batch, 3).
-
-    Returns:
-        shape (*batch, 3, 3).
-    """
-    return kin.left_jacobian_inverse(-arrays.as_float_array(omega, "omega", (3,)))
 
 
 def geodesic_distance(a: SO3, b: SO3) -> Float[Array, "*batch"]:
     """The geodesic distance d(a, b) = ‖log(a⁻¹b)‖: the relative angle, in [0, π].
 
-    Computed as 2 atan2(‖v‖, |w|) of the relative quaternion (accurate at all angles). Its
-    gradient at a = b is finite (0 for bit-identical rotations). The distance is not
-    differentiable there: use the squared distance ‖log(a⁻¹b)‖² for smooth objectives.
+    Computed as 2 atan2(‖v‖, |w|) of the relative quaternion (accurate at all angles).
     A non-finite element gives NaN in that element.
+
+    Gradient at zero distance: d is not differentiable where a = b (it behaves like |x|
+    there), and what `jax.grad` returns there is finite but not meaningful. It is exactly
+    0 only where the relative quaternion's vector part is exactly 0 (e.g. the identity
+    against itself, or against −1). For generic a = b the relative product rounds to a
+    vector part of a few ε (the compiled product contracts into fused multiply-adds), so
+    d(a, a) is about 2e-8 in float32 and 2e-17 in float64, and the gradient has unit size
+    in a direction set by the rounding; 1e-8 rad apart it is the unit direction away from
+    b. For losses use `squared_geodesic_distance`, smooth at 0 (gradient about 2d there).
 
     Arguments:
         a, b: `SO3` with broadcastable batch shapes.
@@ -545,9 +496,47 @@ def geodesic_distance(a: SO3, b: SO3) -> Float[Array, "*batch"]:
     Returns:
         Angles in radians, shape broadcast(a.batch_shape, b.batch_shape).
     """
+    a, b = _distance_pair(a, b)
+    return quat.angle(quat.relative(a.wxyz, b.wxyz))
+
+
+def squared_geodesic_distance(a: SO3, b: SO3) -> Float[Array, "*batch"]:
+    """The squared geodesic distance d(a, b)² = ‖log(a⁻¹b)‖², in [0, π²], for losses.
+
+    Smooth at a = b (its gradient there is 0 and its Hessian finite: θ² = (θ/‖v‖)² ‖v‖²
+    with the factor θ/‖v‖ evaluated by its series near 0, never dividing by ‖v‖), and
+    finite, with finite gradients, up to and at θ = π (where the distance itself has a
+    kink: the rotations at angle π from b form its cut locus). Equal to
+    ``geodesic_distance(a, b) ** 2`` and to ½‖logm(aᵀb)‖²_F. A non-finite element gives
+    NaN in that element.
+
+    Arguments:
+        a, b: `SO3` with broadcastable batch shapes.
+
+    Returns:
+        Squared angles in rad², shape broadcast(a.batch_shape, b.batch_shape).
+    """
+    a, b = _distance_pair(a, b)
+    return _squared_angle(quat.relative(a.wxyz, b.wxyz))
+
+
+def _distance_pair(a: Any, b: Any) -> tuple[SO3, SO3]:
     if not isinstance(a, SO3) or not isinstance(b, SO3):
         raise ValueError(f"`a` and `b` must be SO3, got {type(a).__name__} and {type(b).__name__}")
     checks.check_group(a, "a")
     checks.check_group(b, "b")
-    a, b = a._broadcast_pair(b, ("a", "b"))
-    return quat.angle(quat.relative(a.wxyz, b.wxyz))
+    return a._broadcast_pair(b, ("a", "b"))
+
+
+@kernel
+def _squared_angle(q: Array) -> Array:
+    """θ² = (θ/n)² n² of quaternions (*, 4), n = ‖v‖: smooth at n = 0 (docs/design.md §2.2)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n2 = x * x + y * y + z * z
+    factor = quat.log_factor(jnp.abs(w), n2)
+    return factor * factor * n2
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)
