@@ -156,7 +156,16 @@ def _python_blocks(page: str) -> list[Block]:
     ]
 
 
-@pytest.mark.parametrize("page", [p for p in PAGES if _python_blocks(p)])
+def _page_params() -> list:
+    """The pages with python blocks; the README's (the longest) runs apart from the rest."""
+    return [
+        pytest.param(p, marks=pytest.mark.xdist_group("docs-readme")) if p == "README.md" else p
+        for p in PAGES
+        if _python_blocks(p)
+    ]
+
+
+@pytest.mark.parametrize("page", _page_params())
 def test_python_blocks_run(page, monkeypatch):
     blocks = _python_blocks(page)
     unreasoned = [b.line for b in blocks if b.skip == ""]
@@ -267,7 +276,9 @@ def _check_command(words: list[str]) -> list[str]:
     if target is not None and options:
         text = _help(target)
         problems += [
-            f"{' '.join(words[:2])}: {o} is not in its --help" for o in options if o not in text
+            f"{' '.join(words[:2])}: {o} is not in its --help"
+            for o in options
+            if not re.search(rf"(?<![\w-]){re.escape(o)}(?![\w-])", text)
         ]
     return problems
 
