@@ -77,9 +77,9 @@ def __dir__() -> list[str]:
 
 _METHODS = ("global", "recursive")
 
-#: ``end_velocities=SCIPY_ENDS``: the ends clamped to the end segments' secant rates, the
+#: ``end_velocities=_SCIPY_ENDS``: the ends clamped to the end segments' secant rates, the
 #: end condition of scipy's `RotationSpline`.
-SCIPY_ENDS = "scipy"
+_SCIPY_ENDS = "scipy"
 
 #: The recursion warns once a coefficient exceeds this factor times max(π, ‖b₀‖, ‖c₀‖).
 _RECURSIVE_BOUND = 1e3
@@ -187,9 +187,9 @@ def park_ravani_coefficients(
     batch, n = q.shape[:-2], q.shape[-2]
     tol = check_tol(tol, q.dtype)
     secant = isinstance(ends, str)
-    if secant and (ends != SCIPY_ENDS or method != "global"):
+    if secant and (ends != _SCIPY_ENDS or method != "global"):
         raise ValueError(
-            f"`ends` must be None, {SCIPY_ENDS!r} (method='global') or an array, got {ends!r}"
+            f"`ends` must be None, {_SCIPY_ENDS!r} (method='global') or an array, got {ends!r}"
         )
     fn = functools.partial(
         _one_sequence,
@@ -442,12 +442,12 @@ class ParkRavani(AbstractParkRavaniSpline):
                     "`initial_velocity` / `initial_acceleration` are for method='recursive'"
                 )
             if isinstance(end_velocities, str):
-                if end_velocities != SCIPY_ENDS:
+                if end_velocities != _SCIPY_ENDS:
                     raise ValueError(
-                        f"`end_velocities` must be None, {SCIPY_ENDS!r} or a pair "
+                        f"`end_velocities` must be None, {_SCIPY_ENDS!r} or a pair "
                         f"(ω_start, ω_end), got {end_velocities!r}"
                     )
-                ends = SCIPY_ENDS
+                ends = _SCIPY_ENDS
             elif end_velocities is not None:
                 if len(end_velocities) != 2:
                     raise ValueError("`end_velocities` must be a pair (ω_start, ω_end)")
