@@ -6,16 +6,17 @@ The conventions (docs/index.md, "Code on these pages", states them for writers):
   repository root. A page is one test, and a failure names the page, the block's number
   and line and its first line of code.
 - A ```output block directly after a python block (nothing but blank lines between them)
-  is what that block prints: the block's stdout must match it line by line, with runs of
-  whitespace equal, ``...`` standing for any text, and numbers equal to a relative 1e-3
-  (an absolute 1e-9 near zero).
+  is what that block prints: the block's stdout must match it line by line (the amount of
+  whitespace between words may differ), ``...`` standing for any text, integers equal and
+  decimals equal to a relative 1e-3 or to one unit of the last digit shown. An output
+  block anywhere else fails.
 - A python block that cannot run here (several hosts, a device mesh larger than one
   device) is marked by an HTML comment on the line before it,
   ``<!-- docs-test: skip REASON -->``. The reason is required, and a page whose python
   blocks are all marked fails: every page that shows Python runs some of it.
 - Signatures and tables are ```text blocks, not python ones.
 - ```bash blocks: each must pass ``bash -n``; every command must start with a known program
-  (`COMMANDS` below, the extras' tools and the installed commands of pyproject.toml); a
+  (`COMMANDS` below, or an installed command of pyproject.toml's ``[project.scripts]``); a
   ``python FILE`` must name an existing file, and every ``--option`` given to an example
   script or an installed command must appear in its ``--help``; ``pip install`` must name
   extras that pyproject.toml defines. Nothing is installed and no long command runs.
@@ -45,6 +46,10 @@ PAGES = ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").
 FENCE = re.compile(r"^```([\w+-]*)\s*$")
 SKIP = re.compile(r"^<!--\s*docs-test:\s*skip\b(.*?)-->\s*$")
 NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+# Runnable python blocks a page must keep (the README: one example per package), and the
+# most python blocks all pages together may mark skip.
+MIN_RUNNABLE = {"README.md": 3, "docs/validation.md": 1, "docs/splines.md": 1}
+MAX_SKIPPED = 2
 # Programs a ```bash block may start with, besides the installed commands.
 COMMANDS = {
     "pip",
@@ -202,6 +207,27 @@ def _run_blocks(page: str, blocks: list[Block], namespace: dict) -> None:
                 f"{where} printed\n{stdout.getvalue()}\nwhich does not match the output "
                 f"block at line {block.output.line}:\n{block.output.text}"
             )
+
+
+def test_pages_keep_their_code():
+    """Converting blocks to text or marking them skip cannot empty the pages unnoticed."""
+    runnable = {p: sum(b.skip is None for b in _python_blocks(p)) for p in PAGES}
+    for page, least in MIN_RUNNABLE.items():
+        assert runnable[page] >= least, f"{page}: {runnable[page]} runnable python blocks"
+    skipped = {
+        p: len(_python_blocks(p)) - n for p, n in runnable.items() if len(_python_blocks(p)) > n
+    }
+    assert sum(skipped.values()) <= MAX_SKIPPED, f"python blocks marked skip: {skipped}"
+
+
+def test_output_blocks_follow_python_blocks():
+    orphans = [
+        f"{page}, line {b.line}"
+        for page in PAGES
+        for b in parse_blocks((ROOT / page).read_text(encoding="utf-8"))
+        if b.lang == "output"
+    ]
+    assert not orphans, f"output blocks not directly after a python block: {orphans}"
 
 
 @cache
