@@ -263,13 +263,12 @@ def test_scipy_rotation_spline_to_1e10(n):
     times, q = _family(1, n=n, lo=0.1, hi=1.0, ratio=3.0, seed=8)
     times, q = times[0], q[0]
     keys = lie.SO3(wxyz=jnp.asarray(q))
-    rq = quat_log = lie.quaternion.log_relative(keys.wxyz[:-1], keys.wxyz[1:])
-    ends = (quat_log[0] / (times[1] - times[0]), rq[-1] / (times[-1] - times[-2]))
-    s = splines.ParkRavani(times, keys, end_velocities=ends)
+    s = splines.ParkRavani(times, keys, end_velocities="scipy")
     ref = RotationSpline(times, Rotation.from_quat(np.roll(q, -1, axis=-1)))
     t = np.linspace(times[0], times[-1], 301)
     assert qdist(s.evaluate(t).wxyz, np.roll(ref(t).as_quat(), 1, axis=-1)).max() <= 1e-10
     np.testing.assert_allclose(s.angular_velocity(t), ref(t, 1), atol=1e-10)
+    np.testing.assert_allclose(s.angular_acceleration(t), ref(t, 2), atol=1e-10)
 
 
 def test_not_converging_names_a_key():
