@@ -17,7 +17,7 @@ import pytest
 from lie import SE3, SO3
 from lie.commands import evaluate
 from lie.io import Trajectory, load_euroc, load_kitti, load_tum, save_kitti, save_tum
-from lie.metrics import ape
+from lie.metrics import DELTA_UNITS, PAIR_SELECTIONS, RELATIONS, ape, rpe
 from smoothing import commands as smooth_cmd
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,7 +94,12 @@ def test_evaluate_help_shows_defaults_and_the_evo_equivalent(capsys):
     assert exit_.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
     max_dt = inspect.signature(ape).parameters["max_dt"].default
+    pairs = inspect.signature(rpe).parameters["pair_selection"].default
+    # The library's choices appear without edits here: relations, delta units, pairs.
+    for name in (*RELATIONS, *DELTA_UNITS, *PAIR_SELECTIONS):
+        assert name in text, name
     for shown in (
+        f"(default: {pairs})",
         f"association tolerance [s] (default: {max_dt})",
         "(default: se3)",
         "(default: frames)",
@@ -131,6 +136,11 @@ def test_refused_input_is_one_line_with_status_2(files, capsys):
     assert evaluate.main([str(files / "ref.txt"), str(files / "ref.txt"), "--results", "x.txt"])
     err = capsys.readouterr().err.strip()
     assert "--results must end in .json or .csv" in err
+    # A relation the library defines for RPE only, asked of the APE: the option is named.
+    argv = [str(files / "ref.txt"), str(files / "ref.txt"), "--ape-relations"]
+    assert evaluate.main([*argv, "point_distance_error_ratio"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--ape-relations:" in err, err
 
 
 def test_module_runs_as_a_program():

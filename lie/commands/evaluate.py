@@ -24,12 +24,13 @@ Unlike evo, the alignment defaults to se3 (``--align none`` gives evo's default)
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import inspect
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -73,8 +74,6 @@ __all__ = [
 STATISTICS = ("rmse", "mean", "median", "std", "min", "max", "sse")
 _APE_DEFAULTS = inspect.signature(metrics.ape).parameters
 _RPE_DEFAULTS = inspect.signature(metrics.rpe).parameters
-#: The pair-selection choices of `rpe`, where the library names them.
-_PAIR_CHOICES: tuple[str, ...] | None = getattr(metrics, "PAIR_SELECTIONS", None)
 
 
 def _default(name: str, fallback: Any) -> Any:
@@ -104,7 +103,7 @@ def add_evaluation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-dt",
         type=non_negative_float,
-        default=_default("max_dt", 0.01),
+        default=metrics.DEFAULT_MAX_DT,
         help="association tolerance [s]",
     )
     p.add_argument(
@@ -124,13 +123,12 @@ def add_evaluation_options(p: argparse.ArgumentParser) -> None:
         "--rpe-unit", choices=metrics.DELTA_UNITS, default="frames", help="unit of --rpe-delta"
     )
     p.add_argument("--all-pairs", action="store_true", help="RPE: every pose starts a pair")
-    if _PAIR_CHOICES:
-        p.add_argument(
-            "--pairs",
-            choices=_PAIR_CHOICES,
-            default=_RPE_DEFAULTS["pairs"].default if "pairs" in _RPE_DEFAULTS else None,
-            help="RPE all-pairs selection",
-        )
+    p.add_argument(
+        "--pair-selection",
+        choices=metrics.PAIR_SELECTIONS,
+        default=_RPE_DEFAULTS["pair_selection"].default,
+        help="RPE --all-pairs partners (lie.metrics.rpe's pair_selection)",
+    )
     p.add_argument(
         "--ape-relations",
         nargs="+",
@@ -229,22 +227,30 @@ def evaluate(reference: Trajectory, estimate: Trajectory, args: argparse.Namespa
     else:
         offset = float(args.offset)
     common = dict(max_dt=args.max_dt, offset=offset, **align)
-    ape = {
-        r: metrics.ape(reference, estimate, relation=r, **common)
-        for r in dict.fromkeys(["translation", *args.ape_relations])
-    }
-    rpe_options = dict(all_pairs=args.all_pairs, **common)
-    pairs = getattr(args, "pairs", None)
-    if pairs is not None:
-        rpe_options["pairs"] = pairs
-    rpe = {
-        r: metrics.rpe(
-            reference, estimate, args.rpe_delta, args.rpe_unit, relation=r, **rpe_options
-        )
-        for r in dict.fromkeys(["translation", *args.rpe_relations])
-    }
+    ape = {}
+    for r in dict.fromkeys(["translation", *args.ape_relations]):
+        with _option("--ape-relations"):
+            ape[r] = metrics.ape(reference, estimate, relation=r, **common)
+    rpe_options = dict(all_pairs=args.all_pairs, pair_selection=args.pair_selection, **common)
+    rpe = {}
+    for r in dict.fromkeys(["translation", *args.rpe_relations]):
+        with _option("--rpe-relations"):
+            rpe[r] = metrics.rpe(
+                reference, estimate, args.rpe_delta, args.rpe_unit, relation=r, **rpe_options
+            )
     options = {k: v for k, v in vars(args).items() if k in _OPTION_NAMES}
     return Evaluation(ape, rpe, offset, fit, len(estimate), options)
+
+
+@contextlib.contextmanager
+def _option(name: str) -> Iterator[None]:
+    """Names the option in a library refusal of its `relation`."""
+    try:
+        yield
+    except ValueError as err:
+        if "`relation`" in str(err):
+            raise ValueError(f"{name}: {err}") from None
+        raise
 
 
 _OPTION_NAMES = (
@@ -256,7 +262,7 @@ _OPTION_NAMES = (
     "rpe_delta",
     "rpe_unit",
     "all_pairs",
-    "pairs",
+    "pair_selection",
     "ape_relations",
     "rpe_relations",
     "length_unit",
@@ -326,7 +332,9 @@ def describe(ev: Evaluation) -> str:
         )
     )
     r_t = ev.rpe["translation"]
-    mode = "all" if ev.options.get("all_pairs") else "consecutive"
+    mode = "consecutive"
+    if ev.options.get("all_pairs"):
+        mode = f"all, {ev.options.get('pair_selection')} selection,"
     lines.append(
         format_table(
             f"RPE (relative pose error over {r_t.delta:g} {r_t.delta_unit}, {mode} pairs: "
