@@ -317,11 +317,12 @@ class AbstractSpline(eqx.Module):
 
         Arguments:
             t: times, shape (*lead, T) (the last axis is time; `lead` broadcasts against
-                the batch shape) or a scalar. Concrete times are absolute (`t_ref` is
-                subtracted in float64 on the host); traced times are reduced to offsets
-                in their own dtype, so under `jit` with float32 epoch-scale times, pass
-                float64 times, or build the spline from key times relative to a
-                reference of your own and pass t relative to it too.
+                the batch shape) or a scalar. Times are absolute, concrete or traced:
+                concrete times have `t_ref` subtracted in float64 on the host, traced
+                times (under `jit`) in their own dtype. Under `jit` pass float64 times
+                (x64 on) for epoch-scale times; with x64 off (float32 arguments) build
+                the spline from key times relative to a reference of your own and pass
+                t relative to it too (docs/splines.md).
 
         Returns:
             An `SO3` (or `SE3` for SE(3)-valued splines) of batch shape
