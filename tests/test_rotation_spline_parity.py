@@ -12,6 +12,7 @@ from spline_kinds import qdist
 
 import lie
 import splines
+from splines.park_ravani import park_ravani_coefficients
 
 N = 12  # keys per set: one size, so that the batched construction compiles once
 
@@ -210,3 +211,5 @@ def test_bad_end_condition_is_named():
         splines.ParkRavani(times, keys, end_velocities="natural")
     with pytest.raises(ValueError, match="`end_velocities` is for method='global'"):
         splines.ParkRavani(times, keys, method="recursive", end_velocities="scipy")
+    with pytest.raises(ValueError, match="`ends` must be None, 'scipy'"):
+        park_ravani_coefficients(jnp.asarray(times), keys.wxyz, "scipy", method="recursive")
