@@ -11,10 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from lie import SE3, SO3
+from lie import SE3, SO3, _pairs
 from lie.align import Sim3
 from lie.io import Trajectory, load_tum
-from lie import _pairs
 from lie.metrics import ape, rpe, statistics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,11 +110,14 @@ def pairs_loop(c, delta, all_pairs, rel_tol, frames=False, steps=None):
 
 
 def angle_pairs_loop(m, delta, rel_tol):
-    """evo's all-pairs angle rule: every j > i whose direct angle to i is within δ ± tol."""
-    r = Rotation.from_matrix(m[:, :3, :3])
+    """evo's all-pairs angle rule: every j > i whose direct angle to i is within δ ± tol
+    (the angle of R_iᵀR_j from its matrix: atan2 of the skew part and the trace)."""
+    r = m[:, :3, :3]
     out = []
     for i in range(len(m) - 1):
-        a = (r[i].inv() * r[i + 1 :]).magnitude()
+        e = np.einsum("ji,njk->nik", r[i], r[i + 1 :])
+        skew = np.stack([e[:, 2, 1] - e[:, 1, 2], e[:, 0, 2] - e[:, 2, 0], e[:, 1, 0] - e[:, 0, 1]])
+        a = np.arctan2(np.linalg.norm(skew, axis=0), np.trace(e, axis1=1, axis2=2) - 1)
         ok = np.flatnonzero((a >= delta - rel_tol * delta) & (a <= delta + rel_tol * delta))
         out += [(i, i + 1 + j) for j in ok]
     return np.asarray(out).reshape(-1, 2)
