@@ -252,3 +252,20 @@ def test_command_asks_for_what_evo_does(row):
     assert {k: got[k] for k in expected} == expected, where
     assert relation in relations["ape" if tool == "evo_ape" else "rpe"], where
     assert fmt == subcommand or (fmt == "auto" and subcommand in ("tum", "euroc")), where
+
+
+def test_the_traps_the_notes_name_are_real(namespace):
+    # What the notes warn about gives different numbers: jaxlie's rminus order, scipy's
+    # xyzw read as wxyz, scipy's (ω, v) exponential coordinates read as a twist, and
+    # ParkRavani's natural ends instead of scipy's.
+    ns = namespace
+    with jax.numpy_rank_promotion("allow"):
+        pairs = [
+            ("jaxlie.manifold.rminus(Rj, Rj2)", "lie.rminus(R, R2)"),
+            ("Rotation.from_quat(q_xyzw)", "lie.SO3(wxyz=q_xyzw)"),
+            ("RigidTransform.from_exp_coords(xi)", "lie.SE3.exp(xi)"),
+            ("RotationSpline(times, rk)(t)", "splines.ParkRavani(times, K).evaluate(t)"),
+        ]
+        for peer, wrong in pairs:
+            with pytest.raises(AssertionError):
+                _same(_numbers(_run(wrong, ns)), _numbers(_run(peer, ns)), wrong)
