@@ -124,6 +124,30 @@ def test_loaded_poses_keep_their_float64_values(tmp_path):
     np.testing.assert_array_equal(built.host_poses[1], np.asarray(f32.poses.translation))
 
 
+def test_kitti_keeps_float64_rotations(tmp_path):
+    rng = np.random.default_rng(5)
+    r = Rotation.from_rotvec(rng.normal(0, 1.0, (6, 3))).as_matrix()
+    m = r + rng.normal(0, 1e-4, r.shape)  # printed with few digits: nearly orthonormal
+    t = rng.normal(0, 5.0, (6, 3))
+    rows = [
+        " ".join(f"{v:.6f}" for v in np.hstack([mi, ti[:, None]]).ravel())
+        for mi, ti in zip(m, t, strict=True)
+    ]
+    path = tmp_path / "poses.txt"
+    path.write_text("\n".join(rows) + "\n")
+    f32 = lie.io.load_kitti(path, dtype=np.float32)
+    f64 = lie.io.load_kitti(path, dtype=np.float64)
+    np.testing.assert_array_equal(f32.host_poses[0], f64.host_poses[0])
+    # The nearest rotation (polar factor), as the float64 poses hold it.
+    np.testing.assert_allclose(f32.host_poses[0], np.asarray(f64.poses.rotation.wxyz), atol=1e-12)
+    read = np.loadtxt(path).reshape(-1, 3, 4)
+    u, _, vt = np.linalg.svd(read[:, :, :3])
+    polar = Rotation.from_matrix(u @ vt).as_quat()[:, [3, 0, 1, 2]]
+    polar *= np.sign(polar[:, :1])
+    np.testing.assert_allclose(f32.host_poses[0], polar, atol=1e-12)
+    np.testing.assert_array_equal(f32.host_poses[1], read[:, :, 3])
+
+
 def test_relation_names_units_and_aliases(tmp_path):
     ref, est = (load_tum(p) for p in _write_pair(tmp_path))
     assert set(RELATION_UNITS) == set(RELATIONS)
