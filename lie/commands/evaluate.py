@@ -15,9 +15,11 @@ numbers as JSON or CSV (--results, by the file's extension; metres and degrees).
 
 For evo users: ``evo_ape tum ref.txt est.txt --align --plot`` is
 ``lietraj-evaluate ref.txt est.txt --align --plot`` (both print APE; this command also
-prints the RPE, as ``evo_rpe`` would with ``--delta 1 --delta_unit f``); ``--align``
-alone is evo's ``--align``, ``--align sim3`` is ``--align --correct_scale``, ``--n-align``
-is ``--n_to_align``, ``--max-dt`` is ``--t_max_diff``, ``--offset`` is ``--t_offset``.
+prints the RPE, as ``evo_rpe`` would with ``--delta 1 --delta_unit f``); ``-a``/``--align``
+alone is evo's ``-a``/``--align``, ``--align sim3`` is ``--align --correct_scale``,
+``--align origin`` is ``--align_origin``, ``-p``/``--plot PATH`` is ``--save_plot PATH``,
+``--n-align`` is ``--n_to_align``, ``--max-dt`` is ``--t_max_diff``, ``--offset`` is
+``--t_offset``, ``--length-unit m`` is ``--change_unit m``.
 Unlike evo, the alignment defaults to se3 (``--align none`` gives evo's default).
 """
 
@@ -89,6 +91,7 @@ def add_evaluation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ref-times", default=None, help="times file of a KITTI reference")
     p.add_argument("--est-times", default=None, help="times file of a KITTI estimate")
     p.add_argument(
+        "-a",
         "--align",
         nargs="?",
         const="se3",
@@ -170,6 +173,7 @@ def build_parser(prog: str = "lietraj-evaluate") -> OneLineParser:
     p.add_argument("estimate", help="estimated trajectory (TUM, EuRoC .csv or KITTI)")
     add_evaluation_options(p)
     p.add_argument(
+        "-p",
         "--plot",
         nargs="?",
         const="evaluate.png",
