@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
+import hypothesis
 import jax
 import pytest
 import tomllib
@@ -180,14 +181,28 @@ def test_python_blocks_run(page, monkeypatch):
     monkeypatch.chdir(ROOT)
     namespace: dict = {"__name__": f"docs:{page}"}
     x64, checks = jax.config.jax_enable_x64, lie.checks.is_enabled()
-    # A reader's defaults: x64 off (a page may switch it on for itself), rank promotion on.
+    profile = _hypothesis_profile()
+    # A reader's defaults: x64 off (a page may switch it on for itself), rank promotion
+    # allowed, hypothesis's own default settings (its deadline included; derandomised so
+    # that the test is repeatable).
     jax.config.update("jax_enable_x64", False)
+    if profile is not None:
+        hypothesis.settings.register_profile("docs", derandomize=True)
+        hypothesis.settings.load_profile("docs")
     try:
         with jax.numpy_rank_promotion("allow"):
             _run_blocks(page, blocks, namespace)
     finally:
         jax.config.update("jax_enable_x64", x64)
         (lie.checks.enable if checks else lie.checks.disable)()
+        if profile is not None:
+            hypothesis.settings.load_profile(profile)
+
+
+def _hypothesis_profile() -> str | None:
+    """The suite's hypothesis profile, when hypothesis can say which it is."""
+    current = getattr(getattr(hypothesis, "settings", None), "get_current_profile_name", None)
+    return current() if current is not None else None
 
 
 def _run_blocks(page: str, blocks: list[Block], namespace: dict) -> None:
