@@ -157,10 +157,11 @@ def test_float32_under_jit_and_shared_times():
     assert value.dtype == np.float32
     for i, rot in enumerate(rots):
         ref = ConvergedRotationSpline(times, rot)
-        assert qdist(value[i], _wxyz(ref(t))).max() <= 2e-5
+        # Measured: 2e-6 rad, 4e-6 rad/s and 1.4e-5 rad/s² at worst (the large steps).
+        assert qdist(value[i], _wxyz(ref(t))).max() <= 1e-5
         scale = 1.0 + np.abs(ref(t, 2)).max()
-        assert np.abs(rate[i] - ref(t, 1)).max() <= 1e-4 * scale
-        assert np.abs(acc[i] - ref(t, 2)).max() <= 1e-3 * scale
+        assert np.abs(rate[i] - ref(t, 1)).max() <= 1e-5 * scale
+        assert np.abs(acc[i] - ref(t, 2)).max() <= 2e-5 * scale
 
 
 def test_gradients_are_finite_and_match_differences():
