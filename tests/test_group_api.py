@@ -144,6 +144,18 @@ def test_repr_under_tracing_shows_shape_and_dtype():
     assert traced_sim == ["Sim3(traced, batch_shape=(), dtype=float64)"]
 
 
+def test_debug_print_inside_jit_and_vmap_shows_values(capfd):
+    r = SO3.from_rotvec(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2]]))
+    jax.jit(lambda x: jax.debug.print("jit {x}", x=x))(r)
+    jax.vmap(lambda x: jax.debug.print("vmap {x}", x=x))(r)
+    jax.effects_barrier()
+    out = capfd.readouterr().out
+    assert "jit SO3(wxyz=[[1.        , 0.        , 0.        , 0.        ]," in out
+    assert "batch_shape=(2,))" in out
+    assert "vmap SO3(wxyz=[1., 0., 0., 0.])" in out
+    assert "vmap SO3(wxyz=[0.70710678, 0.        , 0.        , 0.70710678])" in out
+
+
 # ---- == refuses; hash is the identity -----------------------------------------------------
 
 
@@ -382,17 +394,17 @@ def test_squared_geodesic_distance_gradient(dtype, where):
         return lie.squared_geodesic_distance(b @ SO3.exp(delta), b)
 
     b = SO3(wxyz=b64.wxyz.astype(dtype))
-    grad = jax.grad(f)(jnp.asarray(start, dtype), b)
+    grad = jax.jit(jax.grad(f))(jnp.asarray(start, dtype), b)
     assert grad.dtype == dtype and np.all(np.isfinite(grad))
     eps = 1e-6
-    fd = np.array(
-        [(f(start + eps * e, b64) - f(start - eps * e, b64)) / (2 * eps) for e in np.eye(3)]
-    )
+    points = np.concatenate([start + eps * np.eye(3), start - eps * np.eye(3)])
+    values = np.asarray(jax.jit(jax.vmap(f, (0, None)))(points, b64))
+    fd = (values[:3] - values[3:]) / (2 * eps)
     np.testing.assert_allclose(grad, fd, atol=1e-6 if dtype == np.float64 else 2e-3)
     # θ² = ‖δ‖² along the geodesic from b: the gradient is 2δ and the Hessian 2I at 0
     np.testing.assert_allclose(grad, 2 * start, atol=1e-6 if dtype == np.float64 else 2e-3)
     if where == "zero":
-        hess = jax.hessian(f)(jnp.zeros(3, dtype), b)
+        hess = jax.jit(jax.hessian(f))(jnp.zeros(3, dtype), b)
         np.testing.assert_allclose(hess, 2 * np.eye(3), atol=10 * TOL[dtype])
 
 
