@@ -56,7 +56,8 @@ def evaluate_in_chunks(fn: Callable, t, chunk_size: int = 1 << 16):
         raise ValueError(f"`chunk_size` must be a positive integer, got {chunk_size!r}")
     owner = getattr(fn, "__self__", None)
     if isinstance(owner, AbstractSpline) and owner.t_ref != 0.0 and lie.checks.is_concrete(t):
-        # Inside the loop the times are traced, and a spline takes traced times as offsets.
+        # Inside the loop the times are traced: subtract t_ref here, on the host in float64,
+        # and evaluate a copy of the spline whose reference time is zero.
         t = owner._offsets(np.asarray(t))
         fn = getattr(owner._for_compiled(), fn.__name__)
     t = jnp.asarray(t)
