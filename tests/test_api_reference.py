@@ -121,8 +121,19 @@ def test_every_exported_name_is_in_the_reference():
                 ):
                     ok = True
             if not ok:
-                missing.append(full)
-    assert not missing, f"exported names not in docs/api/*.md: {missing}"
+                missing.append(f"{full} (e.g. the row {_suggested_row(module_name, name, obj)})")
+    assert not missing, "exported names not in docs/api/*.md:\n" + "\n".join(missing)
+
+
+def _suggested_row(module_name: str, name: str, obj: object) -> str:
+    """A row of a package page's "Top-level names" table that would place the name."""
+    if inspect.ismodule(obj):
+        return f"| [`{module_name}.{name}`][{obj.__name__}] | module |"
+    for home in public_modules():
+        if name in _exported(home) and getattr(importlib.import_module(home), name) is obj:
+            if _renders_members(home):
+                return f"| [`{module_name}.{name}`][{home}.{name}] | [`{home}`][{home}] |"
+    return f"| [`{module_name}.{name}`][{module_name}.{name}] | below | and a `::: {module_name}.{name}`"
 
 
 def _documented_arguments(doc: str) -> list[str]:
