@@ -125,7 +125,7 @@ def test_evaluate_bad_options_are_one_line(files, argv, option, capsys):
         evaluate.main([str(files / "ref.txt"), str(files / "ref.txt"), *argv])
     assert exit_.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and f"argument {option}:" in err, err
+    assert len(err.splitlines()) == 1 and re.search(rf"argument (-\w/)?{option}:", err), err
     assert err.startswith("lietraj-evaluate: error:")
 
 
