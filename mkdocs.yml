@@ -7,6 +7,7 @@ docs_dir: docs
 site_dir: site
 validation:
   anchors: warn  # a link to a heading that does not exist fails the strict build
+  omitted_files: warn  # so does a page of docs/ missing from the nav
 theme:
   name: mkdocs
   navigation_depth: 3
