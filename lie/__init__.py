@@ -26,26 +26,33 @@ the public names only.
 Names shared with scipy and jaxlie. Where a peer's name means exactly what lietraj does,
 it is accepted as a documented alias; where the meaning would differ it is left out:
 
-- accepted, scipy ``Rotation``: ``from_rotvec``/``as_rotvec`` (= `SO3.exp`/`log`),
-  ``from_matrix``/``as_matrix``, ``from_euler``/``as_euler`` (scipy's sequences),
-  ``apply``, ``identity``, ``inv`` (= `inverse`), ``magnitude`` (the angle, (*batch,)),
-  ``SE3.inv``; scipy ``RigidTransform``: ``from_rotation``, ``from_translation``,
-  ``from_matrix``/``as_matrix``, ``apply``, ``inv``.
-- accepted, jaxlie: ``from_rotation_and_translation`` (= `SE3.from_rotation_translation`),
-  ``multiply`` (= ``@``), ``from_rpy_radians``/``as_rpy_radians`` (R = R_z(yaw) R_y(pitch)
-  R_x(roll)), ``from_x_radians``/``from_y_radians``/``from_z_radians``, ``SE3.from_translation``,
-  ``from_matrix``/``as_matrix``, ``exp``/``log``, ``inverse``, ``identity``, ``normalize``,
-  ``parameters()`` (the same layouts: ``wxyz`` and ``wxyz_xyz``), ``adjoint``, ``apply``.
-- refused, scipy: ``from_quat``/``as_quat`` (scalar last in scipy, scalar first here:
-  `SO3.from_xyzw`/`as_xyzw` say the order), ``random`` (another signature: use
-  `sample_uniform` with a key), ``mean`` (`smoothing`'s means, with their own options),
-  ``__mul__`` as composition (``@`` here), ``Rotation.__eq__``.
-- refused, jaxlie: ``rotation()``/``translation()`` as methods (they are fields here:
+- accepted, scipy ``Rotation``: ``from_rotvec``/``as_rotvec`` (= `SO3.exp`/`log`; with
+  ``degrees``), ``from_matrix``/``as_matrix``, ``from_euler``/``as_euler`` (scipy's
+  sequences), ``apply``, ``identity`` (``identity(n)`` too), ``inv`` (= `inverse`),
+  ``magnitude`` (the angle in radians, shape (*batch,)); ``RigidTransform``:
+  ``from_rotation``, ``from_translation``, ``from_matrix``/``as_matrix``, ``apply``,
+  ``inv``, ``identity``, and ``rotation``/``translation`` (attributes there and here).
+- accepted, jaxlie ``SO3``/``SE3``: ``from_rotation_and_translation``
+  (= `SE3.from_rotation_translation`), ``multiply`` (= ``@``),
+  ``from_rpy_radians``/``as_rpy_radians`` (R = R_z(yaw) R_y(pitch) R_x(roll); a named
+  tuple roll, pitch, yaw), ``from_x_radians``/``from_y_radians``/``from_z_radians``,
+  ``from_quaternion_xyzw``/``as_quaternion_xyzw`` (= `from_xyzw`/`as_xyzw`), ``jlog`` (the
+  inverse right Jacobian of the log), ``get_batch_axes`` (= `batch_shape`),
+  ``from_rotation``, ``from_translation``, ``from_matrix``/``as_matrix``, ``exp``/``log``,
+  ``inverse``, ``identity``, ``normalize``, ``adjoint``, ``apply``, ``parameters()`` (the
+  same layouts, ``wxyz`` and ``wxyz_xyz``), ``SO3.sample_uniform(key, batch_shape)``
+  (Haar, as jaxlie).
+- left out, scipy: ``from_quat``/``as_quat`` (scalar last in scipy, scalar first in the
+  storage here: `SO3.from_xyzw`/`as_xyzw` name the order), ``random`` (another signature:
+  `sample_uniform` takes a key), ``mean`` (the means of `smoothing`, with their own
+  options), ``*`` as composition (``@`` here), ``__eq__``/``approx_equal`` (see ``==``),
+  ``RigidTransform.from_components``/``from_exp_coords`` (other argument or coordinate
+  orders: `from_rotation_translation`; twists here are (v, ω)).
+- left out, jaxlie: ``rotation()``/``translation()`` as methods (fields here:
   ``T.rotation``, ``T.translation``), ``T @ points`` (``T.apply(points)``: ``@`` only
-  composes), ``from_quaternion_xyzw``/``as_quaternion_xyzw`` (spelled `from_xyzw`/`as_xyzw`),
-  jaxlie's ``manifold.rminus`` (the other order: `lie.rminus` is log(b⁻¹a)), ``jlog``
-  (`lie.se3_right_jacobian_inverse` of the log), ``sample_uniform`` (the same name, the
-  arguments in another order: ``SO3.sample_uniform(key, batch_shape)``).
+  composes), ``manifold.rminus`` (the other order: `lie.rminus` is log(b⁻¹a)), ``wxyz_xyz``
+  as a field (``T.parameters()``), ``SE3.sample_uniform``'s translations (uniform in
+  [−1, 1]³ there, normal with ``translation_scale`` here).
 - ``==`` and ``!=`` refuse (`TypeError`): q and −q are one rotation, so comparing leaves is
   misleading; use `lie.testing.assert_close` or `lie.geodesic_distance`.
 """

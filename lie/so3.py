@@ -68,9 +68,9 @@ class SO3(Group):
     ``SO3(wxyz=q)`` wraps the array as it is, without normalising or checking it; with
     validation on (`lie.checks`), the first method that uses it reports a non-unit
     quaternion. scipy's and jaxlie's names with the same meaning are accepted:
-    `from_rpy_radians`, `from_x_radians` (y, z), `as_rpy_radians`, `magnitude`, `inv`,
-    `multiply`, `jlog`, `get_batch_axes` (the list, and the names left out, is in the
-    `lie` module's docstring).
+    `from_rpy_radians`, `from_x_radians` (y, z), `as_rpy_radians`, `from_quaternion_xyzw`,
+    `as_quaternion_xyzw`, `magnitude`, `inv`, `multiply`, `jlog`, `get_batch_axes` (the
+    list, and the names left out, is in the `lie` module's docstring).
 
     ``repr`` shows the quaternions (abbreviated for large batches); ``R == R2`` raises a
     `TypeError` (q and −q are one rotation: use `lie.testing.assert_close` or
@@ -314,6 +314,11 @@ class SO3(Group):
         return cls._from_parameters(quat.normalize(jnp.roll(q, 1, axis=-1)))
 
     @classmethod
+    def from_quaternion_xyzw(cls, xyzw: Any) -> SO3:
+        """jaxlie's name for `from_xyzw` (quaternions scalar last, shape (*batch, 4))."""
+        return cls.from_xyzw(xyzw)
+
+    @classmethod
     def sample_uniform(
         cls, key: Array, batch_shape: tuple[int, ...] = (), dtype: Any = None
     ) -> SO3:
@@ -414,6 +419,10 @@ class SO3(Group):
     def as_xyzw(self) -> Float[Array, "*batch 4"]:
         """The quaternions in scalar-last order (scipy's), shape (*batch, 4)."""
         return jnp.roll(self.wxyz, -1, axis=-1)
+
+    def as_quaternion_xyzw(self) -> Float[Array, "*batch 4"]:
+        """jaxlie's name for `as_xyzw`: the quaternions scalar last, shape (*batch, 4)."""
+        return self.as_xyzw()
 
     def as_rotvec(self, degrees: bool = False) -> Float[Array, "*batch 3"]:
         """Rotation vectors (scipy's name for `log`), shape (*batch, 3), angle in [0, π]

@@ -230,6 +230,8 @@ def _jaxlie_refs(roll, pitch, yaw, q, q_other, t):
             "axes": [getattr(jaxlie.SO3, f"from_{a}_radians")(f64(yaw)).as_matrix() for a in "xyz"],
             "multiply": r.multiply(other).as_matrix(),
             "batch_axes": r.get_batch_axes(),
+            "xyzw": r.as_quaternion_xyzw(),
+            "from_xyzw": jaxlie.SO3.from_quaternion_xyzw(r.as_quaternion_xyzw()).as_matrix(),
             "jlog": r.jlog(),
             "se3_params": pose.parameters(),
             "se3_jlog": pose.jlog(),
@@ -270,6 +272,10 @@ def test_jaxlie_names(dtype):
     np.testing.assert_allclose(r.multiply(other).as_matrix(), ref["multiply"], atol=10 * tol)
     np.testing.assert_allclose(r.multiply(other).wxyz, (r @ other).wxyz, atol=tol)
     assert r.get_batch_axes() == tuple(ref["batch_axes"]) == (6,)
+    np.testing.assert_allclose(r.as_quaternion_xyzw(), ref["xyzw"], atol=tol)
+    back = SO3.from_quaternion_xyzw(ref["xyzw"].astype(dtype))
+    assert back.dtype == dtype
+    np.testing.assert_allclose(back.as_matrix(), ref["from_xyzw"], atol=10 * tol)
     # jlog away from π (jaxlie's is singular there)
     generic = [0, 1, 4, 5]
     np.testing.assert_allclose(r[generic].jlog(), ref["jlog"][generic], atol=1e3 * tol)
