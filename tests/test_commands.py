@@ -194,6 +194,15 @@ def test_smooth_tum_round_trips_its_time_column_and_denoises(files, tmp_path, ca
     same = load_tum(again)
     np.testing.assert_allclose(same.poses.translation, traj.poses.translation, atol=2e-9)
     np.testing.assert_allclose(same.poses.rotation.wxyz, traj.poses.rotation.wxyz, atol=2e-9)
+    # Rows out of order: the loader sorts them, so the output is written from the exact
+    # stamps (in time order) instead of the file's texts, and reads back to the same stamps.
+    body = src.read_text().splitlines()
+    body[1], body[2] = body[2], body[1]
+    shuffled = tmp_path / "shuffled.txt"
+    shuffled.write_text("\n".join(body) + "\n")
+    assert smooth_cmd.main([str(shuffled), "--sigma", "0"]) == 0
+    back = load_tum(tmp_path / "shuffled_smoothed.txt")
+    np.testing.assert_array_equal(back.stamps_ns, load_tum(src).stamps_ns)
 
 
 def test_smooth_euroc_and_kitti_keep_their_format(files, tmp_path, capsys):
