@@ -13,18 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLOURS", "break_at_gaps", "pyplot", "rolling_median", "save_figure"]
-
-#: One colour per meaning in every panel of the commands' and examples' figures.
-COLOURS = {
-    "reference": "black",
-    "input": "0.6",  # the raw (noisy) estimate
-    "estimate": "tab:red",  # an aligned estimate under evaluation
-    "smoothed": "tab:blue",  # the Gaussian-window result
-    "spline": "tab:orange",  # the fitted B-spline
-    "rotation": "tab:green",
-    "translation": "tab:purple",
-}
+__all__ = ["break_at_gaps", "pyplot", "rolling_median", "save_figure"]
 
 
 def pyplot() -> Any:
