@@ -143,6 +143,14 @@ def test_refused_input_is_one_line_with_status_2(files, capsys):
     assert len(err.splitlines()) == 1 and "--ape-relations:" in err, err
 
 
+def test_a_figure_without_matplotlib_is_one_line(files, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # as if it were not installed
+    argv = [str(files / "ref.txt"), str(files / "shifted.txt"), "--plot", str(files / "x.png")]
+    assert evaluate.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "pip install 'lietraj[examples]'" in err, err
+
+
 def test_module_runs_as_a_program():
     run = subprocess.run(
         [sys.executable, "-m", "lie.commands.evaluate", "--help"],

@@ -70,7 +70,8 @@ def run(
 ) -> int:
     """Runs ``main(argv)`` as a command: a `ValueError` or `OSError` (a missing or
     unreadable file, input the library refuses such as degenerate positions for an
-    alignment) ends in one line on stderr and exit status 2 instead of a traceback.
+    alignment) or a missing optional package (matplotlib for a figure) ends in one line
+    on stderr and exit status 2 instead of a traceback.
 
     Arguments:
         main: the command's work, called with `argv`.
@@ -83,7 +84,7 @@ def run(
     """
     try:
         main(argv)
-    except (ValueError, OSError) as err:
+    except (ValueError, OSError, ModuleNotFoundError) as err:
         name = prog or os.path.basename(sys.argv[0]) or "lietraj"
         text = " ".join(str(err).split())
         print(f"{name}: error: {text}", file=sys.stderr)
