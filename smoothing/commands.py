@@ -12,7 +12,8 @@ such as hand tremor is kept as signal) or takes --sigma, smooths the poses
 (`smoothing.smooth(poses, times=, sigma=)`: windows in seconds that do not cross a gap
 longer than --max-gap), and saves them in the input's format with the input's timestamps
 exactly: a TUM or EuRoC file keeps its time column's text character for character, a
-KITTI file its row order (its times file, if given, is written beside the output).
+KITTI file its row order (its times file, if given, is written beside the output). A EuRoC
+output has the eight pose columns (the input's velocity and bias columns are not written).
 Without a times file KITTI rows are 1 s apart (frame indices), so σ is then in frames.
 """
 
