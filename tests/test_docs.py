@@ -263,6 +263,50 @@ def _help(program: tuple[str, ...]) -> str:
     return run.stdout
 
 
+# Prints each script's --help in one process (one import of jax for all of them).
+HELP_DRIVER = """
+import contextlib, io, os, runpy, sys
+for script in sys.argv[1:]:
+    sys.argv = [script, "--help"]
+    sys.path.insert(0, os.path.dirname(os.path.abspath(script)))
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        try:
+            runpy.run_path(script, run_name="__main__")
+        except SystemExit:
+            pass
+    print(f"<<<{script}>>>" + out.getvalue())
+"""
+
+
+@cache
+def _script_helps() -> dict[str, str]:
+    """The --help text of every example script a bash block passes options to."""
+    scripts = sorted(
+        {
+            words[1]
+            for _, block in _bash_blocks()
+            for words in _commands(block.text)
+            if words[0] in ("python", "python3")
+            and len(words) > 2
+            and not words[1].startswith("-")
+            and (ROOT / words[1]).is_file()
+            and any(w.startswith("--") for w in words[2:])
+        }
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", HELP_DRIVER, *scripts],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert run.returncode == 0, f"--help of {scripts} failed:\n{run.stderr}"
+    parts = re.split(r"<<<(.+?)>>>", run.stdout)[1:]
+    return dict(zip(parts[0::2], parts[1::2], strict=True))
+
+
 def _entry_point(spec: str) -> tuple[str, ...]:
     module, _, func = spec.partition(":")
     call = f"import sys; sys.argv[0] = {module!r}; from {module} import {func} as f; sys.exit(f())"
@@ -292,16 +336,17 @@ def _check_command(words: list[str]) -> list[str]:
     scripts = _installed_commands()
     if program not in COMMANDS and program not in scripts:
         return [f"unknown program {program!r} (tests/test_docs.py COMMANDS)"]
-    problems = []
+    problems: list[str] = []
     options = [a.split("=", 1)[0] for a in args if a.startswith("--")]
     target: tuple[str, ...] | None = None
     if program in ("python", "python3") and args and not args[0].startswith("-"):
         script = ROOT / args[0]
         if not script.is_file():
             return [f"{args[0]} does not exist"]
-        target = (sys.executable, args[0])
         options = [a.split("=", 1)[0] for a in args[1:] if a.startswith("--")]
-    elif program in scripts:
+        helps = _script_helps() if options else {}
+        return _unknown_options(args[0], options, helps.get(args[0], ""))
+    if program in scripts:
         target = (
             (shutil.which(program),) if shutil.which(program) else _entry_point(scripts[program])
         )
@@ -315,13 +360,16 @@ def _check_command(words: list[str]) -> list[str]:
                     if e not in extras
                 ]
     if target is not None and options:
-        text = _help(target)
-        problems += [
-            f"{' '.join(words[:2])}: {o} is not in its --help"
-            for o in options
-            if not re.search(rf"(?<![\w-]){re.escape(o)}(?![\w-])", text)
-        ]
+        problems += _unknown_options(program, options, _help(target))
     return problems
+
+
+def _unknown_options(program: str, options: list[str], help_text: str) -> list[str]:
+    return [
+        f"{program}: {o} is not in its --help"
+        for o in options
+        if not re.search(rf"(?<![\w-]){re.escape(o)}(?![\w-])", help_text)
+    ]
 
 
 def _bash_blocks() -> list[tuple[str, Block]]:
