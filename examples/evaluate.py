@@ -1,8 +1,8 @@
 """Evaluate a trajectory estimate against a reference: APE and RPE tables and evo-style figures.
 
-    python examples/evaluate.py                                  # a seeded noisy copy of the embedded data
+    python examples/evaluate.py --align se3                      # a seeded noisy copy of the embedded data
     python examples/evaluate.py --ref groundtruth.txt --est orb_slam.txt \\
-        --rpe-delta 1 --rpe-unit m                               # an estimate: APE, RPE per metre
+        --align se3 --rpe-delta 1 --rpe-unit m                   # an estimate: APE, RPE per metre
     python examples/evaluate.py --ref gt.csv --est vio.txt --align 4dof --offset auto
 
 The installed command ``lietraj-evaluate REF EST [options]`` does the same on two files
@@ -19,6 +19,10 @@ the errors.
 Without --est, the estimate is the reference every third row (about 33 Hz), with seeded
 noise (--noise-cm per axis, --noise-deg per axis), in another frame, and with its clock
 --shift seconds off: what a camera-rate SLAM estimate of that scene could look like.
+
+Unlike ``lietraj-evaluate`` and evo, which align nothing unless asked, this example's
+default is ``--align se3`` (its embedded estimate lies in another frame); ``--align none``
+gives their default. Pass ``--align`` explicitly and both give the same numbers.
 """
 
 from __future__ import annotations
@@ -68,6 +72,10 @@ def parse_args(argv=None):
     p.add_argument("--ref", default=str(EMBEDDED), help="reference trajectory (TUM/EuRoC/KITTI)")
     p.add_argument("--est", default=None, help="estimate (default: a noisy copy of --ref)")
     command.add_evaluation_options(p)
+    # The demo's estimate is in another frame: this example aligns by default (the
+    # installed command, as evo, does not); --align none gives the command's default.
+    p.set_defaults(align="se3")
+    p.epilog = __doc__.split("\n\n")[-1]
     p.add_argument(
         "--noise-cm", type=non_negative_float, default=1.0, help="synthetic estimate only"
     )

@@ -4,8 +4,8 @@ The definitions are evo's (M. Grupp, *evo: Python package for the evaluation of 
 and SLAM*), which follow Sturm et al., "A Benchmark for the Evaluation of RGB-D SLAM
 Systems" (IROS 2012):
 
-- **APE** of matched poses P_k (estimate, after alignment) and Q_k (reference):
-  E_k = P_k⁻¹ Q_k.
+- **APE** of matched poses P_k (estimate, after the alignment asked for with ``align=``;
+  by default none, as evo) and Q_k (reference): E_k = P_k⁻¹ Q_k.
 - **RPE** over a pair (i, j) of matched poses: E_ij = (Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j), the
   error of the estimated motion from i to j. Pairs are `delta` apart in frames, metres of
   path, seconds, or degrees of accumulated rotation; by default consecutive pairs (each
@@ -176,7 +176,7 @@ class MetricResult:
         reference: the matched reference poses, `SE3` (M,) (in the default float dtype;
             the errors were computed in float64).
         estimate: the matched estimate poses after alignment, `SE3` (M,).
-        alignment: the `Sim3` applied to the estimate.
+        alignment: the `Sim3` applied to the estimate (the identity without alignment).
         offset: the time offset added to the estimate's times before matching, seconds.
         delta, delta_unit: the RPE pair distance (None for APE).
     """
@@ -311,10 +311,12 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
     """The matched, aligned poses (`_Matched`)."""
     _check_traced(reference, "reference", where)
     _check_traced(estimate, "estimate", where)
+    if align_with is None:  # the default, as evo: no alignment
+        align_with = "none"
     if not isinstance(align_with, Sim3) and not (
         isinstance(align_with, str) and align_with in ALIGNMENTS
     ):
-        raise ValueError(f"`align` must be one of {ALIGNMENTS} or a Sim3, got {align_with!r}")
+        raise ValueError(f"`align` must be None, one of {ALIGNMENTS} or a Sim3, got {align_with!r}")
     if isinstance(reference, Trajectory) and isinstance(estimate, Trajectory):
         for name, traj in (("reference", reference), ("estimate", estimate)):
             if len(traj) == 0:
@@ -409,7 +411,7 @@ def ape(
     estimate: Any,
     *,
     relation: str = "translation",
-    align: Any = "se3",
+    align: Any = None,
     n_align: int | None = None,
     gravity: Any = (0.0, 0.0, 1.0),
     max_dt: float = DEFAULT_MAX_DT,
@@ -423,9 +425,10 @@ def ape(
             shape (N,) already matched pose by pose.
         relation: one of `RELATIONS` except ``"point_distance_error_ratio"``: default
             ``"translation"`` (m); ``"rotation_angle"`` (deg), ``"full"``, evo's names…
-        align: ``"se3"`` (default: Umeyama on all matched poses, as evo's ``--align``),
-            ``"sim3"``, ``"origin"``, ``"4dof"``, ``"none"``, or a `Sim3` to apply (see
-            `lie.align.align`).
+        align: None (default) or ``"none"``: no alignment, as evo's ``APE`` and
+            ``evo_ape`` without ``--align``; ``"se3"``: Umeyama on the matched poses (evo's
+            ``--align``); ``"sim3"`` (evo's ``--align --correct_scale``), ``"origin"``
+            (``--align_origin``), ``"4dof"``, or a `Sim3` to apply (see `lie.align.align`).
         n_align: fit the alignment to the first n matched poses only (evo's
             ``n_to_align``); None: all.
         gravity: the gravity axis for ``align="4dof"``.
@@ -471,7 +474,7 @@ def rpe(
     pair_selection: str = "evo",
     pairs_from: str = "estimate",
     rel_tol: float = 0.1,
-    align: Any = "se3",
+    align: Any = None,
     n_align: int | None = None,
     gravity: Any = (0.0, 0.0, 1.0),
     max_dt: float = DEFAULT_MAX_DT,
@@ -501,8 +504,9 @@ def rpe(
         pair_selection: one of `PAIR_SELECTIONS` (all-pairs angle modes; see above).
         pairs_from: ``"estimate"`` or ``"reference"``: whose poses choose the pairs.
         rel_tol: the all-pairs tolerance, relative to delta (evo's ``rel_delta_tol``).
-        align, n_align, gravity, max_dt, offset: as in `ape` (a rigid alignment does not
-            change the RPE; a Sim(3) one corrects the estimate's scale).
+        align, n_align, gravity, max_dt, offset: as in `ape` (default: no alignment, as
+            evo's ``RPE``; a rigid alignment does not change the RPE, a Sim(3) one corrects
+            the estimate's scale).
 
     Returns:
         A `MetricResult` with one error per pair (``"point_distance_error_ratio"`` leaves

@@ -86,12 +86,14 @@ class TimeOffset:
 
 def _search_alignment(align: Any, with_scale: Any, n_align: Any, gravity: Any):
     """(method, n or None, unit gravity or None) of the search, validated."""
-    if isinstance(align, Sim3):
+    if isinstance(align, Sim3) or align is None:
         method = "none"
     elif isinstance(align, str) and align in _fits.ALIGNMENTS:
         method = align
     else:
-        raise ValueError(f"`align` must be one of {_fits.ALIGNMENTS} or a Sim3, got {align!r}")
+        raise ValueError(
+            f"`align` must be None, one of {_fits.ALIGNMENTS} or a Sim3, got {align!r}"
+        )
     if not isinstance(with_scale, bool):
         raise ValueError(f"`with_scale` must be True or False, got {with_scale!r}")
     if with_scale:
@@ -190,9 +192,10 @@ def estimate_offset(
         window: search offsets in [−window, window] seconds; the answer is always inside.
         step: the coarse grid step, at most `window` (default window/50).
         criterion: ``"ape"`` or ``"matches"``.
-        align: the alignment fitted at each offset (``"ape"`` criterion): ``"se3"``,
-            ``"sim3"``, ``"origin"``, ``"4dof"``, ``"none"``, or a `Sim3` applied to the
-            estimate (see `lie.align.align`).
+        align: the alignment fitted at each offset (``"ape"`` criterion): ``"se3"``
+            (default: the search compares the estimate's shape, whatever its frame),
+            ``"sim3"``, ``"origin"``, ``"4dof"``, ``"none"`` (or None, `lie.metrics.ape`'s
+            default), or a `Sim3` applied to the estimate (see `lie.align.align`).
         n_align: fit the alignment to the first n matched poses at each offset.
         gravity: the gravity axis for ``"4dof"``, shape (3,).
         with_scale: the same as ``align="sim3"`` (kept for existing callers).

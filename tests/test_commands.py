@@ -88,6 +88,42 @@ def test_evaluate_numbers_json_csv_and_figure(files, capsys):
     assert float(rows[0]["rmse"]) == direct.stats.rmse
 
 
+def test_evaluate_aligns_only_when_asked_as_evo(files, capsys):
+    ref, est = str(files / "ref.txt"), str(files / "noisy.txt")
+    r, e = load_tum(ref), load_tum(est)
+
+    def rmse(*options):
+        ev = evaluate._work([ref, est, "--no-cache", *options], out=lambda text: None)
+        return ev.ape["translation"].stats.rmse, ev
+
+    # No --align: the estimate as given, as evo_ape without -a.
+    plain, ev = rmse()
+    assert plain == ape(r, e, align="none").stats.rmse and ev.options["align"] == "none"
+    assert float(ev.ape["translation"].alignment.scale) == 1.0
+    # -a alone is se3; -as, -a -s, -sa and --align sim3 are evo's --align --correct_scale.
+    assert rmse("-a")[0] == rmse("--align", "se3")[0] == ape(r, e, align="se3").stats.rmse
+    sim = ape(r, e, align="sim3").stats.rmse
+    for options in (["-as"], ["-a", "-s"], ["-sa"], ["--align", "--correct-scale"]):
+        assert rmse(*options)[0] == sim, options
+    assert rmse("--align", "sim3")[0] == sim
+    # -s alone is evo's scale-only correction: positions times the Sim(3) fit's scale,
+    # nothing rotated or moved (numpy on the positions).
+    scaled, ev = rmse("-s")
+    s = float(ape(r, e, align="sim3").alignment.scale)
+    p_ref = np.asarray(r.poses.translation, np.float64)
+    p_est = np.asarray(e.poses.translation, np.float64)
+    want = np.sqrt(np.mean(np.sum((s * p_est - p_ref) ** 2, axis=-1)))
+    assert s != 1.0 and scaled == pytest.approx(want, rel=1e-12)
+    assert float(ev.ape["translation"].alignment.scale) == s
+    evaluate._work([ref, est, "--no-cache", "-s"])
+    assert "alignment scale only" in capsys.readouterr().out
+    # A scale correction with another alignment is refused in one line.
+    with pytest.raises(SystemExit) as exit_:
+        evaluate.main([ref, est, "-s", "--align", "origin"])
+    assert exit_.value.code == 2
+    assert "argument -s/--correct-scale:" in capsys.readouterr().err
+
+
 def test_evaluate_help_shows_defaults_and_the_evo_equivalent(capsys):
     with pytest.raises(SystemExit) as exit_:
         evaluate.main(["--help"])
@@ -101,7 +137,7 @@ def test_evaluate_help_shows_defaults_and_the_evo_equivalent(capsys):
     for shown in (
         f"(default: {pairs})",
         f"association tolerance [s] (default: {max_dt})",
-        "(default: se3)",
+        "(default: none)",
         "(default: frames)",
         "(default: cm)",
         "evo_ape tum ref.txt est.txt --align --plot",
@@ -160,7 +196,7 @@ def test_module_runs_as_a_program():
         timeout=120,
     )
     assert run.returncode == 0, run.stderr
-    assert run.stdout.startswith("usage: lietraj-evaluate") and "(default: se3)" in run.stdout
+    assert run.stdout.startswith("usage: lietraj-evaluate") and "(default: none)" in run.stdout
 
 
 # ---------------------------------------------------------------------------------------

@@ -303,6 +303,31 @@ def test_rpe_invariances_and_references(data):
     np.testing.assert_array_equal(by_ref.pairs, pairs_loop(c, 0.5, False, 0.1))
 
 
+def test_default_is_no_alignment_as_evo(data):
+    ref, est = data
+    # evo's APE/RPE align nothing unless asked: the default, None and "none" are the same.
+    default, none, none_str = ape(ref, est), ape(ref, est, align=None), ape(ref, est, align="none")
+    np.testing.assert_array_equal(default.errors, none.errors)
+    np.testing.assert_array_equal(default.errors, none_str.errors)
+    np.testing.assert_allclose(default.alignment.as_matrix(), np.eye(4), atol=0)
+    # The errors are those of the estimate as given (numpy on the 4×4 matrices, no fit).
+    m_ref, m_est = mats(ref.poses), mats(est.poses)
+    want = relation_values(np.linalg.inv(m_est) @ m_ref, "translation")
+    np.testing.assert_allclose(default.errors, want, rtol=1e-9)
+    # The estimate lies in another frame and scale: aligning changes everything.
+    assert ape(ref, est, align="sim3").stats.rmse < 0.01 * default.stats.rmse
+    # The RPE too: no alignment by default, so a scaled estimate's RPE keeps its scale.
+    r_def, r_sim = rpe(ref, est, 10, "frames"), rpe(ref, est, 10, "frames", align="sim3")
+    np.testing.assert_array_equal(r_def.errors, rpe(ref, est, 10, "frames", align=None).errors)
+    i, j = r_def.pairs.T
+    e = np.linalg.inv(np.linalg.inv(m_ref[i]) @ m_ref[j]) @ (np.linalg.inv(m_est[i]) @ m_est[j])
+    np.testing.assert_allclose(r_def.errors, relation_values(e, "translation"), rtol=1e-9)
+    assert r_def.stats.rmse > 1.2 * r_sim.stats.rmse  # scale 1.3 left in
+    # An offset search with the default fits nothing either (the errors' own alignment).
+    assert ape(ref, est, align="sim3", offset="auto").alignment.scale != 1.0
+    assert ape(ref[:600], ref[:600], offset="auto").offset == pytest.approx(0.0, abs=1e-6)
+
+
 pair_inputs = st.tuples(
     st.lists(st.floats(0.0, 2.0), min_size=2, max_size=60),
     st.floats(0.05, 5.0),
@@ -327,7 +352,7 @@ def test_metrics_bad_input(data):
     ref, est = data
     for kwargs, msg in [
         (dict(relation="angle"), "`relation` must be one of"),
-        (dict(align="sim2"), "`align` must be one of"),
+        (dict(align="sim2"), "`align` must be None, one of"),
         (dict(offset="later"), "seconds or 'auto'"),
     ]:
         with pytest.raises(ValueError, match=msg):
@@ -361,7 +386,7 @@ def test_metrics_bad_input(data):
     with pytest.raises(TypeError, match="traced"):
         jax.jit(lambda p: ape(p, p).stats.rmse)(ref.poses[:10])
     with pytest.raises(ValueError, match="at least 3"):
-        ape(ref.poses[:2], est.poses[:2])
+        ape(ref.poses[:2], est.poses[:2], align="se3")
     assert isinstance(ape(ref.poses[:2], est.poses[:2], align="origin").alignment, Sim3)
 
 
@@ -375,7 +400,7 @@ def test_orb_slam_estimate():
     # evo's association tolerance (10 ms, the default) matches 2174 poses; these figures
     # are at 20 ms.
     assert ape(gt, orb).errors.size == 2174
-    se3 = ape(gt, orb, max_dt=0.02)
+    se3 = ape(gt, orb, max_dt=0.02, align="se3")
     # The data README: SE(3)-aligned ATE RMSE 0.81 cm (max 2.4 cm), Sim(3) scale 0.997,
     # median rotation error 0.95°, about 2225 of 2893 poses matched within 20 ms.
     assert se3.stats.rmse == pytest.approx(0.0081, abs=2e-4)
@@ -383,7 +408,7 @@ def test_orb_slam_estimate():
     assert 2200 <= se3.errors.size <= 2230
     sim = ape(gt, orb, max_dt=0.02, align="sim3")
     assert float(sim.alignment.scale) == pytest.approx(0.997, abs=1e-3)
-    rot = ape(gt, orb, max_dt=0.02, relation="rotation_angle")
+    rot = ape(gt, orb, max_dt=0.02, align="se3", relation="rotation_angle")
     assert rot.stats.median == pytest.approx(0.95, abs=0.02)
     q_m, p_m = mats(se3.reference), mats(se3.estimate)
     np.testing.assert_allclose(
@@ -392,13 +417,14 @@ def test_orb_slam_estimate():
     # evo 1.38.1 (evo_ape/evo_rpe -a) given the same 2223 matched pairs prints these.
     assert se3.stats.rmse == pytest.approx(0.008144, abs=1e-6) and se3.errors.size == 2223
     assert sim.stats.rmse == pytest.approx(0.006186, abs=1e-6)
-    assert ape(gt, orb, max_dt=0.02, relation="full").stats.rmse == pytest.approx(
+    assert ape(gt, orb, max_dt=0.02, align="se3", relation="full").stats.rmse == pytest.approx(
         0.025830, abs=1e-6
     )
     assert rot.stats.rmse == pytest.approx(0.993123, abs=1e-6)
     assert ape(gt, orb, max_dt=0.02, align="origin").stats.rmse == pytest.approx(0.042337, abs=1e-6)
     first = ape(gt, orb, max_dt=0.02, align="sim3", n_align=300)  # evo --n_to_align 300
     assert first.stats.rmse == pytest.approx(0.015994, abs=1e-6)
+    # The RPE without alignment (the default): a rigid alignment does not change it.
     for args, kwargs, n, rmse in [
         ((1, "frames"), {}, 2222, 0.003582),
         ((10, "frames"), dict(all_pairs=True), 2213, 0.005868),

@@ -107,8 +107,10 @@ def test_never_outside_the_window(reference):
 
 def test_bad_search_options(reference):
     est = _estimate(reference, 0.0, [0.1, -0.3, 1.2], scale=1.0)
-    with pytest.raises(ValueError, match="`align` must be one of"):
+    with pytest.raises(ValueError, match="`align` must be None, one of"):
         estimate_offset(reference, est, align="se2")
+    # None is `ape`'s default (no alignment), the same as "none".
+    assert estimate_offset(reference, est, align=None).alignment == "none"
     with pytest.raises(ValueError, match="`with_scale=True`"):
         estimate_offset(reference, est, align="4dof", with_scale=True)
     with pytest.raises(ValueError, match="`n_align`"):

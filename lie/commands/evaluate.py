@@ -1,26 +1,28 @@
 """lietraj-evaluate: APE and RPE of a trajectory estimate against a reference.
 
-    lietraj-evaluate groundtruth.txt estimate.txt           # SE(3)-aligned APE and RPE
+    lietraj-evaluate groundtruth.txt estimate.txt    # APE and RPE, no alignment (as evo)
     lietraj-evaluate ref.txt est.txt --align --plot  # = evo_ape tum ref.txt est.txt --align --plot
     lietraj-evaluate gt.csv vio.txt --align 4dof --offset auto --rpe-delta 1 --rpe-unit m
-    lietraj-evaluate gt.txt mono.txt --align sim3 --results results.json --plot figure.png
+    lietraj-evaluate gt.txt mono.txt -as --results results.json --plot figure.png  # Sim(3)
 
 Reads TUM, EuRoC (.csv) or KITTI (12 numbers per line) files, matches the estimate's
 timestamps to the reference's (within --max-dt seconds, after --offset seconds, or an
-offset searched with the --align fit for --offset auto), aligns the estimate (se3, sim3,
-origin, 4dof or none, on the first --n-align matched poses if given), prints the APE and
+offset searched with the --align fit for --offset auto), aligns the estimate if asked
+(none by default, as evo; se3, sim3, origin or 4dof, on the first --n-align matched poses
+if given), prints the APE and
 RPE statistics as markdown tables (evo's definitions: `lie.metrics.ape` / `rpe`; lengths
 in --length-unit, angles in degrees), and optionally writes a figure (--plot) and the
 numbers as JSON or CSV (--results, by the file's extension; metres and degrees).
 
 For evo users: ``evo_ape tum ref.txt est.txt --align --plot`` is
 ``lietraj-evaluate ref.txt est.txt --align --plot`` (both print APE; this command also
-prints the RPE, as ``evo_rpe`` would with ``--delta 1 --delta_unit f``); ``-a``/``--align``
-alone is evo's ``-a``/``--align``, ``--align sim3`` is ``--align --correct_scale``,
-``--align origin`` is ``--align_origin``, ``-p``/``--plot PATH`` is ``--save_plot PATH``,
-``--n-align`` is ``--n_to_align``, ``--max-dt`` is ``--t_max_diff``, ``--offset`` is
-``--t_offset``, ``--length-unit m`` is ``--change_unit m``.
-Unlike evo, the alignment defaults to se3 (``--align none`` gives evo's default).
+prints the RPE, as ``evo_rpe`` would with ``--delta 1 --delta_unit f``). As in evo, nothing
+is aligned unless asked: ``-a``/``--align`` alone is evo's ``-a``/``--align`` (se3),
+``-as`` or ``-a -s`` (``--align sim3``) is ``--align --correct_scale``, ``-s`` alone
+corrects the scale only (evo's ``-s``), ``--align origin`` is ``--align_origin``,
+``-p``/``--plot PATH`` is ``--save_plot PATH``, ``--n-align`` is ``--n_to_align``,
+``--max-dt`` is ``--t_max_diff``, ``--offset`` is ``--t_offset``, ``--length-unit m`` is
+``--change_unit m``.
 """
 
 from __future__ import annotations
@@ -37,11 +39,13 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .. import metrics
-from ..align import ALIGNMENTS, estimate_offset
+from ..align import ALIGNMENTS, Sim3, estimate_offset
 from ..io import Trajectory
+from ..so3 import SO3
 from .arguments import (
     FORMATS,
     LENGTH_UNITS,
@@ -83,10 +87,24 @@ def _default(name: str, fallback: Any) -> Any:
     return fallback if p is None or p.default is inspect.Parameter.empty else p.default
 
 
+class _AlignAction(argparse.Action):
+    """``-a``/``--align [METHOD]``: alone se3 (evo's ``-a``); evo's ``-as`` is ``-a -s``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        value = self.const if values is None else values
+        if value == "s" and option_string == "-a":  # evo's -as: -a with -s
+            value, namespace.correct_scale = self.const, True
+        if value not in ALIGNMENTS:
+            choices = ", ".join(map(repr, ALIGNMENTS))
+            raise argparse.ArgumentError(self, f"invalid choice: {value!r} (choose from {choices})")
+        setattr(namespace, self.dest, value)
+
+
 def add_evaluation_options(p: argparse.ArgumentParser) -> None:
     """Adds the evaluation options (formats, association, offset, alignment, RPE pairs,
     relations, length unit) to a parser: what ``lietraj-evaluate`` and
-    examples/evaluate.py share. Defaults are `lie.metrics.ape`'s where it has one."""
+    examples/evaluate.py share. Defaults are `lie.metrics.ape`'s where it has one (no
+    alignment, as evo; a parser may `set_defaults(align=...)` after this call)."""
     p.add_argument("--format", choices=FORMATS, default="auto", help="both files' format")
     p.add_argument("--ref-times", default=None, help="times file of a KITTI reference")
     p.add_argument("--est-times", default=None, help="times file of a KITTI estimate")
@@ -95,9 +113,16 @@ def add_evaluation_options(p: argparse.ArgumentParser) -> None:
         "--align",
         nargs="?",
         const="se3",
-        choices=ALIGNMENTS,
-        default=_default("align", "se3"),
-        help="alignment of the estimate (alone: se3, as evo's --align)",
+        action=_AlignAction,
+        metavar="{" + ",".join(ALIGNMENTS) + "}",
+        default=_default("align", None) or "none",
+        help="alignment of the estimate (alone: se3, as evo's -a/--align; none: as given)",
+    )
+    p.add_argument(
+        "-s",
+        "--correct-scale",
+        action="store_true",
+        help="with -a (se3): a Sim(3) alignment (evo's -as); without: the scale only (evo's -s)",
     )
     p.add_argument("--n-align", type=positive_int, default=None, help="align on the first n poses")
     p.add_argument(
@@ -157,6 +182,14 @@ def check_options(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """The checks that span options (one-line parser errors naming the option)."""
     if not any(args.gravity):
         p.error(f"argument --gravity: must be a non-zero vector, got {args.gravity}")
+    if getattr(args, "correct_scale", False):
+        if args.align == "se3":
+            args.align = "sim3"  # evo's --align --correct_scale
+        elif args.align not in ("sim3", "none"):
+            p.error(
+                f"argument -s/--correct-scale: a scale correction goes with se3/sim3 or no "
+                f"alignment, not --align {args.align}"
+            )
     if args.rpe_unit == "frames" and not float(args.rpe_delta).is_integer():
         p.error(
             f"argument --rpe-delta: must be an integer with --rpe-unit frames, "
@@ -217,7 +250,9 @@ def evaluate(reference: Trajectory, estimate: Trajectory, args: argparse.Namespa
             poses, degenerate alignment, an offset at the edge of the search window:
             the message names --offset-window).
     """
-    align = dict(align=args.align, n_align=args.n_align, gravity=tuple(args.gravity))
+    scale_only = args.align == "none" and getattr(args, "correct_scale", False)
+    method = "sim3" if scale_only else args.align
+    align = dict(align=method, n_align=args.n_align, gravity=tuple(args.gravity))
     fit = None
     if args.offset == "auto":
         try:
@@ -231,6 +266,9 @@ def evaluate(reference: Trajectory, estimate: Trajectory, args: argparse.Namespa
     else:
         offset = float(args.offset)
     common = dict(max_dt=args.max_dt, offset=offset, **align)
+    if scale_only:  # evo's -s without -a: the Sim(3) fit's scale about the origin, alone
+        s = float(metrics.ape(reference, estimate, **common).alignment.scale)
+        common["align"] = Sim3(SO3.identity(), jnp.zeros(3), s)
     ape = {}
     for r in dict.fromkeys(["translation", *args.ape_relations]):
         with _option("--ape-relations"):
@@ -259,6 +297,7 @@ def _option(name: str) -> Iterator[None]:
 
 _OPTION_NAMES = (
     "align",
+    "correct_scale",
     "n_align",
     "gravity",
     "max_dt",
@@ -280,11 +319,20 @@ def _scaled(res: metrics.MetricResult, length_unit: str) -> tuple[float, str]:
     return 1.0, res.unit or "no unit"
 
 
+def _method(options: dict[str, Any]) -> str:
+    """The alignment done: the --align method, or "scale" for -s alone."""
+    align = options.get("align", "none")
+    return "scale" if align == "none" and options.get("correct_scale") else align
+
+
 def _alignment_text(ev: Evaluation, length_unit: str) -> str:
-    if ev.options["align"] == "none":
-        return "alignment none: the estimate as given"
+    method = _method(ev.options)
+    if method == "none":
+        return "alignment none: the estimate as given (as evo without -a; -a aligns se3)"
     res = ev.ape["translation"]
     sim = res.alignment
+    if method == "scale":
+        return f"alignment scale only (evo's -s): scale {float(sim.scale):.6g}"
     w = np.asarray(sim.rotation.wxyz, np.float64)
     v = w[1:]
     angle = float(np.rad2deg(2 * np.arctan2(np.linalg.norm(v), abs(w[0]))))
@@ -292,7 +340,7 @@ def _alignment_text(ev: Evaluation, length_unit: str) -> str:
     n = ev.options.get("n_align")
     on = f"on the first {n} matched poses" if n else "on all matched poses"
     return (
-        f"alignment {ev.options['align']} ({on}): rotation {angle:.3f} deg, translation "
+        f"alignment {method} ({on}): rotation {angle:.3f} deg, translation "
         f"({t[0]:.4g}, {t[1]:.4g}, {t[2]:.4g}) {length_unit}, scale {float(sim.scale):.6g}"
     )
 
@@ -306,7 +354,7 @@ def describe(ev: Evaluation) -> str:
     if ev.offset_fit is not None:
         fit = ev.offset_fit
         lines.append(
-            f"estimated time offset {1e3 * ev.offset:+.2f} ms ({ev.options['align']} fit: "
+            f"estimated time offset {1e3 * ev.offset:+.2f} ms ({fit.alignment} fit: "
             f"translation RMSE {k * float(fit.value):.4g} {unit} over {fit.matches} matched poses)"
         )
     a_t = ev.ape["translation"]
@@ -443,7 +491,9 @@ def plot(
     ax_xy.add_collection(lines)
     ax_xy.autoscale()
     fig.colorbar(lines, ax=ax_xy, label=f"APE translation [{unit}]")
-    title = f"Estimate seen from above ({ev.options['align']}-aligned, colour: APE)"
+    method = _method(ev.options)
+    how = "not aligned" if method == "none" else f"{method}-aligned"
+    title = f"Estimate seen from above ({how}, colour: APE)"
     ax_xy.set(xlabel="x [m]", ylabel="y [m]", title=title)
     ax_xy.axis("equal")
     ax_xy.legend(fontsize=8, loc="best")
