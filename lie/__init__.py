@@ -53,8 +53,10 @@ it is accepted as a documented alias; where the meaning would differ it is left 
   composes), ``manifold.rminus`` (the other order: `lie.rminus` is log(b⁻¹a)), ``wxyz_xyz``
   as a field (``T.parameters()``), ``SE3.sample_uniform``'s translations (uniform in
   [−1, 1]³ there, normal with ``translation_scale`` here).
-- ``==`` and ``!=`` refuse (`TypeError`): q and −q are one rotation, so comparing leaves is
-  misleading; use `lie.testing.assert_close` or `lie.geodesic_distance`.
+- ``==`` and ``!=`` between two elements (`SO3`, `SE3`, `Sim3`) refuse (`TypeError`): q
+  and −q are one rotation, so comparing leaves is misleading; use `lie.testing.assert_close`
+  or `lie.geodesic_distance`. Against other objects they are False / True; the hash is
+  the identity.
 """
 
 from importlib import import_module

@@ -10,9 +10,9 @@ splines use to reuse compiled programs.
 What lives here is written once for both groups: the checked public methods (`log`,
 `inverse`, `@`, `apply`, `as_matrix`, `adjoint`), batch handling (`batch_shape`,
 broadcasting, indexing, `len`, iteration, `broadcast_to`) and the Python protocol
-(`repr` with the values, ``==`` refused, identity `hash`, refusing ``R @ array``; the
-peers' names `inv`, `multiply`, `get_batch_axes`). Each final class supplies its kernels as private
-methods that work on equal batch shapes and never validate.
+(`repr` with the values, ``==`` between elements refused, identity `hash`, refusing
+``R @ array``; the peers' names `inv`, `multiply`, `get_batch_axes`). Each final class
+supplies its kernels as private methods that work on equal batch shapes and never validate.
 
 Validation (`lie.checks`): with validation on, each public method checks ``self`` and its
 group arguments on entry, naming them in the message; internal code builds its
@@ -232,15 +232,21 @@ class Group(eqx.Module):
 
     # ---- comparison ------------------------------------------------------------------------
     def __eq__(self, other: object) -> bool:
-        """Refused (`TypeError`): q and −q are the same rotation, so comparing the stored
-        numbers exactly says nothing reliable about the elements. Compare with
-        `lie.testing.assert_close` (sign-invariant, tolerance from the dtype) or
-        `lie.geodesic_distance`; ``eqx.tree_equal(a, b)`` compares the stored leaves."""
-        raise TypeError(_eq_message(self, "=="))
+        """Refused (`TypeError`) against another group element (or a `Sim3`): q and −q are
+        the same rotation, so comparing the stored numbers exactly says nothing reliable
+        about the elements. Compare with `lie.testing.assert_close` (sign-invariant,
+        tolerance from the dtype) or `lie.geodesic_distance`; ``eqx.tree_equal(a, b)``
+        compares the stored leaves. Against anything else (a string, None) it is False,
+        so ``R in ("se3", None)`` still works."""
+        if isinstance(other, Group):
+            raise TypeError(_eq_message(self, "=="))
+        return NotImplemented
 
     def __ne__(self, other: object) -> bool:
-        """Refused, as ``==``."""
-        raise TypeError(_eq_message(self, "!="))
+        """Refused as ``==`` against a group element (or a `Sim3`); True against others."""
+        if isinstance(other, Group):
+            raise TypeError(_eq_message(self, "!="))
+        return NotImplemented
 
     #: Identity hash (``object.__hash__``), consistent with ``==``, which never holds for
     #: two elements: a group can key a dict or sit in a set as an object, never by value.

@@ -9,7 +9,7 @@ maps p ↦ R p + t, and S·T = (R_S R, s R_S t + t_S).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -54,6 +54,9 @@ class Sim3(eqx.Module):
     rotation: SO3
     translation: Array  # (3,)
     scale: Array  # ()
+
+    # numpy defers to the methods here (no object arrays from ``array == S``), as for groups
+    __array_ufunc__: ClassVar[None] = None
 
     def __init__(self, rotation: SO3, translation: Any, scale: Any = 1.0):
         if not isinstance(rotation, SO3) or rotation.batch_shape != ():
@@ -208,13 +211,18 @@ class Sim3(eqx.Module):
         return _base._repr_values(self, "Sim3", fields, ())
 
     def __eq__(self, other: object) -> bool:
-        """Refused (`TypeError`), as for the groups: compare with
-        `lie.testing.assert_close`, or the parts with `lie.geodesic_distance`."""
-        raise TypeError(_base._eq_message(self, "=="))
+        """Refused (`TypeError`) against a `Sim3` or a group, as for the groups: compare
+        with `lie.testing.assert_close`, or the parts with `lie.geodesic_distance`. False
+        against anything else (``align in ("se3", "sim3")`` works for a `Sim3`)."""
+        if isinstance(other, Sim3 | _base.Group):
+            raise TypeError(_base._eq_message(self, "=="))
+        return NotImplemented
 
     def __ne__(self, other: object) -> bool:
-        """Refused, as ``==``."""
-        raise TypeError(_base._eq_message(self, "!="))
+        """Refused as ``==`` against a `Sim3` or a group; True against anything else."""
+        if isinstance(other, Sim3 | _base.Group):
+            raise TypeError(_base._eq_message(self, "!="))
+        return NotImplemented
 
     #: Identity hash, consistent with ``==`` (see `lie.Group`).
     __hash__ = object.__hash__

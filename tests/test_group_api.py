@@ -176,6 +176,11 @@ def test_equality_refuses_and_hash_is_identity(make):
     assert hash(a) == object.__hash__(a) and hash(a) != hash(b)
     assert a in [a] and {a: 1}[a] == 1 and len({a, b}) == 2
     assert eqx.tree_equal(a, b)  # the leaves' comparison stays available
+    # against other kinds of objects: an ordinary False, so membership tests keep working
+    assert (a == "se3") is False and (a != None) is True  # noqa: E711
+    assert a not in ("se3", "sim3", None) and (a == np.zeros(4)) is False
+    with pytest.raises(TypeError, match="assert_close"):
+        a == Sim3.identity() if not isinstance(a, Sim3) else a == SO3.identity()
 
 
 def test_sign_of_q_is_why_equality_refuses():
