@@ -26,7 +26,8 @@ SHORT_ROWS = 400
 
 CHEAP = ("full_transformation", "translation_part", "rotation_part", "point_distance")
 ANGLES = ("rotation_angle_deg", "rotation_angle_rad")  # evo: one scipy call per pose
-ALIGNS = (("se3", None), ("sim3", None), ("origin", None), ("none", None))
+# None: `ape`'s default (no alignment), against evo's default (no alignment either).
+ALIGNS = (("se3", None), ("sim3", None), ("origin", None), (None, None))
 # (relation, align, n_align, estimate file)
 APE_CASES = [(rel, a, n, "full") for rel in CHEAP for a, n in ALIGNS]
 APE_CASES += [
@@ -74,10 +75,11 @@ def lietraj_results(short_path):
     est = {"full": load_tum(str(ORB)), "short": load_tum(str(short_path))}
     out = {}
     for rel, align, n, which in APE_CASES:
-        r = ape(ref, est[which], relation=rel, align=align, n_align=n)
+        kw = {} if align is None else {"align": align}  # None: the default
+        r = ape(ref, est[which], relation=rel, n_align=n, **kw)
         out[_key("ape", (rel, align, n, which))] = (int(r.errors.size), r.stats.as_dict())
     for rel, delta, unit, all_pairs, which in RPE_CASES:
-        r = rpe(ref, est[which], delta, unit, relation=rel, all_pairs=all_pairs)
+        r = rpe(ref, est[which], delta, unit, relation=rel, all_pairs=all_pairs)  # no align
         key = _key("rpe", (rel, delta, unit, all_pairs, which))
         out[key] = (int(r.errors.size), r.stats.as_dict())
     return out
@@ -132,13 +134,13 @@ def _evo_results(short_path):
         m = metrics.APE(metrics.PoseRelation[rel])
         m.process_data(aligned(which, align, n))
         out[_key("ape", (rel, align, n, which))] = stats(m)
-    se3 = {which: aligned(which, "se3", None) for which in matched}
+    plain = {which: aligned(which, None, None) for which in matched}  # evo's default
     metrics.id_pairs_from_delta = id_pairs
     metrics.RPE.rpe_base = staticmethod(rpe_base)
     try:
         for rel, delta, unit, all_pairs, which in RPE_CASES:
             m = metrics.RPE(metrics.PoseRelation[rel], delta, units[unit], 0.1, all_pairs)
-            m.process_data(se3[which])
+            m.process_data(plain[which])
             out[_key("rpe", (rel, delta, unit, all_pairs, which))] = stats(m)
     finally:
         metrics.id_pairs_from_delta = original
@@ -208,6 +210,45 @@ def test_x64_on_and_off_give_the_same_numbers(results):
         assert ours["off"][key][0] == n
         for name, value in stats.items():
             assert np.isclose(ours["off"][key][1][name], value, rtol=1e-12, atol=0), key
+
+
+COMMAND_OPTIONS = {  # lietraj-evaluate's options and evo_ape/evo_rpe's
+    (): {},
+    ("-a",): dict(align=True),
+    ("-as",): dict(align=True, correct_scale=True),
+    ("-s",): dict(correct_scale=True),
+    ("--align", "origin"): dict(align_origin=True),
+    ("-a", "--n-align", "300"): dict(align=True, n_to_align=300),
+}
+
+
+def test_command_options_give_evo_ape_and_rpe(results):
+    # What an evo user types gives evo's numbers: lietraj-evaluate with evo's spellings
+    # against evo's own evo_ape / evo_rpe functions (main_ape.ape, main_rpe.rpe).
+    from evo import main_ape, main_rpe
+    from evo.core import metrics, sync
+    from evo.core.units import Unit
+    from evo.tools import file_interface
+
+    from lie.commands import evaluate
+
+    ref_raw = file_interface.read_tum_trajectory_file(str(GT))
+    est_raw = file_interface.read_tum_trajectory_file(str(ORB))
+    ref_m, est_m = sync.associate_trajectories(ref_raw, est_raw, max_diff=0.01)
+    relation = metrics.PoseRelation.translation_part
+    for options, evo_options in COMMAND_OPTIONS.items():
+        argv = [str(GT), str(ORB), "--no-cache", "--ape-relations", "translation", *options]
+        ev = evaluate._work([*argv, "--rpe-relations", "translation"], out=lambda text: None)
+        want = main_ape.ape(ref_m, copy.deepcopy(est_m), relation, **evo_options).stats
+        want_rpe = main_rpe.rpe(
+            ref_m, copy.deepcopy(est_m), relation, delta=1, delta_unit=Unit.frames, **evo_options
+        ).stats
+        for res, evo in ((ev.ape["translation"], want), (ev.rpe["translation"], want_rpe)):
+            for name, value in evo.items():
+                got = res.stats.as_dict()[name]
+                assert np.isclose(got, value, rtol=5e-7, atol=1e-12 * abs(evo["max"])), (
+                    f"{options} {res.metric} {name}: {got!r} vs evo's {value!r}"
+                )
 
 
 def test_all_pairs_angle_takes_every_pair_in_tolerance(results):
