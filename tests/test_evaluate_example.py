@@ -82,3 +82,23 @@ def test_orb_slam_on_fr2_desk(tmp_path, capsys):
     sim = evaluate.main([*args, "--align", "sim3"])
     assert sim["scale"] == pytest.approx(0.997, abs=1e-3)
     assert sim["ape_translation"]["rmse"] < ape["rmse"]
+
+
+@needs_shared
+def test_documented_tables_are_the_commands_output(capsys):
+    # docs/evaluation.md shows the fr2/desk tables of `-a --rpe-delta 1 --rpe-unit m`: the
+    # command prints every line of that block, and without -a it aligns nothing.
+    from lie.commands import evaluate as command
+
+    page = (EXAMPLES.parent / "docs" / "evaluation.md").read_text(encoding="utf-8")
+    start = page.index("```text\nmatched 2174 of 2893")
+    block = page[start:].split("\n", 1)[1].split("```", 1)[0]
+    files = [str(SHARED / "fr2_desk_groundtruth.txt"), str(SHARED / "fr2_desk_ORB.txt")]
+    options = ["--no-cache", "--rpe-delta", "1", "--rpe-unit", "m"]
+    command._work([*files, "-a", *options])
+    printed = capsys.readouterr().out.splitlines()
+    missing = [line for line in block.splitlines() if line and line not in printed]
+    assert not missing, missing
+    plain = command._work([*files, *options], out=lambda text: None)
+    assert plain.options["align"] == "none"
+    assert plain.ape["translation"].stats.rmse == pytest.approx(3.174, abs=1e-3)
