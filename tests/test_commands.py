@@ -117,6 +117,10 @@ def test_evaluate_aligns_only_when_asked_as_evo(files, capsys):
     assert float(ev.ape["translation"].alignment.scale) == s
     evaluate._work([ref, est, "--no-cache", "-s"])
     assert "alignment scale only" in capsys.readouterr().out
+    # -a before the files would take a file name as its method: the message says so.
+    with pytest.raises(SystemExit):
+        evaluate.main(["-a", ref, est])
+    assert "-a alone goes after the files" in capsys.readouterr().err
     # A scale correction with another alignment is refused in one line.
     with pytest.raises(SystemExit) as exit_:
         evaluate.main([ref, est, "-s", "--align", "origin"])

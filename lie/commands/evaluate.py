@@ -96,7 +96,10 @@ class _AlignAction(argparse.Action):
             value, namespace.correct_scale = self.const, True
         if value not in ALIGNMENTS:
             choices = ", ".join(map(repr, ALIGNMENTS))
-            raise argparse.ArgumentError(self, f"invalid choice: {value!r} (choose from {choices})")
+            hint = "; -a alone goes after the files" if Path(value).exists() else ""
+            raise argparse.ArgumentError(
+                self, f"invalid choice: {value!r} (choose from {choices}){hint}"
+            )
         setattr(namespace, self.dest, value)
 
 
