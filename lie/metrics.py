@@ -324,9 +324,11 @@ def _prepare(reference, estimate, align_with, n_align, gravity, max_dt, offset, 
         if isinstance(offset, str):
             if offset != "auto":
                 raise ValueError(f"`offset` must be seconds or 'auto', got {offset!r}")
-            # The search fits the alignment that the errors will be measured after.
+            # The search fits the alignment that the errors will be measured after; without
+            # one it fits SE(3): an unfitted search would compare the frames, not the clocks.
+            search = "se3" if align_with == "none" else align_with
             found = estimate_offset(
-                reference, estimate, max_dt=max_dt, align=align_with, n_align=n_align,
+                reference, estimate, max_dt=max_dt, align=search, n_align=n_align,
                 gravity=gravity,
             )  # fmt: skip
             offset = found.offset
@@ -434,7 +436,8 @@ def ape(
         gravity: the gravity axis for ``align="4dof"``.
         max_dt: association tolerance, seconds (default 0.01, evo's ``t_max_diff``).
         offset: seconds added to the estimate's times, or ``"auto"`` (`estimate_offset`,
-            searched with this call's `align`, `n_align` and `gravity`).
+            searched with this call's `align`, `n_align` and `gravity`; without alignment
+            with an SE(3) fit, which finds the clocks' offset whatever the frames).
 
     Returns:
         A `MetricResult` with one error per matched pose.

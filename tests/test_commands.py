@@ -100,6 +100,10 @@ def test_evaluate_aligns_only_when_asked_as_evo(files, capsys):
     plain, ev = rmse()
     assert plain == ape(r, e, align="none").stats.rmse and ev.options["align"] == "none"
     assert float(ev.ape["translation"].alignment.scale) == 1.0
+    # --offset auto without -a searches with an SE(3) fit (the clocks, not the frames).
+    _, ev = rmse("--offset", "auto", "--offset-window", "0.2")
+    assert ev.offset_fit.alignment == "se3" and abs(ev.offset) < 5e-3
+    assert ev.options["align"] == "none" and ev.ape["translation"].alignment.scale == 1.0
     # -a alone is se3; -as, -a -s, -sa and --align sim3 are evo's --align --correct_scale.
     assert rmse("-a")[0] == rmse("--align", "se3")[0] == ape(r, e, align="se3").stats.rmse
     sim = ape(r, e, align="sim3").stats.rmse

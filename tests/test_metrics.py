@@ -323,9 +323,13 @@ def test_default_is_no_alignment_as_evo(data):
     e = np.linalg.inv(np.linalg.inv(m_ref[i]) @ m_ref[j]) @ (np.linalg.inv(m_est[i]) @ m_est[j])
     np.testing.assert_allclose(r_def.errors, relation_values(e, "translation"), rtol=1e-9)
     assert r_def.stats.rmse > 1.2 * r_sim.stats.rmse  # scale 1.3 left in
-    # An offset search with the default fits nothing either (the errors' own alignment).
-    assert ape(ref, est, align="sim3", offset="auto").alignment.scale != 1.0
-    assert ape(ref[:600], ref[:600], offset="auto").offset == pytest.approx(0.0, abs=1e-6)
+    # The default's offset search fits SE(3) (a search without a fit would compare the
+    # frames): the clocks' offset of an estimate in another frame, errors unaligned.
+    late = Trajectory(est.timestamps + 0.3, est.poses)
+    found = ape(ref, late, offset="auto")
+    assert found.offset == pytest.approx(-0.3, abs=2e-3)
+    assert found.offset == ape(ref, late, align="se3", offset="auto").offset
+    assert float(found.alignment.scale) == 1.0 and found.stats.rmse > 1.0
 
 
 pair_inputs = st.tuples(

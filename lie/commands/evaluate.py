@@ -141,7 +141,8 @@ def add_evaluation_options(p: argparse.ArgumentParser) -> None:
         "--offset",
         type=seconds_or_auto,
         default=0.0,
-        help="seconds added to the estimate's times, or 'auto' (searched with the --align fit)",
+        help="seconds added to the estimate's times, or 'auto' (searched with the --align fit, "
+        "se3 without one)",
     )
     p.add_argument(
         "--offset-window",
@@ -258,9 +259,12 @@ def evaluate(reference: Trajectory, estimate: Trajectory, args: argparse.Namespa
     align = dict(align=method, n_align=args.n_align, gravity=tuple(args.gravity))
     fit = None
     if args.offset == "auto":
+        # Without alignment the search fits se3, as `lie.metrics.ape` does (an unfitted
+        # search would compare the frames, not the clocks); -s alone searches with sim3.
+        search = dict(align, align="se3") if method == "none" else align
         try:
             fit = estimate_offset(
-                reference, estimate, max_dt=args.max_dt, window=args.offset_window, **align
+                reference, estimate, max_dt=args.max_dt, window=args.offset_window, **search
             )
         except ValueError as err:
             text = str(err).replace("`window`", "--offset-window")
