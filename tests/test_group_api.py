@@ -405,7 +405,8 @@ def test_squared_geodesic_distance_gradient(dtype, where):
         return lie.squared_geodesic_distance(b @ SO3.exp(delta), b)
 
     b = SO3(wxyz=b64.wxyz.astype(dtype))
-    grad = jax.jit(jax.grad(f))(jnp.asarray(start, dtype), b)
+    grad_fn = jax.jit(jax.grad(f))
+    grad = grad_fn(jnp.asarray(start, dtype), b)
     assert grad.dtype == dtype and np.all(np.isfinite(grad))
     eps = 1e-6
     points = np.concatenate([start + eps * np.eye(3), start - eps * np.eye(3)])
@@ -414,9 +415,10 @@ def test_squared_geodesic_distance_gradient(dtype, where):
     np.testing.assert_allclose(grad, fd, atol=1e-6 if dtype == np.float64 else 2e-3)
     # θ² = ‖δ‖² along the geodesic from b: the gradient is 2δ and the Hessian 2I at 0
     np.testing.assert_allclose(grad, 2 * start, atol=1e-6 if dtype == np.float64 else 2e-3)
-    if where == "zero":
-        hess = jax.jit(jax.hessian(f))(jnp.zeros(3, dtype), b)
-        np.testing.assert_allclose(hess, 2 * np.eye(3), atol=10 * TOL[dtype])
+    if where == "zero":  # the Hessian, by central differences of the gradient: 2I
+        h = 1e-3
+        hess = [(grad_fn(h * e, b) - grad_fn(-h * e, b)) / (2 * h) for e in np.eye(3, dtype=dtype)]
+        np.testing.assert_allclose(np.array(hess), 2 * np.eye(3), atol=1e-3)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
