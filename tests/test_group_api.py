@@ -69,6 +69,15 @@ def test_submodules_load_on_first_access():
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
 
 
+def test_a_missing_optional_submodule_is_an_attribute_error(monkeypatch):
+    # as an installation without lie/commands sees it (`_PRESENT` is decided at import)
+    monkeypatch.delattr(lie, "commands", raising=False)
+    monkeypatch.setattr(lie, "_PRESENT", tuple(m for m in lie._PRESENT if m != "commands"))
+    with pytest.raises(AttributeError, match="commands"):
+        lie.commands  # noqa: B018
+    assert not hasattr(lie, "commands")
+
+
 @pytest.mark.parametrize(
     "module", [lie, lie.so3, lie.se3, lie.sim3, lie.euler, lie.interop], ids=lambda m: m.__name__
 )
