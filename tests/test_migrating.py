@@ -205,12 +205,15 @@ def _lietraj_request(argv):
     evaluate = pytest.importorskip(
         "lie.commands.evaluate", reason="lietraj-evaluate (lie.commands) is not available"
     )
-    a = evaluate.build_parser().parse_args(argv)
+    parser = evaluate.build_parser()
+    a = parser.parse_args(argv)
+    evaluate.check_options(parser, a)  # evo's -a -s: sim3
     relations = {
         "ape": {SAME_RELATION.get(r, r) for r in a.ape_relations},
         "rpe": {SAME_RELATION.get(r, r) for r in a.rpe_relations},
     }
-    request = {"align": a.align, "n_align": a.n_align, "max_dt": a.max_dt, "offset": a.offset}
+    align = "scale" if a.align == "none" and getattr(a, "correct_scale", False) else a.align
+    request = {"align": align, "n_align": a.n_align, "max_dt": a.max_dt, "offset": a.offset}
     request.update(delta=a.rpe_delta, unit=a.rpe_unit, all_pairs=a.all_pairs)
     return request, relations, a.format
 
@@ -225,8 +228,8 @@ def _evo_request(tool, argv):
         align = "sim3" if a.correct_scale else "se3"
     elif a.align_origin:
         align = "origin"
-    else:
-        assert not a.correct_scale, "lietraj has no scale-only alignment"
+    elif a.correct_scale:
+        align = "scale"
     request = {"align": align, "n_align": None if a.n_to_align == -1 else a.n_to_align}
     if a.subcommand != "kitti":  # KITTI files have no times to associate
         request.update(max_dt=a.t_max_diff, offset=a.t_offset)
