@@ -110,6 +110,11 @@ def test_evaluate_aligns_only_when_asked_as_evo(files, capsys):
     for options in (["-as"], ["-a", "-s"], ["-sa"], ["--align", "--correct-scale"]):
         assert rmse(*options)[0] == sim, options
     assert rmse("--align", "sim3")[0] == sim
+    # evo's combined flags with -p: -ap, -asp (the figure at -p's default name).
+    for options, want in ((["-ap"], "se3"), (["-asp"], "sim3")):
+        args = evaluate.build_parser().parse_args([ref, est, *options])
+        evaluate.check_options(evaluate.build_parser(), args)
+        assert (args.align, args.plot) == (want, "evaluate.png"), options
     # -s alone is evo's scale-only correction: positions times the Sim(3) fit's scale,
     # nothing rotated or moved (numpy on the positions).
     scaled, ev = rmse("-s")

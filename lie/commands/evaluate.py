@@ -19,10 +19,10 @@ For evo users: ``evo_ape tum ref.txt est.txt --align --plot`` is
 prints the RPE, as ``evo_rpe`` would with ``--delta 1 --delta_unit f``). As in evo, nothing
 is aligned unless asked: ``-a``/``--align`` alone is evo's ``-a``/``--align`` (se3),
 ``-as`` or ``-a -s`` (``--align sim3``) is ``--align --correct_scale``, ``-s`` alone
-corrects the scale only (evo's ``-s``), ``--align origin`` is ``--align_origin``,
-``-p``/``--plot PATH`` is ``--save_plot PATH``, ``--n-align`` is ``--n_to_align``,
-``--max-dt`` is ``--t_max_diff``, ``--offset`` is ``--t_offset``, ``--length-unit m`` is
-``--change_unit m``.
+corrects the scale only (evo's ``-s``), ``--align origin`` is ``--align_origin``, ``-ap``
+and ``-asp`` combine as in evo, ``-p``/``--plot PATH`` is ``--save_plot PATH``,
+``--n-align`` is ``--n_to_align``, ``--max-dt`` is ``--t_max_diff``, ``--offset`` is
+``--t_offset``, ``--length-unit m`` is ``--change_unit m``.
 """
 
 from __future__ import annotations
@@ -87,13 +87,22 @@ def _default(name: str, fallback: Any) -> Any:
     return fallback if p is None or p.default is inspect.Parameter.empty else p.default
 
 
+_PLOT = "evaluate.png"  # -p/--plot alone
+
+
 class _AlignAction(argparse.Action):
-    """``-a``/``--align [METHOD]``: alone se3 (evo's ``-a``); evo's ``-as`` is ``-a -s``."""
+    """``-a``/``--align [METHOD]``: alone se3 (evo's ``-a``); evo's combined flags ``-as``,
+    ``-ap``, ``-asp`` are ``-a -s``, ``-a -p``, ``-a -s -p``."""
 
     def __call__(self, parser, namespace, values, option_string=None):
         value = self.const if values is None else values
-        if value == "s" and option_string == "-a":  # evo's -as: -a with -s
-            value, namespace.correct_scale = self.const, True
+        flags = set(value) if option_string == "-a" and value not in ALIGNMENTS else set()
+        if flags and flags <= {"s", "p"} and ("p" not in flags or hasattr(namespace, "plot")):
+            if "s" in flags:
+                namespace.correct_scale = True
+            if "p" in flags:
+                namespace.plot = _PLOT
+            value = self.const
         if value not in ALIGNMENTS:
             choices = ", ".join(map(repr, ALIGNMENTS))
             hint = "; -a alone goes after the files" if Path(value).exists() else ""
@@ -213,7 +222,7 @@ def build_parser(prog: str = "lietraj-evaluate") -> OneLineParser:
         "-p",
         "--plot",
         nargs="?",
-        const="evaluate.png",
+        const=_PLOT,
         default=None,
         help="write the figure to this PNG (alone: evaluate.png)",
     )
