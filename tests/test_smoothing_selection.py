@@ -98,8 +98,8 @@ def test_drift_dominated_slam_estimate_is_not_made_worse():
     out = smoothing.smooth(est.poses, times=est, sigma=sel.sigma)
     smoothed = Trajectory(est.timestamps, out, stamps_ns=est.stamps_ns)
     for relation in ("translation", "rotation_angle"):
-        before = evo_ape(ref, est, relation=relation).stats.rmse
-        after = evo_ape(ref, smoothed, relation=relation).stats.rmse
+        before = evo_ape(ref, est, relation=relation, align="se3").stats.rmse
+        after = evo_ape(ref, smoothed, relation=relation, align="se3").stats.rmse
         assert after <= 1.01 * before, (relation, before, after, sel)
 
 

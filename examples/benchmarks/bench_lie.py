@@ -222,7 +222,7 @@ def metric_rows(n, repeats):
     p_ref, p_est = np.array(ref.parameters()), np.array(est.parameters())
     out = []
     for name, fn in (("ape", lie.metrics.ape), ("rpe", lie.metrics.rpe)):
-        t = median_time(lambda a, b, fn=fn: fn(a, b).errors, ref, est, repeats=repeats)
+        t = median_time(lambda a, b, fn=fn: fn(a, b, align="se3").errors, ref, est, repeats=repeats)
         peer, t_evo, note = _evo(p_ref, p_est, name), None, {}
         try:
             t_evo = host_time(peer, repeats=repeats) if peer is not None else None

@@ -120,8 +120,14 @@ ENTRIES: dict[str, tuple[str, str]] = {
     "manton_mean": ("", "smoothing.manton_mean(sets).wxyz"),
     "smooth quaternion": ("", "smoothing.smooth(traj, kernel).translation"),
     "smooth geodesic": ("", "smoothing.smooth(traj, kernel, method='geodesic').translation"),
-    "lie.metrics.ape (1000 matched poses)": ("import lie.metrics", "lie.metrics.ape(T, T2).errors"),
-    "lie.metrics.rpe (1000 matched poses)": ("import lie.metrics", "lie.metrics.rpe(T, T2).errors"),
+    "lie.metrics.ape (1000 matched poses)": (
+        "import lie.metrics",
+        "lie.metrics.ape(T, T2, align='se3').errors",
+    ),
+    "lie.metrics.rpe (1000 matched poses)": (
+        "import lie.metrics",
+        "lie.metrics.rpe(T, T2, align='se3').errors",
+    ),
     "fit_bspline (3000 poses)": (
         textwrap.dedent(
             """
