@@ -4,8 +4,19 @@ awkward points, and numpy quaternion references.
 Plain numpy (float64) and scipy, so the references are independent of the code under test.
 """
 
+import os
+from pathlib import Path
+
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+# The external test data (the TUM RGB-D fr2/desk ground truth and ORB-SLAM estimate from
+# evo's test data, and the phone recording `phone_gyro/`): the folder named by the
+# LIETRAJ_DATA environment variable, else the data folder of the development checkout.
+# Tests that need a file skip with a reason where it is absent.
+DATA = Path(
+    os.environ.get("LIETRAJ_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data"
+)
 
 BATCH_SHAPES = [(), (1,), (3, 1, 2)]
 DTYPES = [np.float32, np.float64]

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from common import numerical_jacobian
+from common import DATA, numerical_jacobian
 from scipy.spatial.transform import Rotation
 
 import lie.checks
@@ -26,7 +26,7 @@ from lie.io import Trajectory, load_tum
 
 ROOT = Path(__file__).resolve().parents[1]
 EMBEDDED = ROOT / "examples" / "data" / "freiburg1_xyz-groundtruth.txt"
-SHARED = ROOT.parent / "shared" / "data"
+SHARED = DATA
 needs_shared = pytest.mark.skipif(
     not (SHARED / "fr2_desk_ORB.txt").exists(), reason="../shared/data not present"
 )

@@ -12,8 +12,7 @@ number of gyro rows), so they share the calibration's compiled programs.
 
 from __future__ import annotations
 
-from pathlib import Path
-
+import common
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,7 +22,7 @@ import lie
 import splines
 from lie.camera import PinholeCamera
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "phone_gyro"
+DATA = common.DATA / "phone_gyro"
 KNOWN = np.array([[0.0, -1, 0], [-1, 0, 0], [0, 0, -1]])
 INTRINSICS = (573.8534, 575.0448, 406.0101, 309.0112, -0.6974)
 N_FRAMES, N_TRACKS = 52, 400

@@ -4,10 +4,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from common import load_evaluate_example
+from common import DATA, load_evaluate_example
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-SHARED = EXAMPLES.parent.parent / "shared" / "data"
+SHARED = DATA
 needs_shared = pytest.mark.skipif(
     not (SHARED / "fr2_desk_ORB.txt").exists(), reason="../shared/data absent"
 )

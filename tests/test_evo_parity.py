@@ -16,11 +16,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import common
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
+DATA = common.DATA
 GT, ORB = DATA / "fr2_desk_groundtruth.txt", DATA / "fr2_desk_ORB.txt"
 SHORT_ROWS = 400
 

@@ -5,13 +5,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from common import DATA
 
 # One xdist worker runs every test that fits a B-spline, so they share its compilation
 # (fit_bspline pads problems to shape buckets for exactly this).
 pytestmark = pytest.mark.xdist_group("bspline")
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-SHARED = EXAMPLES.parent.parent / "shared" / "data"
+SHARED = DATA
 
 
 def _load(name):

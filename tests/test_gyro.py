@@ -3,8 +3,8 @@ float64 references (RK4 on quaternions), gradients against finite differences, a
 refusals that name the row."""
 
 import itertools
-from pathlib import Path
 
+import common
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +16,7 @@ import lie
 import splines
 from splines.gyro import read_gyro
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "phone_gyro"
+DATA = common.DATA / "phone_gyro"
 R_CG = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # the hand-set one
 N = 64
 

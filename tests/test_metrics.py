@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from common import DATA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -18,7 +19,7 @@ from lie.metrics import ape, rpe, statistics
 
 ROOT = Path(__file__).resolve().parents[1]
 EMBEDDED = ROOT / "examples" / "data" / "freiburg1_xyz-groundtruth.txt"
-SHARED = ROOT.parent / "shared" / "data"
+SHARED = DATA
 needs_shared = pytest.mark.skipif(
     not (SHARED / "fr2_desk_ORB.txt").exists(), reason="../shared/data not present"
 )

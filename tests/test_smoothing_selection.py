@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from common import DATA
 
 import lie
 import smoothing
@@ -15,7 +16,7 @@ from lie.io import Trajectory, load_tum
 
 ROOT = Path(__file__).resolve().parents[1]
 EMBEDDED = ROOT / "examples" / "data" / "freiburg1_xyz-groundtruth.txt"
-SHARED = ROOT.parent / "shared" / "data"
+SHARED = DATA
 HALF_WIDTH = 120  # one compilation for every candidate's smoothing below
 
 
