@@ -280,12 +280,43 @@ def main_job_rows(quick: bool = False, runs: int = 3) -> list[dict]:
     return out
 
 
+IMPORTS = {
+    "import jax, equinox, optimistix (the dependencies)": "import jax, equinox, optimistix",
+    "import lie (submodules load on first use)": "import lie",
+    "import lie, splines, smoothing": "import lie, splines, smoothing",
+    "import lie; every lie submodule touched": (
+        "import lie; [getattr(lie, m) for m in ('io', 'align', 'metrics', 'offset', "
+        "'trajectory', 'sim3', 'camera', 'image', 'testing', 'commands')]"
+    ),
+}
+
+
+def import_rows(quick: bool = False, runs: int = 5) -> list[dict]:
+    """The wall time of a fresh ``python -c "import ..."`` process (median of the runs), the
+    dependencies alone first: what `import lie` costs on top of JAX."""
+    import time
+
+    runs = 1 if quick else runs
+    out = []
+    for op, code in IMPORTS.items():
+        times = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env())
+            times.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                return [*out, row("latency", op, "whole process", None, error="failed")]
+        out.append(row("latency", op, "whole process", _median(times)))
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="one cold run of every sixth entry")
     p.add_argument("--runs", type=int, default=3, help="cold runs per entry point")
     p.add_argument("--only", nargs="*", help="substrings of entry point names to run")
     p.add_argument("--main-job", action="store_true", help="also time the main job")
+    p.add_argument("--imports", action="store_true", help="also time `import lie` and peers")
     p.add_argument(
         "--classic-emitter",
         action="store_true",
@@ -295,6 +326,8 @@ def main() -> None:
     out = rows(args.quick, args.runs, args.only, args.classic_emitter)
     if args.main_job:
         out += main_job_rows(args.quick, args.runs)
+    if args.imports:
+        out += import_rows(args.quick)
     print_rows(out)
 
 

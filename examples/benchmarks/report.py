@@ -37,7 +37,11 @@ AREAS = {
     "splines": [("bench_splines", "rows"), ("bench_park_ravani", "rows")],
     "smoothing": [("bench_smoothing", "rows")],
     "fit": [("bench_fit", "rows")],
-    "latency": [("compile_times", "rows"), ("compile_times", "main_job_rows")],
+    "latency": [
+        ("compile_times", "rows"),
+        ("compile_times", "main_job_rows"),
+        ("compile_times", "import_rows"),
+    ],
     "memory": [("mem_scale", "rows")],
     "scale": [("bench_scale", "rows")],
     "accuracy": [("sigma_selection", "rows")],
@@ -105,11 +109,12 @@ TABLES = {
     ),
     "latency": (
         "First calls (compile latency)",
-        B + "compile_times.py --main-job",
+        B + "compile_times.py --main-job --imports",
         "Each entry point in a fresh process without compilation cache; its first call "
         "includes tracing and compilation (median of the cold runs; the setup "
         "is not timed); XLA's default flags. The main job is the whole process "
-        "`examples/smooth_trajectory.py --no-cache` (its own XLA flags).",
+        "`examples/smooth_trajectory.py --no-cache` (its own XLA flags). The import rows are "
+        "fresh `python -c` processes (median of 5), the dependencies alone first.",
         "first call",
     ),
     "memory": (
