@@ -126,3 +126,8 @@ def matmul(a: jax.Array, b: jax.Array) -> jax.Array:
     for j in range(1, a.shape[-1]):
         out = out + a[..., :, j, None] * b[..., None, j, :]
     return out
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

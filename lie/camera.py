@@ -399,3 +399,8 @@ def _apply_homography(H: Array, uv: Array) -> Array:
     w_safe = jnp.where(front, w, jnp.ones_like(w))
     out = jnp.stack([x / w_safe, y / w_safe], axis=-1)
     return jnp.where(front[..., None], out, jnp.nan)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -361,3 +361,8 @@ def check_sorted(t, name: str = "times", strict: bool = True):
         bad = bad | jnp.concatenate([jnp.zeros_like(down[..., :1]), down], axis=-1)
     order = "strictly increasing" if strict else "sorted"
     _report(t, bad, 0, name, f"is not finite and {order} (first bad element)")
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -135,3 +135,8 @@ def _top_level_options(fn: F, plain: Callable, tuned: Callable) -> F:
             return plain(*args, **kwargs)
 
     return cast(F, call)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -341,3 +341,8 @@ def remap_in_chunks(
     """
     pieces = list(remap_chunks(images, maps, chunk=chunk, fill=fill, channels=channels))
     return np.concatenate([p[1] for p in pieces]), np.concatenate([p[2] for p in pieces])
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -210,3 +210,8 @@ def screw(
     wo = wb * omega
     q = quat.canonical(quat.multiply(q0, quat.exp(wo)))
     return q, p0 + quat.rotate(q0, jl_apply(wo, wb * v))
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

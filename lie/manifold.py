@@ -334,3 +334,8 @@ def grad(
         return (grads, value[1]) if has_aux else grads
 
     return wrapped
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -335,3 +335,8 @@ def unit_log_terms(w: Float[Array, "*batch"]) -> tuple[Array, Array]:
                2.497969660155115e-06, 8.613550934000132e-07)  # fmt: skip
     x = 1.0 - 2.0 * w
     return nm.horner(x, s_c), nm.horner(x, k_c)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -54,3 +54,22 @@ __all__ = [
     "smooth_sharded",
     "stabilise",
 ]
+
+# The public submodules (each also importable as ``smoothing.<name>``).
+_SUBMODULES = (
+    "closed_form",
+    "commands",
+    "exponential",
+    "geodesic",
+    "kernels",
+    "robust",
+    "selection",
+    "sharded",
+    "smooth",
+    "stabilise",
+)
+
+
+def __dir__() -> list[str]:
+    """The public names: `__all__` and the public submodules."""
+    return sorted({*__all__, *_SUBMODULES})

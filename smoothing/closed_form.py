@@ -212,3 +212,8 @@ def chordal_mean(R: Any, weights: Float[ArrayLike, "*b N"] | None = None) -> Any
     """
     q, t, cls, w = prepare(R, weights)
     return build_group(cls, *_chordal_kernel(q, w, t))
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

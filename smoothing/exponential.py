@@ -277,3 +277,8 @@ def adaptive_filter(
     tau_a = per_trajectory(tau, "tau", batch[:-1], q.dtype, "nonneg")
     speed_a = per_trajectory(speed, "speed", batch[:-1], q.dtype, "positive")
     return lie.SO3(wxyz=_adaptive_kernel(q, dt, tau_a, speed_a))
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -464,3 +464,8 @@ def manton_mean(
     p = prepare_iterative(R, weights, init, max_steps, tol, tol, min_steps=0)
     mean, t_mean, info = _manton_kernel(p.q, p.w, p.t, p.q_init, (p.init_mode, p.max_steps, p.atol))
     return finish(p.cls, mean, t_mean, info, return_info)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

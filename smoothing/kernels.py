@@ -83,3 +83,8 @@ def gaussian_kernel(
     j = np.arange(-int(radius), int(radius) + 1, dtype=np.float64)
     taps = np.exp(-0.5 * (j / sigma) ** 2)
     return jnp.asarray(taps / taps.sum(), dtype=_float_dtype(dtype))
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -177,3 +177,8 @@ def robust_mean(
     cfg = (p.init_mode, p.max_steps, p.rtol, p.atol, bool(throw))
     mean, t_mean, info = _robust_kernel(p.q, p.w, p.t, p.q_init, c, is_l1, cfg)
     return _input.finish(p.cls, mean, t_mean, info, return_info)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -355,3 +355,8 @@ def select_sigma(
         n_scored=int(np.count_nonzero(valid_b)),
         max_gap=float(max_gap),
     )
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

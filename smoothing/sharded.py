@@ -207,3 +207,8 @@ def smooth_blocked(
         ValueError: as `smooth`, and for a block size that is not a positive integer.
     """
     return smooth(trajectory, kernel, method=method, mode=mode, block_size=block_size, **kwargs)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -547,3 +547,8 @@ def smooth(
     q_out, t_out, info = _smooth_kernel(q, spec, t, cfg)
     out = build_group(cls, q_out, t_out)
     return (out, info) if return_info else out
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

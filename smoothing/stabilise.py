@@ -557,3 +557,8 @@ def _jitter_kernel(q, camera, zoom):
     path = jnp.cumsum(moved - c, axis=-2)
     d2 = path[..., 2:, :] - 2 * path[..., 1:-1, :] + path[..., :-2, :]
     return jnp.sqrt(jnp.mean(jnp.sum(d2 * d2, axis=-1), axis=-1))
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -369,3 +369,8 @@ def least_squares(
     )
     ok = sol.stats["converged"] & (sol.result == optx.RESULTS.successful)
     return LMSolution(sol.value, sol.stats["num_steps"], ok, sol.stats["cost"])
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -223,3 +223,8 @@ class CumulativeBSpline(AbstractSpline):
             if order == 2:
                 dw = quat.rotate_inverse(a, dw) + acc[:, j] + jnp.cross(w, vel[:, j])
         return Segment(q, trans, (w, dw)[:order], linear)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

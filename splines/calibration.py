@@ -550,3 +550,8 @@ def _result(y, steps, ok, jac, res, data, m, initial, coarse, grid, curve) -> Ca
         initial_gyro_to_camera=initial,
         valid_tracks=int(m.sum()),
     )
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -84,3 +84,8 @@ def evaluate_in_chunks(fn: Callable, t, chunk_size: int = 1 << 16):
         init = jax.tree_util.tree_map(lambda x: jnp.zeros((n, *x.shape[1:]), x.dtype), shapes)
         out = jax.lax.fori_loop(0, n_chunks, body, init)
     return jax.tree_util.tree_map(lambda x: x.reshape(*shape, *x.shape[1:]), out)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

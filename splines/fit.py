@@ -388,3 +388,8 @@ def _fit_optimistix(t, poses, weights: problem.Weights, solver, max_steps: int, 
     step, info = _optimistix_solve(step0, args, solver, max_steps, throw)
     control = problem.control_points(init, step)
     return CumulativeBSpline(control, float(t[0]), dt), info
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

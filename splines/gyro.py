@@ -338,3 +338,8 @@ def read_gyro(path: str | os.PathLike, *, columns: str = "wx,wy,wz,t") -> tuple[
     times = data[:, idx["t"]]
     rates = data[:, [idx["wx"], idx["wy"], idx["wz"]]]
     return times, rates
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

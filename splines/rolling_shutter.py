@@ -504,3 +504,8 @@ def inverse_map(
         bool(full_output),
     )
     return (maps, info) if full_output else maps
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -172,3 +172,8 @@ class SE3Spline(AbstractParkRavaniSpline):
             return Segment(value, trans, (), ())
         dp = (3.0 * g * s + 2.0 * f) * s + e
         return Segment(value, trans, angular, (dp, 6.0 * g * s + 2.0 * f)[:order])
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -137,3 +137,8 @@ def transfer_errors(
     to_b = camera.project(jnp.einsum("...ij,...j->...i", rel, ray_a))
     to_a = camera.project(jnp.einsum("...ji,...j->...i", rel, ray_b))
     return jnp.stack([to_b - pb, to_a - pa], axis=-2)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

@@ -236,3 +236,8 @@ def format_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]
     for r in cells:
         lines.append("| " + " | ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) + " |")
     return "\n".join(lines)
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

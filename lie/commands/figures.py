@@ -80,3 +80,8 @@ def break_at_gaps(t: Any, *ys: Any, max_gap: float) -> tuple[np.ndarray, ...]:
     cut = np.flatnonzero(np.diff(t) > max_gap) + 1
     out_t = np.insert(t, cut, np.nan)
     return (out_t, *(np.insert(np.asarray(y, np.float64), cut, np.nan, axis=0) for y in ys))
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)

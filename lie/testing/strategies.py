@@ -348,3 +348,8 @@ def trajectories(
         st.just(float(max_rate)),
         _seeds(st),
     )
+
+
+def __dir__() -> list[str]:
+    """The public names (`__all__`)."""
+    return list(__all__)
