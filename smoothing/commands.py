@@ -306,22 +306,16 @@ def _work(argv: Sequence[str] | None, out: Callable[[str], Any] = print) -> dict
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``lietraj-smooth`` command (see the module notes or ``--help``).
-
-    Arguments:
-        argv: the arguments (None: ``sys.argv[1:]``).
-
-    Returns:
-        The exit status: 0, or 2 after a one-line error (bad options exit through
-        `SystemExit` with status 2).
-    """
+    """The ``lietraj-smooth`` command (see the module notes or ``--help``) on `argv` (None:
+    ``sys.argv[1:]``); returns the exit status: 0, or 2 after a one-line error (bad options
+    exit through `SystemExit` with status 2)."""
     return run(_work, argv, prog="lietraj-smooth")
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 def __dir__() -> list[str]:
     """The public names (`__all__`)."""
     return list(__all__)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -581,22 +581,16 @@ def _work(argv: Sequence[str] | None, out: Callable[[str], Any] = print) -> Eval
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``lietraj-evaluate`` command (see the module notes or ``--help``).
-
-    Arguments:
-        argv: the arguments (None: ``sys.argv[1:]``).
-
-    Returns:
-        The exit status: 0, or 2 after a one-line error (bad options exit through
-        `SystemExit` with status 2).
-    """
+    """The ``lietraj-evaluate`` command (see the module notes or ``--help``) on `argv` (None:
+    ``sys.argv[1:]``); returns the exit status: 0, or 2 after a one-line error (bad options
+    exit through `SystemExit` with status 2)."""
     return run(_work, argv, prog="lietraj-evaluate")
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 def __dir__() -> list[str]:
     """The public names (`__all__`)."""
     return list(__all__)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
