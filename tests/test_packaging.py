@@ -1,8 +1,7 @@
-"""What `pip install .` gives: the installed commands resolve, every subpackage is shipped."""
+"""What `pip install .` gives: the installed commands resolve, every subpackage is shipped
+(the commands' behaviour and `--help` are tested in tests/test_commands.py)."""
 
 import importlib
-import subprocess
-import sys
 from fnmatch import fnmatch
 from pathlib import Path
 
@@ -30,12 +29,3 @@ def test_every_subpackage_is_shipped():
     assert {"lie", "lie.testing", "lie.commands", "splines", "smoothing"} <= set(packages)
     for package in packages:
         assert any(fnmatch(package, pattern) for pattern in include), package
-
-
-def test_commands_show_help_with_defaults():
-    for module in ("lie.commands.evaluate", "smoothing.commands"):
-        out = subprocess.run(
-            [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
-        )
-        assert out.returncode == 0, out.stderr
-        assert "default" in out.stdout, module
