@@ -18,6 +18,7 @@ machine epsilon of the data's dtype; and the cross-covariance's largest singular
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,16 @@ ALIGNMENTS = ("se3", "sim3", "origin", "4dof", "none")
 #: and far below any measured spread (1.2e-5 of the magnitude in float32, 2.2e-14 in
 #: float64).
 COINCIDE_ULPS = 100
+
+
+def aligned_count(n: Any, total: int, name: str) -> int:
+    """How many leading poses an alignment uses: all `total` for ``n=None``, else
+    min(n, total); a non-integer or non-positive `n` is refused, naming the argument."""
+    if n is None:
+        return total
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+        raise ValueError(f"`{name}` must be a positive integer or None, got {n!r}")
+    return min(int(n), total)
 
 
 def relative_tolerance(dtype: Any) -> float:

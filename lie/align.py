@@ -30,7 +30,6 @@ search (`estimate_offset`, `TimeOffset`) lives in `lie.offset` and is re-exporte
 from __future__ import annotations
 
 import functools
-import numbers
 import warnings
 from typing import Any
 
@@ -360,11 +359,7 @@ def align(
     checks.check_group(est, "estimate")
     dtype = jnp.result_type(ref.dtype, est.dtype)
     total = ref.batch_shape[0]
-    if n is not None:
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise ValueError(f"`n` must be a positive integer or None, got {n!r}")
-        n = min(int(n), total)
-    count = total if n is None else n
+    count = _fits.aligned_count(n, total, "n")
     if method == "none":
         return Sim3.identity(dtype)
     if total == 0:

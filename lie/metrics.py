@@ -257,12 +257,7 @@ def _fit(method: str, host: tuple, n: Any, gravity: Any, dtype: Any):
     """The alignment (R (3, 3), t (3,), s) of the estimate onto the reference, float64:
     the formulas of `lie._fits` (those of `lie.align.align`), run in numpy."""
     r_ref, p_ref, r_est, p_est = host
-    total = p_ref.shape[0]
-    if n is not None:
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
-            raise ValueError(f"`n_align` must be a positive integer or None, got {n!r}")
-        n = min(int(n), total)
-    count = total if n is None else n
+    count = _fits.aligned_count(n, p_ref.shape[0], "n_align")
     if method == "none":
         return np.eye(3), np.zeros(3), 1.0
     if method == "origin":

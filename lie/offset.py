@@ -13,7 +13,6 @@ for ``offset="auto"`` with their own ``align=``.
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from typing import Any
 
 import numpy as np
@@ -102,10 +101,7 @@ def _search_alignment(align: Any, with_scale: Any, n_align: Any, gravity: Any):
                 f"`with_scale=True` means align='sim3' and contradicts align={align!r}"
             )
         method = "sim3"
-    if n_align is not None and (
-        isinstance(n_align, bool) or not isinstance(n_align, numbers.Integral) or n_align < 1
-    ):
-        raise ValueError(f"`n_align` must be a positive integer or None, got {n_align!r}")
+    _fits.aligned_count(n_align, 1, "n_align")  # refuses a bad n_align before the search
     g = None
     if method == "4dof":
         g = np.asarray(gravity, np.float64)
